@@ -1,0 +1,1 @@
+"""Output formats: a registry of pure exporters (scene in, bytes out)."""
