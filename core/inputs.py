@@ -18,8 +18,8 @@ from core.errors import InvalidInput
 _IMPLAUSIBLE_DEPTH_M = 100.0
 
 
-def _frozen_copy(array: NDArray[np.generic], dtype: type) -> NDArray[np.generic]:
-    out = np.array(array, dtype=dtype, copy=True)
+def _frozen_copy(array: NDArray[np.generic], dtype: type[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = np.array(array, dtype=dtype, copy=True)
     out.setflags(write=False)
     return out
 

@@ -1,0 +1,251 @@
+"""The reader registry: built-ins by lazy import path, plugins by entry point.
+
+Built-ins live in one table, :data:`BUILTIN_READERS`; adding a format is one
+module plus one line here. Third-party readers register under the
+``manhattan_mesh.readers`` entry-point group (as xarray's backends do): a
+plugin that fails to load is skipped with a ``RuntimeWarning``, and a plugin
+whose name clashes with a built-in is ignored, so installing a package can
+never change how a built-in format is read. Discovery runs once and is
+cached; :func:`refresh_readers` forgets it (tests, or after installing a
+plugin at run time).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.metadata
+import logging
+import warnings
+from dataclasses import dataclass
+from pathlib import PurePath
+from typing import Any, cast, get_args
+
+from core.errors import UnsupportedFormat
+from core.readers._base import Reader, ReaderKind
+
+logger = logging.getLogger(__name__)
+
+ENTRY_POINT_GROUP = "manhattan_mesh.readers"
+
+#: Built-in readers: registry name -> "module:Class". Sniffing tries them in
+#: this order, before any plugin.
+BUILTIN_READERS: dict[str, str] = {
+    "ply": "core.readers.ply:PlyReader",
+    "pcd": "core.readers.pcd:PcdReader",
+    "npy": "core.readers.npy:NpyReader",
+    "png": "core.readers.png:PngDepthReader",
+    "pgm": "core.readers.pgm:PgmDepthReader",
+    "tiff": "core.readers.tiff:TiffDepthReader",
+    "xyz": "core.readers.xyz:XyzReader",
+}
+
+#: Bytes handed to ``Reader.accept``; every built-in signature fits in 8.
+SNIFF_BYTES = 512
+
+
+@dataclass(frozen=True, slots=True)
+class ReaderInfo:
+    """What ``list_formats`` reports about one reader.
+
+    Parameters
+    ----------
+    name : str
+        Registry key, also accepted as ``input_format``.
+    kind : {"depth", "points"}
+        What the format usually holds (``npy`` holds either; see its description).
+    suffixes : tuple of str
+        File suffixes, lower case, with the dot.
+    description : str
+    origin : str
+        ``"builtin"``, or the distribution that provides the plugin.
+    """
+
+    name: str
+    kind: str
+    suffixes: tuple[str, ...]
+    description: str
+    origin: str
+
+
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    reader: Reader
+    origin: str
+
+
+def _load_object(path: str) -> Any:
+    module_name, _, attr = path.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def _as_reader(obj: Any) -> Reader:
+    """Instantiate (when given a class) and check a reader; TypeError when it is not one."""
+    reader = obj() if isinstance(obj, type) else obj
+    name = getattr(reader, "name", None)
+    if not isinstance(name, str) or not name or name != name.lower():
+        raise TypeError(f"a reader needs a lower-case str 'name', got {name!r}")
+    kind = getattr(reader, "kind", None)
+    if kind not in get_args(ReaderKind):
+        raise TypeError(f"reader {name!r}: 'kind' must be 'depth' or 'points', got {kind!r}")
+    suffixes = getattr(reader, "suffixes", None)
+    if not isinstance(suffixes, tuple) or not all(
+        isinstance(s, str) and s.startswith(".") and s == s.lower() for s in suffixes
+    ):
+        raise TypeError(
+            f"reader {name!r}: 'suffixes' must be a tuple of lower-case '.ext' strings, "
+            f"got {suffixes!r}"
+        )
+    if not isinstance(getattr(reader, "description", None), str):
+        raise TypeError(f"reader {name!r}: 'description' must be a str")
+    for method in ("accept", "read"):
+        if not callable(getattr(reader, method, None)):
+            raise TypeError(f"reader {name!r} has no callable {method!r}")
+    return cast(Reader, reader)
+
+
+def _entry_points() -> list[importlib.metadata.EntryPoint]:
+    """The installed ``manhattan_mesh.readers`` entry points (a seam for tests)."""
+    return list(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+
+
+def _origin(entry_point: importlib.metadata.EntryPoint) -> str:
+    dist = getattr(entry_point, "dist", None)
+    name = getattr(dist, "name", None) if dist is not None else None
+    return str(name) if name else entry_point.value.partition(":")[0]
+
+
+@functools.lru_cache(maxsize=1)
+def available_readers() -> dict[str, _Entry]:
+    """Every usable reader by name: built-ins first, then plugins (cached)."""
+    readers: dict[str, _Entry] = {}
+    for name, path in BUILTIN_READERS.items():
+        reader = _as_reader(_load_object(path))
+        if reader.name != name:  # a programming error in this package, not a user's
+            raise RuntimeError(
+                f"{path} is registered as {name!r} but names itself {reader.name!r}"
+            )
+        readers[name] = _Entry(reader, "builtin")
+
+    seen_values: set[str] = set()
+    for entry_point in _entry_points():
+        if entry_point.value in seen_values:  # the same plugin found twice on sys.path
+            continue
+        seen_values.add(entry_point.value)
+        origin = _origin(entry_point)
+        try:
+            reader = _as_reader(entry_point.load())
+        except Exception as exc:  # any failure in third-party code: skip the plugin
+            logger.debug("reader plugin %r failed to load", entry_point.value, exc_info=True)
+            warnings.warn(
+                f"skipping reader plugin {entry_point.name!r} ({entry_point.value}, from "
+                f"{origin}): it failed to load: {type(exc).__name__}: {exc}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            continue
+        existing = readers.get(reader.name)
+        if existing is not None:
+            warnings.warn(
+                f"ignoring reader plugin {entry_point.value} from {origin}: the name "
+                f"{reader.name!r} is already taken by the {existing.origin} reader, "
+                "which is kept",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            continue
+        readers[reader.name] = _Entry(reader, origin)
+        logger.debug("registered reader plugin %r from %s", reader.name, origin)
+    return readers
+
+
+def refresh_readers() -> None:
+    """Forget the discovered readers; the next use discovers them again."""
+    available_readers.cache_clear()
+
+
+def list_formats() -> list[ReaderInfo]:
+    """Describe every registered reader, built-ins first.
+
+    Returns
+    -------
+    list of ReaderInfo
+    """
+    return [
+        ReaderInfo(
+            name=e.reader.name,
+            kind=e.reader.kind,
+            suffixes=tuple(e.reader.suffixes),
+            description=e.reader.description,
+            origin=e.origin,
+        )
+        for e in available_readers().values()
+    ]
+
+
+def describe_formats() -> str:
+    """``"ply (.ply), pcd (.pcd), ..."``, for error messages."""
+    return ", ".join(
+        f"{info.name} ({' '.join(info.suffixes)})" if info.suffixes else info.name
+        for info in list_formats()
+    )
+
+
+def find_reader(input_format: str) -> Reader:
+    """The reader registered as ``input_format`` (a name, or a suffix like ``"tif"``).
+
+    Raises
+    ------
+    UnsupportedFormat
+        When no reader has that name or suffix; the message lists the known ones.
+    """
+    key = input_format.strip().lower()
+    readers = available_readers()
+    if key in readers:
+        return readers[key].reader
+    suffix = "." + key.lstrip(".")
+    for entry in readers.values():
+        if suffix in entry.reader.suffixes:
+            return entry.reader
+    raise UnsupportedFormat(
+        f"unknown input format {input_format!r}; known formats: {describe_formats()}"
+    )
+
+
+def sniff_format(head: bytes, name: str | None) -> str | None:
+    """Guess the format: file signature first, then the suffix of ``name``.
+
+    A signature beats the suffix, so a PLY uploaded as ``scan.pcd`` is still
+    read as PLY. Text formats have no signature and go by suffix only.
+
+    Parameters
+    ----------
+    head : bytes
+        The first bytes of the input (``SNIFF_BYTES`` are plenty).
+    name : str or None
+        File name or path, for the suffix.
+
+    Returns
+    -------
+    str or None
+        A registry name, or ``None`` when nothing matches.
+    """
+    head = bytes(head[:SNIFF_BYTES])
+    readers = available_readers()
+    for entry in readers.values():
+        try:
+            if entry.reader.accept(head):
+                return entry.reader.name
+        except Exception:  # a plugin's broken accept() must not stop sniffing
+            if entry.origin == "builtin":
+                raise
+            logger.warning(
+                "reader plugin %r failed to sniff; ignoring it", entry.reader.name, exc_info=True
+            )
+    if name:
+        suffix = PurePath(name).suffix.lower()
+        if suffix:
+            for entry in readers.values():
+                if suffix in entry.reader.suffixes:
+                    return entry.reader.name
+    return None

@@ -1,0 +1,109 @@
+"""Text point clouds: ``x y z`` per line (``.xyz``, ``.csv``, ``.txt``).
+
+No formal spec; the common denominator of CloudCompare, MeshLab and
+spreadsheet exports: whitespace- or comma-separated columns, the first three
+being x, y, z in metres (input frame), extra columns (colours, normals,
+intensities) ignored, ``#`` comments, and at most one header line of names
+(``x,y,z,r,g,b``). ``nan`` marks a missing point. Text has no signature, so
+this reader is chosen by suffix or by ``input_format``.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from typing import ClassVar
+
+import numpy as np
+
+from core.errors import InvalidInput
+from core.inputs import PointCloud
+from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_points
+
+#: A line that is neither blank nor a comment.
+_CONTENT_LINE = re.compile(r"^[ \t]*[^\s#].*$", re.MULTILINE)
+_CONTENT_LINE_BYTES = re.compile(rb"^[ \t]*[^\s#]", re.MULTILINE)
+_FIELD_SEPARATOR = re.compile(r"[,;\s]+")
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+class XyzReader:
+    """Text point clouds, one ``x y z [...]`` row per line."""
+
+    name: ClassVar[str] = "xyz"
+    kind: ClassVar[ReaderKind] = "points"
+    suffixes: ClassVar[tuple[str, ...]] = (".xyz", ".csv", ".txt")
+    description: ClassVar[str] = (
+        "text point cloud: x y z in metres per line, whitespace or comma separated, "
+        "optional header line, extra columns ignored"
+    )
+
+    def accept(self, head: bytes) -> bool:
+        return False  # text has no signature; chosen by suffix
+
+    def read(self, data: bytes, request: ReadRequest) -> PointCloud:
+        """Read the first three columns of a text table.
+
+        Returns
+        -------
+        PointCloud
+            ``points_input`` : (N, 3) float64, input frame, metres.
+        """
+        # Every content line is a point, but for at most one header: an exact
+        # bound before parsing.
+        n_rows = len(_CONTENT_LINE_BYTES.findall(data))
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise InvalidInput(
+                f"{request.source} is not a text point cloud: expected UTF-8 text with "
+                f"x y z columns, got undecodable bytes ({exc})"
+            ) from exc
+
+        first = _CONTENT_LINE.search(text)
+        if first is None:
+            raise InvalidInput(
+                f"{request.source} holds no points: expected lines of x y z, found only "
+                "blank or comment lines"
+            )
+        tokens = _FIELD_SEPARATOR.split(first.group().strip())
+        has_header = not all(_is_number(token) for token in tokens[:3])
+        if has_header:
+            n_rows -= 1
+            body_start = first.end()
+            first_row = _CONTENT_LINE.search(text, body_start)
+            if first_row is None:
+                raise InvalidInput(
+                    f"{request.source} holds no points: expected rows of x y z after the "
+                    f"header line {first.group().strip()!r}, found none"
+                )
+        else:
+            body_start = first.start()
+            first_row = first
+        check_points(n_rows, request)
+
+        row = first_row.group()
+        delimiter = "," if "," in row else ";" if ";" in row else None
+        try:
+            points = np.loadtxt(
+                io.StringIO(text[body_start:]),
+                dtype=np.float64,
+                delimiter=delimiter,
+                comments="#",
+                usecols=(0, 1, 2),
+                ndmin=2,
+            )
+        except DECODE_ERRORS as exc:
+            raise InvalidInput(
+                f"{request.source} is not a readable text point cloud (expected at least "
+                "three numeric columns x y z on every line, separated by whitespace or "
+                f"commas): {exc}"
+            ) from exc
+        return PointCloud(points, source=request.source)
