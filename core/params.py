@@ -77,6 +77,11 @@ class Parameters:
     outlier_margin : float
         A sample farther than this beyond a wall, below the floor or above the
         ceiling is an outlier (label 6), m.
+    depth_noise_base : float
+        Axial depth noise at 0.4 m, m: ``sigma(z) = base + quadratic (z - 0.4)^2``
+        (Kinect model of Nguyen et al. 2012); widens plane tolerances with depth.
+    depth_noise_quadratic : float
+        Quadratic coefficient of the axial noise model, 1/m.
     seed : int
         Seed of every random choice (patches, subsets, k-means).
     """
@@ -104,6 +109,8 @@ class Parameters:
     min_room_height: float = 1.8
     footprint_resolution: float = 0.05
     outlier_margin: float = 0.08
+    depth_noise_base: float = 0.0012
+    depth_noise_quadratic: float = 0.0019
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -113,6 +120,8 @@ class Parameters:
                 raise InvalidInput(f"parameter {f.name} must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise InvalidInput(f"parameter {f.name} must be finite, got {value!r}")
+            if value < 0:
+                raise InvalidInput(f"parameter {f.name} must be >= 0, got {value!r}")
             if f.type == "int" and not float(value).is_integer():
                 raise InvalidInput(f"parameter {f.name} must be a whole number, got {value!r}")
         positive = [
@@ -182,9 +191,9 @@ class Parameters:
                 try:
                     raw = kind(float(raw)) if kind is int and float(raw).is_integer() else kind(raw)
                 except ValueError as exc:
+                    expected = "a whole number" if kind is int else "a number"
                     raise InvalidInput(
-                        f"parameter {name} must be {'a whole number' if kind is int else 'a number'}"
-                        f", got {raw!r}"
+                        f"parameter {name} must be {expected}, got {raw!r}"
                     ) from exc
             converted[name] = raw
         return cls(**converted)

@@ -1,0 +1,324 @@
+"""Steps 1-3 of METHOD.md: clean, down-sample, normals.
+
+Depth maps (thesis chapter 3) are organised: normals come from the image
+grid. Point clouds (chapter 4) get density control on a cell grid and
+k-nearest-neighbour PCA normals.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from core.camera import backproject
+from core.errors import InvalidInput
+from core.inputs import DepthFrame, PointCloud
+from core.params import Parameters
+
+#: Pixel offsets of the 8-neighbourhood.
+_NEIGHBOURS_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+#: Cosine of the most grazing incidence credited when converting pixels to area.
+MIN_INCIDENCE_COS = 0.2
+
+#: Least samples left after cleaning for a reconstruction to make sense.
+MIN_SAMPLES = 200
+
+
+@dataclass(eq=False, slots=True)
+class Samples:
+    """The working set of the pipeline.
+
+    ``*_input`` arrays are in the input frame, metres. The "full" arrays hold
+    one row per valid input sample (what gets labelled); the "sample" arrays
+    hold the down-sampled set the frame and planes are estimated from.
+
+    Attributes
+    ----------
+    kind : "depth" or "points"
+    points_input : (M, 3) float64, input frame
+        Down-sampled positions (full-resolution positions for depth maps,
+        cell means for clouds).
+    normals_input : (M, 3) float64, input frame, unit
+        Oriented toward the sensor for depth maps; arbitrary sign for clouds.
+    weights : (M,) float64, m^2
+        Approximate surface area each sample stands for.
+    planar : (M,) bool
+        Normal is reliable (local surface close to a plane).
+    full_points_input : (K, 3) float64, input frame
+        Every valid input sample.
+    full_normals_input : (K, 3) float64, input frame
+        A normal for each valid sample at the down-sampled scale; NaN where
+        none could be computed.
+    full_index : (K,) int64
+        Flat index of each valid sample in the input (pixel or point order).
+    full_sigma : (K,) float64, m
+        Expected noise of each valid sample (depth model; 0 for clouds).
+    n_input : int
+        Samples in the input (H*W or N).
+    step : float
+        Pixel stride (depth) or cell size in m (clouds) used.
+    """
+
+    kind: str
+    points_input: NDArray[np.float64]
+    normals_input: NDArray[np.float64]
+    weights: NDArray[np.float64]
+    planar: NDArray[np.bool_]
+    full_points_input: NDArray[np.float64]
+    full_normals_input: NDArray[np.float64]
+    full_index: NDArray[np.int64]
+    full_sigma: NDArray[np.float64]
+    n_input: int
+    step: float
+
+
+def axial_noise(depth_m: NDArray[np.float64], params: Parameters) -> NDArray[np.float64]:
+    """Axial noise of a depth sensor at depth ``depth_m`` (m), Kinect model.
+
+    ``sigma(z) = base + quadratic (z - 0.4)^2`` (Nguyen, Izadi, Lovell 2012).
+    """
+    return params.depth_noise_base + params.depth_noise_quadratic * (depth_m - 0.4) ** 2
+
+
+def clean_depth(depth_m: NDArray[np.float64], params: Parameters) -> NDArray[np.bool_]:
+    """Valid-pixel mask: range cut and the 8-neighbour consistency filter (thesis 3.2.1).
+
+    Parameters
+    ----------
+    depth_m : (H, W) float64, metres, NaN where invalid
+
+    Returns
+    -------
+    valid : (H, W) bool
+        In ``[depth_min, depth_max]`` and consistent with at least
+        ``consistency_min_neighbours`` of its 8 neighbours (depth within
+        ``consistency_tolerance`` of its own, relative). Flying pixels at
+        depth edges and isolated speckle fail the test.
+    """
+    finite = np.isfinite(depth_m)
+    in_range = finite & (depth_m >= params.depth_min) & (depth_m <= params.depth_max)
+    z = np.where(finite, depth_m, 0.0)
+    padded = np.pad(z, 1, mode="constant", constant_values=0.0)
+    height, width = z.shape
+    agree = np.zeros(z.shape, dtype=np.int16)
+    tolerance = params.consistency_tolerance * z
+    for dv, du in _NEIGHBOURS_8:
+        nb = padded[1 + dv : 1 + dv + height, 1 + du : 1 + du + width]
+        agree += (nb > 0) & (np.abs(nb - z) <= tolerance)
+    return in_range & (agree >= params.consistency_min_neighbours)
+
+
+def auto_step(width: int) -> int:
+    """Default pixel stride: about 1/160 of the image width, at least 2 (thesis 3.2.3)."""
+    return max(2, round(width / 160))
+
+
+def depth_normals(
+    points_cam: NDArray[np.float64], valid: NDArray[np.bool_], step: int
+) -> NDArray[np.float64]:
+    """Normals from the image grid at the down-sampled scale (thesis 3.2.3).
+
+    Positions are box-averaged over a ``(2 step + 1)`` window of valid pixels
+    (texture is smoothed away at the scale of the stride), then the normal is
+    the cross product of central differences ``step`` pixels apart. Normals
+    point toward the camera.
+
+    Parameters
+    ----------
+    points_cam : (H, W, 3) float64, camera frame, metres
+    valid : (H, W) bool
+    step : int, px
+
+    Returns
+    -------
+    normals_cam : (H, W, 3) float64, camera frame; NaN where undefined
+    """
+    size = 2 * step + 1
+    weight = valid.astype(np.float64)
+    count = ndimage.uniform_filter(weight, size=size, mode="constant")
+    smooth = np.empty_like(points_cam)
+    for c in range(3):
+        channel = np.where(valid, points_cam[..., c], 0.0)
+        smooth[..., c] = ndimage.uniform_filter(channel, size=size, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        smooth = np.nan_to_num(smooth / count[..., None], nan=0.0, posinf=0.0, neginf=0.0)
+    enough = valid & (count > 0.5)
+    s = step
+    dx = np.zeros_like(smooth)
+    dy = np.zeros_like(smooth)
+    dx[:, s:-s] = smooth[:, 2 * s :] - smooth[:, : -2 * s]
+    dy[s:-s, :] = smooth[2 * s :, :] - smooth[: -2 * s, :]
+    ok = np.zeros_like(valid)
+    ok[s:-s, s:-s] = (
+        enough[s:-s, 2 * s :]
+        & enough[s:-s, : -2 * s]
+        & enough[2 * s :, s:-s]
+        & enough[: -2 * s, s:-s]
+    )
+    # A neighbour across a depth edge would tilt the normal: require the four
+    # differences to be short compared with the depth.
+    z = np.where(valid, points_cam[..., 2], np.nan)
+    limit = 6.0 * s * np.nan_to_num(z, nan=0.0) / 500.0 + 0.05
+    ok &= (np.linalg.norm(dx, axis=-1) < limit * 2) & (np.linalg.norm(dy, axis=-1) < limit * 2)
+    normals = np.cross(dx, dy)
+    norm = np.linalg.norm(normals, axis=-1)
+    ok &= valid & (norm > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals = normals / norm[..., None]
+    facing = np.einsum("hwc,hwc->hw", normals, np.nan_to_num(points_cam)) > 0
+    normals[facing] *= -1.0
+    normals[~ok] = np.nan
+    return normals
+
+
+def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
+    """Clean, back-project, compute normals and down-sample a depth frame.
+
+    Samples are every ``step``-th pixel, with positions read from the
+    full-resolution map (thesis 3.2.3, Fig. 3.10).
+    """
+    depth = frame.depth_m
+    valid = clean_depth(depth, params)
+    if int(valid.sum()) < MIN_SAMPLES:
+        raise InvalidInput(
+            f"only {int(valid.sum())} of {depth.size} depth pixels are valid within "
+            f"{params.depth_min}-{params.depth_max} m; expected at least {MIN_SAMPLES} "
+            "(wrong depth scale or encoding?)"
+        )
+    points_cam = backproject(np.where(valid, depth, np.nan), frame.intrinsics)
+    normals_cam = depth_normals(points_cam, valid, step)
+    has_normal = np.isfinite(normals_cam[..., 0])
+
+    grid = np.zeros_like(valid)
+    grid[::step, ::step] = True
+    take = grid & valid & has_normal
+    z = depth[take]
+    # Area a pixel covers at depth z grows with z^2 (pinhole); a stride of
+    # ``step`` multiplies it by step^2.
+    normals = normals_cam[take]
+    rays = points_cam[take] / np.linalg.norm(points_cam[take], axis=1, keepdims=True)
+    # Surface area grows with 1/cos(incidence) on oblique surfaces (floors).
+    incidence = np.maximum(np.abs(np.einsum("mc,mc->m", normals, rays)), MIN_INCIDENCE_COS)
+    pixel_area = (z / frame.intrinsics.fx) * (z / frame.intrinsics.fy) * step * step / incidence
+    flat_full = np.flatnonzero(valid)
+    full_points = points_cam.reshape(-1, 3)[flat_full]
+    full_normals = normals_cam.reshape(-1, 3)[flat_full]
+    return Samples(
+        kind="depth",
+        points_input=points_cam[take],
+        normals_input=normals,
+        weights=pixel_area,
+        planar=np.ones(len(z), dtype=bool),
+        full_points_input=full_points,
+        full_normals_input=full_normals,
+        full_index=flat_full.astype(np.int64),
+        full_sigma=axial_noise(full_points[:, 2], params),
+        n_input=int(depth.size),
+        step=float(step),
+    )
+
+
+def cell_grid(
+    points: NDArray[np.float64], cell_size: float
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+    """Density control: one averaged point per occupied cell (thesis 4.1.2).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, any frame, metres
+    cell_size : float, m
+
+    Returns
+    -------
+    cell_points : (C, 3) float64, same frame: mean of the points in each cell
+    cell_of_point : (N,) int64: the cell each point fell into
+    counts : (C,) int64: points per cell
+    """
+    keys = np.floor((points - points.min(axis=0)) / cell_size).astype(np.int64)
+    _, cell_of_point, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    cell_of_point = cell_of_point.reshape(-1)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, cell_of_point, points)
+    return sums / counts[:, None], cell_of_point, counts
+
+
+def knn_normals(
+    points: NDArray[np.float64], k: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Normals by PCA over the k nearest neighbours (scipy cKDTree), thesis 3.2.3.
+
+    Parameters
+    ----------
+    points : (M, 3) float64, input frame, metres
+
+    Returns
+    -------
+    normals : (M, 3) float64, input frame, unit, arbitrary sign
+    curvature : (M,) float64: smallest eigenvalue over the eigenvalue sum
+        (0 on a perfect plane, 1/3 for isotropic scatter).
+    """
+    k = min(k, len(points))
+    tree = cKDTree(points)
+    _, neighbours = tree.query(points, k=k, workers=-1)
+    local = points[neighbours]
+    local = local - local.mean(axis=1, keepdims=True)
+    covariance = np.einsum("mki,mkj->mij", local, local) / k
+    eigenvalues, eigenvectors = np.linalg.eigh(covariance)
+    normals = eigenvectors[:, :, 0]
+    total = eigenvalues.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        curvature = np.where(total > 0, eigenvalues[:, 0] / total, 1.0)
+    return normals, curvature
+
+
+#: Above this surface variation a cloud normal is not used for the frame.
+MAX_PLANAR_CURVATURE = 0.03
+
+
+def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Samples:
+    """Density control on a cell grid and k-NN normals for a point cloud (thesis 4.1)."""
+    points = cloud.points_input
+    finite = np.isfinite(points).all(axis=1)
+    full_index = np.flatnonzero(finite).astype(np.int64)
+    full_points = points[finite]
+    if len(full_points) < MIN_SAMPLES:
+        raise InvalidInput(
+            f"point cloud from {cloud.source} has {len(full_points)} finite points; "
+            f"expected at least {MIN_SAMPLES}"
+        )
+    extent = np.ptp(full_points, axis=0)
+    if float(extent.max()) < 0.5:
+        raise InvalidInput(
+            f"point cloud spans only {extent.max():.3g} m; expected a room in metres "
+            "(coordinates in another unit?)"
+        )
+    if float(extent.max()) > 1000.0:
+        raise InvalidInput(
+            f"point cloud spans {extent.max():.3g} m; expected a room in metres "
+            "(coordinates in millimetres?)"
+        )
+    cell_points, cell_of_point, _ = cell_grid(full_points, cell_size)
+    if len(cell_points) < MIN_SAMPLES:
+        raise InvalidInput(
+            f"point cloud occupies only {len(cell_points)} cells of {cell_size} m; "
+            "it is too small or too sparse for a room"
+        )
+    normals, curvature = knn_normals(cell_points, params.normal_neighbours)
+    return Samples(
+        kind="points",
+        points_input=cell_points,
+        normals_input=normals,
+        weights=np.full(len(cell_points), cell_size * cell_size),
+        planar=curvature < MAX_PLANAR_CURVATURE,
+        full_points_input=full_points,
+        full_normals_input=normals[cell_of_point],
+        full_index=full_index,
+        full_sigma=np.zeros(len(full_points)),
+        n_input=cloud.n_samples,
+        step=float(cell_size),
+    )

@@ -1,0 +1,308 @@
+"""Step 10 of METHOD.md: floor, ceiling, walls and the rectilinear footprint.
+
+Structure is rebuilt as ideal planes (thesis 3.6, 4.2.1). Walls are the
+tall vertical planes that bound the free space: a tall plane with another
+tall parallel plane behind it (a wardrobe front before its wall) is not a
+wall, and points scattered beyond a wall (window reflections, views through
+openings; thesis 4.4) neither move it nor make it less of a wall.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from core.errors import ReconstructionFailed
+from core.params import Parameters
+from core.pipeline.planes import PlaneHypothesis
+
+#: Least fraction of all sample area allowed below a floor (or above a
+#: ceiling) before it is not the floor: the floor is below almost everything.
+MAX_BEYOND_FRACTION = 0.05
+#: Least wall width, m.
+MIN_WALL_WIDTH = 0.3
+#: Grid lines of the footprint closer than this are merged, m.
+MIN_CELL = 0.15
+#: Least evidence coverage of a footprint cell for it to be inside the room.
+MIN_CELL_COVERAGE = 0.15
+#: Raster cell for a wall's observed fraction, m.
+WALL_RASTER = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class WallLine:
+    """A wall candidate that bounds the free space: ``aligned[axis] == offset``."""
+
+    axis: int
+    offset: float
+    inward: int
+    span: tuple[float, float]
+    z_range: tuple[float, float]
+    tolerance: float
+
+
+@dataclass(frozen=True, slots=True)
+class HorizontalPlane:
+    height: float
+    tolerance: float
+
+
+@dataclass(frozen=True, slots=True)
+class Footprint:
+    """The room's floor polygon and the cell grid it was built from."""
+
+    polygon: tuple[tuple[float, float], ...]  # CCW, aligned (x, y), m
+    xs: NDArray[np.float64]
+    ys: NDArray[np.float64]
+    inside: NDArray[np.bool_]  # (len(xs) - 1, len(ys) - 1)
+
+    def contains(self, xy: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.bool_]:
+        """Whether aligned (x, y) points lie inside, grown by ``margin`` m. (K, 2) -> (K,)."""
+        result = np.zeros(len(xy), dtype=bool)
+        for dx in (-margin, margin) if margin else (0.0,):
+            for dy in (-margin, margin) if margin else (0.0,):
+                i = np.searchsorted(self.xs, xy[:, 0] + dx) - 1
+                j = np.searchsorted(self.ys, xy[:, 1] + dy) - 1
+                ok = (i >= 0) & (i < self.inside.shape[0]) & (j >= 0) & (j < self.inside.shape[1])
+                hit = np.zeros(len(xy), dtype=bool)
+                hit[ok] = self.inside[i[ok], j[ok]]
+                result |= hit
+        return result
+
+    @property
+    def area(self) -> float:
+        return polygon_area(self.polygon)
+
+
+def polygon_area(polygon: tuple[tuple[float, float], ...]) -> float:
+    """Signed area (positive when counter-clockwise), m^2."""
+    p = np.asarray(polygon, dtype=np.float64)
+    x, y = p[:, 0], p[:, 1]
+    return float(0.5 * (x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+def find_floor(
+    planes_z: list[PlaneHypothesis],
+    z: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    params: Parameters,
+) -> PlaneHypothesis:
+    """The floor: the lowest large horizontal plane with almost nothing below it.
+
+    Parameters
+    ----------
+    planes_z : hypothesis planes along aligned z
+    z : (M,) float64, aligned z of the samples, m
+    """
+    total = max(float(weights.sum()), 1e-12)
+    for plane in planes_z:
+        if plane.support < params.min_plane_area:
+            continue
+        below = float(weights[z < plane.offset - params.outlier_margin].sum()) / total
+        if below <= MAX_BEYOND_FRACTION:
+            return plane
+    sizes = ", ".join(f"{p.support:.2f}" for p in planes_z) or "none"
+    raise ReconstructionFailed(
+        "no floor found: expected a horizontal plane of at least "
+        f"{params.min_plane_area} m^2 below almost every point; horizontal planes seen "
+        f"(m^2): {sizes}"
+    )
+
+
+def find_ceiling(
+    planes_z: list[PlaneHypothesis],
+    z: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    floor: PlaneHypothesis,
+    params: Parameters,
+) -> PlaneHypothesis | None:
+    """The ceiling: the highest large horizontal plane, a room height above the floor."""
+    total = max(float(weights.sum()), 1e-12)
+    for plane in reversed(planes_z):
+        if plane.support < params.min_plane_area:
+            continue
+        if plane.offset - floor.offset < params.min_room_height:
+            return None
+        above = float(weights[z > plane.offset + params.outlier_margin].sum()) / total
+        if above <= MAX_BEYOND_FRACTION:
+            return plane
+    return None
+
+
+def find_walls(
+    planes: list[list[PlaneHypothesis]],
+    aligned: NDArray[np.float64],
+    normals_aligned: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    floor_z: float,
+    top_z: float,
+    params: Parameters,
+) -> list[WallLine]:
+    """Tall vertical planes that bound the free space (thesis 4.2.1, 4.4).
+
+    A candidate needs ``wall_min_height`` of vertical extent and
+    ``MIN_WALL_WIDTH`` of width; its inward side is the side where the room's
+    contents are; it is rejected when another tall parallel candidate stands
+    behind it over a shared span, or when much of the scene lies beyond it.
+    """
+    cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
+    z = aligned[:, 2]
+    body = (z > floor_z + 0.1) & (z < top_z - 0.05)
+    candidates: list[WallLine] = []
+    for axis in (0, 1):
+        other = 1 - axis
+        along = np.abs(normals_aligned[:, axis]) >= cos_in
+        for plane in planes[axis]:
+            if plane.support < params.min_plane_area * 0.5:
+                continue
+            sel = along & (np.abs(aligned[:, axis] - plane.offset) <= plane.tolerance)
+            if sel.sum() < 10:
+                continue
+            z_lo, z_hi = np.percentile(z[sel], [2, 98])
+            t_lo, t_hi = np.percentile(aligned[sel, other], [1, 99])
+            if z_hi - z_lo < params.wall_min_height or t_hi - t_lo < MIN_WALL_WIDTH:
+                continue
+            in_span = (aligned[:, other] >= t_lo) & (aligned[:, other] <= t_hi) & body
+            d = aligned[:, axis] - plane.offset
+            pos = float(weights[in_span & (d > 2 * plane.tolerance)].sum())
+            neg = float(weights[in_span & (d < -2 * plane.tolerance)].sum())
+            inward = 1 if pos >= neg else -1
+            beyond, within = (neg, pos) if inward == 1 else (pos, neg)
+            if beyond > 0.25 * within:
+                continue
+            candidates.append(
+                WallLine(axis, plane.offset, inward, (float(t_lo), float(t_hi)),
+                         (float(z_lo), float(z_hi)), plane.tolerance)
+            )
+    walls: list[WallLine] = []
+    for wall in candidates:
+        shadowed = False
+        for other_wall in candidates:
+            if other_wall is wall or other_wall.axis != wall.axis:
+                continue
+            if other_wall.inward != wall.inward:
+                continue
+            behind = (other_wall.offset - wall.offset) * -wall.inward > 2 * wall.tolerance
+            overlap = min(wall.span[1], other_wall.span[1]) - max(wall.span[0], other_wall.span[0])
+            width = min(wall.span[1] - wall.span[0], other_wall.span[1] - other_wall.span[0])
+            if behind and overlap > 0.3 * width:
+                shadowed = True
+                break
+        if not shadowed:
+            walls.append(wall)
+    return walls
+
+
+def _grid_lines(
+    offsets: list[float], lo: float, hi: float
+) -> NDArray[np.float64]:
+    """Sorted grid lines from wall offsets plus the evidence extent [lo, hi]."""
+    lines = sorted(set(offsets))
+    merged: list[float] = []
+    for value in lines:
+        if merged and value - merged[-1] < MIN_CELL:
+            continue
+        merged.append(value)
+    for bound in (lo, hi):
+        if all(abs(bound - v) >= MIN_CELL for v in merged):
+            merged.append(bound)
+    return np.asarray(sorted(merged), dtype=np.float64)
+
+
+def trace_cells(
+    xs: NDArray[np.float64], ys: NDArray[np.float64], inside: NDArray[np.bool_]
+) -> tuple[tuple[float, float], ...]:
+    """Counter-clockwise outline of a simply connected set of grid cells.
+
+    Boundary edges are directed with the interior on their left, chained
+    into a loop, and collinear vertices dropped.
+    """
+    nx, ny = inside.shape
+    padded = np.zeros((nx + 2, ny + 2), dtype=bool)
+    padded[1:-1, 1:-1] = inside
+    edges: dict[tuple[int, int], tuple[int, int]] = {}
+    for i, j in zip(*np.nonzero(inside), strict=True):
+        pi, pj = i + 1, j + 1
+        if not padded[pi, pj - 1]:  # bottom side, walk +x
+            edges[(i, j)] = (i + 1, j)
+        if not padded[pi + 1, pj]:  # right side, walk +y
+            edges[(i + 1, j)] = (i + 1, j + 1)
+        if not padded[pi, pj + 1]:  # top side, walk -x
+            edges[(i + 1, j + 1)] = (i, j + 1)
+        if not padded[pi - 1, pj]:  # left side, walk -y
+            edges[(i, j + 1)] = (i, j)
+    if not edges:
+        return ()
+    start = min(edges)
+    loop = [start]
+    current = edges[start]
+    while current != start and len(loop) <= len(edges):
+        loop.append(current)
+        current = edges[current]
+    corners: list[tuple[int, int]] = []
+    n = len(loop)
+    for k in range(n):
+        a, b, c = loop[k - 1], loop[k], loop[(k + 1) % n]
+        if (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]) != 0:
+            corners.append(b)
+    return tuple((float(xs[i]), float(ys[j])) for i, j in corners)
+
+
+def build_footprint(
+    walls: list[WallLine],
+    evidence_xy: NDArray[np.float64],
+    params: Parameters,
+) -> Footprint:
+    """The rectilinear footprint (thesis 4.2.1: rooms are not all boxes).
+
+    The wall lines and the extent of the evidence cut the plane into a grid
+    of rectangles; a rectangle is inside when the floor-level evidence
+    (floor samples, and the footprints of what stands on the floor) covers
+    enough of it. The largest connected set of inside cells, holes filled,
+    is traced into a counter-clockwise polygon: rectangles, L-shapes and
+    alcoves alike.
+
+    Parameters
+    ----------
+    evidence_xy : (K, 2) float64, aligned (x, y), m: where the room's interior was seen
+    """
+    if len(evidence_xy) == 0:
+        raise ReconstructionFailed("no floor-level evidence to build a footprint from")
+    lo = np.percentile(evidence_xy, 0.5, axis=0)
+    hi = np.percentile(evidence_xy, 99.5, axis=0)
+    xs = _grid_lines([w.offset for w in walls if w.axis == 0], float(lo[0]), float(hi[0]))
+    ys = _grid_lines([w.offset for w in walls if w.axis == 1], float(lo[1]), float(hi[1]))
+    res = params.footprint_resolution
+    # Raster of evidence over the grid's extent, gaps from occlusion closed.
+    x0, y0 = xs[0], ys[0]
+    nx = max(1, int(np.ceil((xs[-1] - x0) / res)))
+    ny = max(1, int(np.ceil((ys[-1] - y0) / res)))
+    ix = np.clip(((evidence_xy[:, 0] - x0) / res).astype(np.int64), -1, nx)
+    iy = np.clip(((evidence_xy[:, 1] - y0) / res).astype(np.int64), -1, ny)
+    ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    raster = np.zeros((nx, ny), dtype=bool)
+    raster[ix[ok], iy[ok]] = True
+    raster = ndimage.binary_closing(raster, structure=np.ones((3, 3)), iterations=2)
+    cx = np.clip(np.round((xs - x0) / res).astype(np.int64), 0, nx)
+    cy = np.clip(np.round((ys - y0) / res).astype(np.int64), 0, ny)
+    inside = np.zeros((len(xs) - 1, len(ys) - 1), dtype=bool)
+    for i in range(len(xs) - 1):
+        for j in range(len(ys) - 1):
+            block = raster[cx[i] : cx[i + 1], cy[j] : cy[j + 1]]
+            inside[i, j] = block.size > 0 and block.mean() >= MIN_CELL_COVERAGE
+    labelled, count = ndimage.label(inside)
+    if count == 0:
+        raise ReconstructionFailed("no part of the floor plan is covered by floor evidence")
+    sizes = ndimage.sum_labels(
+        np.ones_like(labelled, dtype=np.float64), labelled, index=np.arange(1, count + 1)
+    )
+    areas = np.diff(xs)[:, None] * np.diff(ys)[None, :]
+    cell_area = ndimage.sum_labels(areas, labelled, index=np.arange(1, count + 1))
+    del sizes
+    keep = int(np.argmax(cell_area)) + 1
+    inside = ndimage.binary_fill_holes(labelled == keep)
+    polygon = trace_cells(xs, ys, inside)
+    return Footprint(polygon, xs, ys, inside)
