@@ -1,0 +1,450 @@
+"""The ``manhattan-mesh`` command line: a thin layer over the core and the exporters.
+
+Subcommands::
+
+    manhattan-mesh reconstruct INPUT --out DIR [options]   depth map / cloud -> scene.json, ...
+    manhattan-mesh sample --out DIR                        the same, on a generated L-shaped room
+    manhattan-mesh cameras                                 camera presets
+    manhattan-mesh formats                                 input and export formats
+
+Every error raised on purpose (:class:`core.errors.ReconError`), every bad
+option and an unreadable or missing file end in one line,
+``manhattan-mesh: error: <message>``, and exit status 2; a traceback means a
+bug. Progress and stage timings go to stderr through :mod:`logging`; stdout
+carries only the tables of ``cameras`` and ``formats``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import fields, is_dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any, NoReturn
+
+from core.camera import CAMERA_PRESETS, Intrinsics, get_camera_preset
+from core.errors import InvalidInput, ReconError
+from core.inputs import DepthFrame, PointCloud
+from core.params import Parameters
+from core.scene import Reconstruction
+from exporters.base import Exporter, ExportOptions
+from exporters.registry import ExporterPluginWarning, get_exporter, list_exporters
+
+PROG = "manhattan-mesh"
+
+#: Exit status of a user mistake: bad options, bad input, no room found.
+EXIT_USAGE = 2
+#: Exit status of a broken installation (a core module missing).
+EXIT_INSTALL = 1
+#: Exit status after Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+
+#: The scene contract document, written by every reconstruction.
+SCENE_FORMAT = "json"
+
+#: The bundled sample: a generated room (core.synthetic), never a data file.
+SAMPLE_ROOM = "l_shaped"
+SAMPLE_POINTS = 150_000
+SAMPLE_SEED = 0
+
+logger = logging.getLogger(__name__)
+
+
+class _CliFailure(Exception):
+    """Leave with a one-line message and an exit status."""
+
+    def __init__(self, message: str, status: int = EXIT_USAGE) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with usage errors in the same one-line form as every other error."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{PROG}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _version() -> str:
+    try:
+        return metadata.version("manhattan-mesh")
+    except metadata.PackageNotFoundError:  # running from a source tree
+        return "unknown"
+
+
+def _depth_encodings() -> str:
+    try:
+        from core.readers import DEPTH_ENCODINGS
+    except ImportError:
+        return "see the README"
+    return ", ".join(DEPTH_ENCODINGS)
+
+
+# --- parsing option values (InvalidInput, so they share the one-line error path) --------
+
+
+def parse_vector3(text: str, what: str) -> tuple[float, float, float]:
+    """``"x,y,z"`` as three finite floats."""
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise InvalidInput(f"{what} must be three numbers X,Y,Z, got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def parse_params(pairs: Sequence[str]) -> Parameters:
+    """``["name=value", ...]`` as validated :class:`Parameters` (a later pair wins)."""
+    values: dict[str, str] = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise InvalidInput(f"--param must be NAME=VALUE, got {pair!r}")
+        values[name.strip()] = value.strip()
+    return Parameters.from_mapping(values)
+
+
+def parse_formats(names: Sequence[str]) -> list[Exporter]:
+    """The exporters for ``--format`` values (repeatable, comma-separated), scene first."""
+    wanted = [SCENE_FORMAT]
+    for item in names:
+        wanted += [n.strip().lower() for n in item.split(",") if n.strip()]
+    unique = list(dict.fromkeys(wanted))
+    return [get_exporter(name) for name in unique]  # UnknownExporter lists the choices
+
+
+def check_out(out: Path) -> Path:
+    """``--out``: a directory, or a path where one can be made."""
+    if out.exists() and not out.is_dir():
+        raise InvalidInput(f"--out {out} exists and is not a directory")
+    return out
+
+
+def output_name(exporter: Exporter) -> str:
+    """The file an export is written to inside ``--out``.
+
+    ``<name><suffix>`` (``labels.npy``), or ``scene<suffix>`` when the suffix is
+    the format's own name (``scene.json``; mesh formats likewise, ``scene.glb``).
+    """
+    stem = "scene" if exporter.suffix.lstrip(".").lower() == exporter.name else exporter.name
+    return f"{stem}{exporter.suffix}"
+
+
+# --- logging to stderr ------------------------------------------------------------------
+
+
+class _StderrFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        message = record.getMessage()
+        if record.levelno >= logging.WARNING:
+            return f"{PROG}: {record.levelname.lower()}: {message}"
+        return message
+
+
+@contextmanager
+def _logging_to_stderr(quiet: bool) -> Iterator[None]:
+    """Route log records to stderr for one command; undone afterwards (in-process callers)."""
+    root = logging.getLogger()
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_StderrFormatter())
+    handler.setLevel(logging.WARNING if quiet else logging.INFO)
+    level = root.level
+    root.addHandler(handler)
+    if level != logging.NOTSET and level > handler.level:
+        root.setLevel(handler.level)
+    try:
+        with warnings.catch_warnings():
+            # The registry logs skipped plugins itself; do not say it twice.
+            warnings.simplefilter("ignore", ExporterPluginWarning)
+            yield
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(level)
+
+
+# --- commands ---------------------------------------------------------------------------
+
+
+def _import_core(module: str) -> Any:
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise _CliFailure(
+            f"this installation has no working {module} ({exc}); reinstall manhattan-mesh",
+            EXIT_INSTALL,
+        ) from exc
+
+
+def _progress(stage: str, fraction: float) -> None:
+    logger.info("[%3.0f%%] %s", 100.0 * fraction, stage)
+
+
+def _reconstruct_and_write(
+    data: DepthFrame | PointCloud,
+    out: Path,
+    exporters: Sequence[Exporter],
+    params: Parameters,
+    gravity: tuple[float, float, float] | None,
+) -> Reconstruction:
+    pipeline = _import_core("core.pipeline")
+    logger.info("reconstructing %s (%d samples)", data.source, data.n_samples)
+    result: Reconstruction = pipeline.reconstruct(
+        data, params=params, gravity=gravity, progress=_progress
+    )
+    scene = result.scene
+    for name, ms in scene.timings_ms:
+        logger.info("  %-16s %9.1f ms", name, ms)
+    ceiling = "none" if scene.ceiling is None else f"z = {scene.ceiling.height:.3f} m"
+    logger.info(
+        "room: floor z = %.3f m, ceiling %s, %d walls, %d footprint corners, %d objects",
+        scene.floor.height, ceiling, len(scene.walls), len(scene.footprint), len(scene.objects),
+    )
+    for warning in scene.warnings:
+        logger.warning("%s", warning)
+
+    out.mkdir(parents=True, exist_ok=True)
+    options = ExportOptions()
+    for exporter in exporters:
+        path = out / output_name(exporter)
+        data_bytes = exporter.export(result, options)
+        path.write_bytes(data_bytes)
+        logger.info("wrote %s (%d bytes)", path, len(data_bytes))
+    return result
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    # Everything that can be checked without reading the input is checked first.
+    exporters = parse_formats(args.format)
+    intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics is not None else None
+    camera = get_camera_preset(args.camera).name if args.camera is not None else None
+    gravity = parse_vector3(args.gravity, "--gravity") if args.gravity is not None else None
+    params = parse_params(args.param)
+    out = check_out(args.out)
+    path = Path(args.input)
+    if not path.exists():
+        raise InvalidInput(f"input file {path} does not exist")
+    if path.is_dir():
+        raise InvalidInput(f"{path} is a directory; expected a depth map or point cloud file")
+
+    readers = _import_core("core.readers")
+    data = readers.read_input(
+        path,
+        input_format=args.input_format,
+        intrinsics=intrinsics,
+        camera=camera,
+        depth_scale=args.depth_scale,
+        depth_encoding=args.depth_encoding,
+    )
+    _reconstruct_and_write(data, out, exporters, params, gravity)
+    return 0
+
+
+def _cmd_sample(args: argparse.Namespace) -> int:
+    exporters = parse_formats(args.format)
+    params = parse_params(args.param)
+    out = check_out(args.out)
+    synthetic = _import_core("core.synthetic")
+    logger.info(
+        "generating the sample room (%s, %d points, seed %d)",
+        SAMPLE_ROOM, SAMPLE_POINTS, SAMPLE_SEED,
+    )
+    room = synthetic.make_room(SAMPLE_ROOM, rng=SAMPLE_SEED)
+    cloud, _truth = synthetic.sample_cloud(room, rng=SAMPLE_SEED, n_points=SAMPLE_POINTS)
+    if not isinstance(cloud, PointCloud):
+        cloud = PointCloud(cloud, source=f"sample:{SAMPLE_ROOM}")
+    _reconstruct_and_write(cloud, out, exporters, params, None)
+    return 0
+
+
+def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A plain-text table; the last column is not padded."""
+    cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(headers))]
+    lines = []
+    for row in [cells[0], ["-" * w for w in widths], *cells[1:]]:
+        padded = [c.ljust(w) for c, w in zip(row[:-1], widths[:-1], strict=True)]
+        lines.append("  ".join([*padded, row[-1]]).rstrip())
+    return "\n".join(lines)
+
+
+def _cmd_cameras(args: argparse.Namespace) -> int:
+    rows = []
+    for preset in sorted(CAMERA_PRESETS.values(), key=lambda p: p.name):
+        k = preset.intrinsics
+        size = f"{k.width}x{k.height}" if k.width and k.height else "-"
+        rows.append(
+            [preset.name, f"{k.fx:g}", f"{k.fy:g}", f"{k.cx:g}", f"{k.cy:g}", size,
+             f"{preset.depth_scale:g}", preset.depth_encoding, preset.description]
+        )
+    headers = ["name", "fx", "fy", "cx", "cy", "size", "depth scale", "encoding", "description"]
+    print(_table(headers, rows))
+    return 0
+
+
+def _as_row(item: Any) -> dict[str, Any]:
+    """A reader description as a mapping, whatever shape ``list_formats`` gives."""
+    if is_dataclass(item) and not isinstance(item, type):
+        return {f.name: getattr(item, f.name) for f in fields(item)}
+    if isinstance(item, Mapping):
+        return dict(item)
+    return {"name": str(item)}
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, list | tuple):
+        return " ".join(str(v) for v in value)
+    return str(value)
+
+
+def _cmd_formats(args: argparse.Namespace) -> int:
+    infos = list_exporters()
+    print("Export formats (--format):")
+    print(_table(
+        ["name", "media type", "suffix", "file", "origin"],
+        [[i.name, i.media_type, i.suffix, output_name(get_exporter(i.name)), i.origin]
+         for i in infos],
+    ))
+    print()
+    print("Input formats (--input-format):")
+    try:
+        from core.readers import list_formats
+    except ImportError:
+        print("  (the input readers, core.readers, are not available in this installation)")
+        return 0
+    readers = list_formats()
+    rows = [_as_row(r) for r in (readers.values() if isinstance(readers, Mapping) else readers)]
+    headers = list(dict.fromkeys(key for row in rows for key in row))
+    print(_table(headers, [[_cell(row.get(h, "")) for h in headers] for row in rows]))
+    return 0
+
+
+# --- the parser -------------------------------------------------------------------------
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out", required=True, metavar="DIR", type=Path,
+        help="output directory (created if missing); scene.json is always written",
+    )
+    parser.add_argument(
+        "--format", action="append", default=[], metavar="NAME",
+        help="also export NAME (repeatable or comma-separated), e.g. labels -> "
+        "DIR/labels.npy; 'manhattan-mesh formats' lists them with their file names",
+    )
+    parser.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE",
+        help="set a pipeline parameter (repeatable), e.g. --param cell_size=0.04; "
+        f"known: {', '.join(Parameters.names())}",
+    )
+    parser.add_argument(
+        "-q", "--quiet", action="store_true",
+        help="no progress or timings on stderr, only warnings and errors",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``manhattan-mesh`` argument parser."""
+    parser = _Parser(
+        prog=PROG,
+        description="Depth maps and point clouds of rooms to watertight, labelled 3-D "
+        "models under the Manhattan assumption.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    reconstruct = commands.add_parser(
+        "reconstruct", help="reconstruct a room from a depth map or a point cloud",
+        description="Read INPUT, find the Manhattan frame, floor, ceiling, walls and "
+        "footprint, and write DIR/scene.json (plus any --format).",
+    )
+    reconstruct.add_argument("input", metavar="INPUT", help="depth map or point cloud file")
+    reconstruct.add_argument(
+        "--intrinsics", metavar="FX,FY,CX,CY",
+        help="pinhole intrinsics of a depth map, pixels (win over --camera's)",
+    )
+    reconstruct.add_argument(
+        "--camera", metavar="PRESET",
+        help="a camera preset: intrinsics, depth scale and encoding "
+        "(see 'manhattan-mesh cameras')",
+    )
+    reconstruct.add_argument(
+        "--depth-scale", type=float, metavar="S",
+        help="raw depth units per metre: 1000 for millimetre PNGs, 5000 for TUM "
+        "(default: the preset's, else 1000)",
+    )
+    reconstruct.add_argument(
+        "--depth-encoding", metavar="ENC",
+        help=f"how raw depth values encode distance: {_depth_encodings()} "
+        "(default: the preset's for integer images, metres for float ones)",
+    )
+    reconstruct.add_argument(
+        "--input-format", metavar="F",
+        help="read INPUT as format F instead of guessing from its bytes and suffix "
+        "(see 'manhattan-mesh formats')",
+    )
+    reconstruct.add_argument(
+        "--gravity", metavar="X,Y,Z",
+        help="a vector pointing up (against gravity) in the input frame, e.g. from an IMU",
+    )
+    _add_run_options(reconstruct)
+    reconstruct.set_defaults(handler=_cmd_reconstruct)
+
+    sample = commands.add_parser(
+        "sample", help="reconstruct the built-in sample room",
+        description=f"Generate the sample (a synthetic {SAMPLE_ROOM} room, "
+        f"{SAMPLE_POINTS} points, seed {SAMPLE_SEED}; deterministic) and reconstruct it "
+        "like 'reconstruct'.",
+    )
+    _add_run_options(sample)
+    sample.set_defaults(handler=_cmd_sample)
+
+    cameras = commands.add_parser("cameras", help="list the camera presets")
+    cameras.set_defaults(handler=_cmd_cameras)
+    formats = commands.add_parser("formats", help="list the input and export formats")
+    formats.set_defaults(handler=_cmd_formats)
+    return parser
+
+
+def _one_line(message: str) -> str:
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 success, 2 user error)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and usage errors
+        if exc.code is None or isinstance(exc.code, int):
+            return exc.code or 0
+        return EXIT_USAGE
+
+    handler: Callable[[argparse.Namespace], int] = args.handler
+    with _logging_to_stderr(getattr(args, "quiet", False)):
+        try:
+            return handler(args)
+        except ReconError as exc:
+            message, status = str(exc), EXIT_USAGE
+        except _CliFailure as exc:
+            message, status = str(exc), exc.status
+        except OSError as exc:  # the output directory, mostly
+            where = f": {exc.filename}" if exc.filename else ""
+            message, status = f"{exc.strerror or exc}{where}", EXIT_USAGE
+        except KeyboardInterrupt:
+            message, status = "interrupted", EXIT_INTERRUPTED
+    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,334 @@
+"""The ``manhattan-mesh`` command line, run in-process through ``main(argv)``.
+
+Tests that need the readers, the pipeline or the synthetic scenes skip until
+those modules provide what the CLI calls.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+from core.camera import CAMERA_PRESETS
+from core.contract import scene_from_dict, validate_scene_dict
+from core.params import Parameters
+from service.cli import main
+
+#: A small pinhole camera for generated depth maps, px.
+WIDTH, HEIGHT = 160, 120
+FX = FY = 131.25
+INTRINSICS = f"{FX},{FY},{(WIDTH - 1) / 2},{(HEIGHT - 1) / 2}"
+
+
+def _require(module: str, attribute: str) -> ModuleType:
+    """Skip unless ``module`` imports and has ``attribute`` (work in progress elsewhere)."""
+    found = pytest.importorskip(module)
+    if not hasattr(found, attribute):
+        pytest.skip(f"{module}.{attribute} is not there yet")
+    return found
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    status = main(argv)
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+def _assert_one_line_error(status: int, err: str, *fragments: str) -> None:
+    assert status == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got:\n{err}"
+    assert lines[0].startswith("manhattan-mesh: error: ")
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in lines[0]
+
+
+def _box_room_cloud(path: Path, n_per_face: int = 6000) -> Path:
+    """A 4 x 3 x 2.6 m box room as an XYZ file: floor, ceiling and four walls, 5 mm noise."""
+    rng = np.random.default_rng(0)
+    w, d, h = 4.0, 3.0, 2.6
+    faces = []
+    for z in (0.0, h):
+        xy = rng.uniform((0, 0), (w, d), (n_per_face, 2))
+        faces.append(np.c_[xy, np.full(n_per_face, z)])
+    for y in (0.0, d):
+        xz = rng.uniform((0, 0), (w, h), (n_per_face, 2))
+        faces.append(np.c_[xz[:, 0], np.full(n_per_face, y), xz[:, 1]])
+    for x in (0.0, w):
+        yz = rng.uniform((0, 0), (d, h), (n_per_face, 2))
+        faces.append(np.c_[np.full(n_per_face, x), yz])
+    points = np.concatenate(faces) + rng.normal(0.0, 0.005, (6 * n_per_face, 3))
+    np.savetxt(path, points, fmt="%.5f")
+    return path
+
+
+#: Camera pitch of the generated depth maps, degrees down.
+PITCH_DEG = 40.0
+
+
+def _up_in_camera(pitch_deg: float = PITCH_DEG) -> str:
+    """Up (room +z) in the generated camera's frame, as a --gravity value."""
+    c, s = np.cos(np.radians(pitch_deg)), np.sin(np.radians(pitch_deg))
+    return f"0,{-c:.9f},{-s:.9f}"
+
+
+def _box_room_depth_png(path: Path, pitch_deg: float = PITCH_DEG) -> Path:
+    """A millimetre depth PNG of a box room, ray-cast from a camera inside it.
+
+    Room frame (z up): x in [-2, 2], y in [-1, 3.5], z in [0, 2.6]; the camera
+    stands at (0, 0, 1.3), looks along +y, pitched down by ``pitch_deg``.
+    Camera frame: x right, y down, z forward.
+    """
+    from PIL import Image
+
+    lo, hi = np.array([-2.0, -1.0, 0.0]), np.array([2.0, 3.5, 2.6])
+    eye_room = np.array([0.0, 0.0, 1.3])
+    c, s = np.cos(np.radians(pitch_deg)), np.sin(np.radians(pitch_deg))
+    # Columns: the camera's x (right), y (down), z (forward) axes in room coordinates.
+    room_from_cam = np.array([[1.0, 0.0, 0.0], [0.0, -s, c], [0.0, -c, -s]])
+    v, u = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float64)
+    rays_cam = np.stack(
+        [(u - (WIDTH - 1) / 2) / FX, (v - (HEIGHT - 1) / 2) / FY, np.ones_like(u)], -1
+    )
+    rays_room = rays_cam @ room_from_cam.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.where(rays_room > 0, hi, lo)
+        t = np.where(rays_room != 0, (bound - eye_room) / rays_room, np.inf)
+    depth_m = t.min(axis=-1)  # the camera-frame z of every ray is 1, so t is the depth
+    Image.fromarray(np.round(depth_m * 1000).astype(np.uint16)).save(path)
+    return path
+
+
+# --- user mistakes: one line, exit 2 ----------------------------------------------------
+
+
+def test_missing_input_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["reconstruct", str(tmp_path / "nope.ply"), "--out", str(tmp_path)]
+    status, _, err = _run(argv, capsys)
+    _assert_one_line_error(status, err, "does not exist", "nope.ply")
+
+
+def test_input_is_a_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    status, _, err = _run(["reconstruct", str(tmp_path), "--out", str(tmp_path / "o")], capsys)
+    _assert_one_line_error(status, err, "is a directory")
+
+
+@pytest.mark.parametrize("text", ["525,525,319.5", "a,b,c,d", "525,-525,319.5,239.5"])
+def test_bad_intrinsics(tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str) -> None:
+    depth = tmp_path / "depth.png"
+    depth.write_bytes(b"\x89PNG")
+    argv = ["reconstruct", str(depth), "--out", str(tmp_path / "o"), "--intrinsics", text]
+    status, _, err = _run(argv, capsys)
+    _assert_one_line_error(status, err)
+    assert "intrinsics" in err or "focal" in err
+
+
+def test_unknown_camera(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    depth = tmp_path / "depth.png"
+    depth.write_bytes(b"\x89PNG")
+    argv = ["reconstruct", str(depth), "--out", str(tmp_path / "o"), "--camera", "kinect_v9"]
+    status, _, err = _run(argv, capsys)
+    _assert_one_line_error(status, err, "unknown camera preset 'kinect_v9'", "kinect_v1")
+
+
+def test_unknown_format_lists_the_available_ones_before_reading(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cloud = tmp_path / "room.xyz"
+    cloud.write_text("0 0 0\n")
+    out = tmp_path / "out"
+    argv = ["reconstruct", str(cloud), "--out", str(out), "--format", "labels,stl"]
+    status, _, err = _run(argv, capsys)
+    _assert_one_line_error(status, err, "unknown export format 'stl'", "json", "labels")
+    assert not out.exists(), "nothing may be written when an option is wrong"
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (["--param", "cell_size"], "NAME=VALUE"),
+        (["--param", "no_such_thing=1"], "unknown parameter"),
+        (["--param", "cell_size=big"], "must be a number"),
+        (["--gravity", "0,0"], "--gravity must be three numbers"),
+        (["--depth-scale", "much"], "invalid float value"),
+    ],
+)
+def test_bad_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: list[str], message: str
+) -> None:
+    cloud = tmp_path / "room.xyz"
+    cloud.write_text("0 0 0\n")
+    argv = ["reconstruct", str(cloud), "--out", str(tmp_path / "o"), *option]
+    status, _, err = _run(argv, capsys)
+    _assert_one_line_error(status, err, message)
+
+
+def test_out_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cloud = tmp_path / "room.xyz"
+    cloud.write_text("0 0 0\n")
+    status, _, err = _run(["reconstruct", str(cloud), "--out", str(cloud)], capsys)
+    _assert_one_line_error(status, err, "is not a directory")
+    status, _, err = _run(["sample", "--out", str(cloud)], capsys)
+    _assert_one_line_error(status, err, "is not a directory")
+
+
+def test_depth_map_without_intrinsics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _require("core.readers", "read_input")
+    depth = _box_room_depth_png(tmp_path / "depth.png")
+    status, _, err = _run(["reconstruct", str(depth), "--out", str(tmp_path / "o")], capsys)
+    _assert_one_line_error(status, err)
+    assert "intrinsics" in err
+
+
+def test_unreadable_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _require("core.readers", "read_input")
+    junk = tmp_path / "scan.bin"
+    junk.write_bytes(b"\x00\x01 not a scan")
+    status, _, err = _run(["reconstruct", str(junk), "--out", str(tmp_path / "o")], capsys)
+    _assert_one_line_error(status, err, "known formats")
+
+
+def test_no_command(capsys: pytest.CaptureFixture[str]) -> None:
+    status, _, err = _run([], capsys)
+    _assert_one_line_error(status, err, "--help")
+
+
+def test_error_in_a_subprocess(tmp_path: Path) -> None:
+    """The real entry point: no traceback, one line, exit 2."""
+    done = subprocess.run(
+        [sys.executable, "-m", "service.cli", "reconstruct", str(tmp_path / "x.ply"),
+         "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, check=False,
+    )
+    _assert_one_line_error(done.returncode, done.stderr, "does not exist")
+    assert done.stdout == ""
+
+
+# --- listing ----------------------------------------------------------------------------
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = _run(["--version"], capsys)
+    assert status == 0
+    assert out.startswith("manhattan-mesh ")
+
+
+def test_help(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = _run(["reconstruct", "--help"], capsys)
+    assert status == 0
+    for option in ("--intrinsics", "--camera", "--depth-scale", "--depth-encoding",
+                   "--input-format", "--gravity", "--format", "--param", "--quiet"):
+        assert option in out
+
+
+def test_cameras(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, err = _run(["cameras"], capsys)
+    assert status == 0 and err == ""
+    header = out.splitlines()[0].split()
+    assert header[:6] == ["name", "fx", "fy", "cx", "cy", "size"]
+    for name, preset in CAMERA_PRESETS.items():
+        line = next(row for row in out.splitlines() if row.split()[0] == name)
+        assert f"{preset.intrinsics.fx:g}" in line and preset.depth_encoding in line
+
+
+def test_formats(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = _run(["formats"], capsys)
+    assert status == 0
+    assert "scene.json" in out and "labels.npy" in out and "application/json" in out
+    assert "Input formats" in out
+    try:
+        from core.readers import list_formats
+    except ImportError:
+        return
+    for info in list_formats():
+        assert any(row.split()[:1] == [info.name] for row in out.splitlines())
+
+
+# --- reconstructions (need the readers and the pipeline) ---------------------------------
+
+
+def _check_scene(out: Path) -> dict[str, object]:
+    document = json.loads((out / "scene.json").read_text())
+    validate_scene_dict(document)
+    scene_from_dict(document)
+    return document
+
+
+def test_reconstruct_point_cloud(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _require("core.readers", "read_input")
+    _require("core.pipeline", "reconstruct")
+    cloud = _box_room_cloud(tmp_path / "room.xyz")
+    out = tmp_path / "out"
+    argv = ["reconstruct", str(cloud), "--out", str(out), "--format", "labels",
+            "--param", "seed=3"]
+    status, stdout, err = _run(argv, capsys)
+    assert status == 0, err
+    assert stdout == ""
+    assert " ms" in err and "wrote" in err, "progress and timings go to stderr"
+    document = _check_scene(out)
+    assert document["input"]["kind"] == "points"  # type: ignore[index]
+    assert document["parameters"]["seed"] == 3  # type: ignore[index]
+    labels = np.load(out / "labels.npy", allow_pickle=False)
+    assert labels.dtype == np.uint8 and labels.shape == (36_000,)
+    assert set(np.unique(labels)) <= set(range(7))
+
+
+def test_reconstruct_depth_map_quietly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _require("core.readers", "read_input")
+    _require("core.pipeline", "reconstruct")
+    depth = _box_room_depth_png(tmp_path / "depth.png")
+    out = tmp_path / "out"
+    argv = ["reconstruct", str(depth), "--out", str(out), "--intrinsics", INTRINSICS,
+            "--depth-scale", "1000", "--gravity", _up_in_camera(), "--format", "labels", "--quiet"]
+    status, stdout, err = _run(argv, capsys)
+    assert status == 0, err
+    assert stdout == ""
+    assert " ms" not in err, "--quiet keeps progress and timings off stderr"
+    document = _check_scene(out)
+    assert document["input"]["image_size"] == [HEIGHT, WIDTH]  # type: ignore[index]
+    assert document["gravity_hint"] == [float(g) for g in _up_in_camera().split(",")]
+    assert document["frame"]["up_source"] == "gravity_hint"  # type: ignore[index]
+    labels = np.load(out / "labels.npy", allow_pickle=False)
+    assert labels.shape == (HEIGHT, WIDTH) and labels.dtype == np.uint8
+
+
+def test_reconstruct_is_deterministic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _require("core.readers", "read_input")
+    _require("core.pipeline", "reconstruct")
+    cloud = _box_room_cloud(tmp_path / "room.xyz", n_per_face=3000)
+    outputs = []
+    for run in ("a", "b"):
+        status, _, err = _run(["reconstruct", str(cloud), "--out", str(tmp_path / run), "-q",
+                               "--format", "labels"], capsys)
+        assert status == 0, err
+        document = json.loads((tmp_path / run / "scene.json").read_text())
+        document.pop("timings_ms")
+        outputs.append((document, (tmp_path / run / "labels.npy").read_bytes()))
+    assert outputs[0] == outputs[1]
+
+
+def test_sample(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _require("core.synthetic", "make_room")
+    _require("core.pipeline", "reconstruct")
+    out = tmp_path / "sample"
+    status, _, err = _run(["sample", "--out", str(out), "--quiet"], capsys)
+    assert status == 0, err
+    document = _check_scene(out)
+    assert document["input"]["points_in"] == 150_000  # type: ignore[index]
+    assert len(document["footprint"]) >= 4  # type: ignore[arg-type]
+
+
+def test_every_parameter_can_be_set() -> None:
+    """``--param`` goes through Parameters.from_mapping: every field name is accepted."""
+    from service.cli import parse_params
+
+    defaults = Parameters()
+    pairs = [f"{name}={getattr(defaults, name)}" for name in Parameters.names()]
+    assert parse_params(pairs) == defaults
