@@ -295,8 +295,11 @@ def _structure(
     top_z = (
         ceiling_plane.offset if ceiling_plane is not None else float(np.percentile(z, 99.5))
     )
+    # A depth camera sits at the origin of the input frame, so of the aligned one.
+    viewpoint = (0.0, 0.0) if samples.kind == "depth" else None
     lines = find_walls(
-        frame.planes, aligned, normals, samples.weights, floor_plane.offset, top_z, params
+        frame.planes, aligned, normals, samples.weights, floor_plane.offset, top_z, params,
+        viewpoint,
     )
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
     on_floor = (np.abs(z - floor_plane.offset) <= floor_plane.tolerance) & (
@@ -312,7 +315,7 @@ def _structure(
         in_span = (t >= line.span[0]) & (t <= line.span[1])
         inside_walls &= ~(in_span & (d < -2 * line.tolerance))
     evidence = aligned[(on_floor | standing) & inside_walls, :2]
-    footprint = build_footprint(lines, evidence, params)
+    footprint = build_footprint(lines, evidence, params, viewpoint)
     walls = _wall_values(footprint, lines, aligned, normals, floor_plane.offset, top_z, params)
 
     floor_inliers = on_floor & footprint.contains(aligned[:, :2])

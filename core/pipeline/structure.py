@@ -9,6 +9,7 @@ openings; thesis 4.4) neither move it nor make it less of a wall.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,11 +20,18 @@ from core.errors import ReconstructionFailed
 from core.params import Parameters
 from core.pipeline.planes import PlaneHypothesis
 
+log = logging.getLogger(__name__)
+
 #: Least fraction of all sample area allowed below a floor (or above a
 #: ceiling) before it is not the floor: the floor is below almost everything.
 MAX_BEYOND_FRACTION = 0.05
+#: A wall candidate with more than this ratio of the scene beyond it as
+#: within it does not bound the free space.
+MAX_BEYOND_RATIO = 0.5
 #: Least wall width, m.
 MIN_WALL_WIDTH = 0.3
+#: Least observed vertical extent of a wall, m.
+MIN_WALL_VISIBLE_HEIGHT = 0.3
 #: Grid lines of the footprint closer than this are merged, m.
 MIN_CELL = 0.15
 #: Least evidence coverage of a footprint cell for it to be inside the room.
@@ -140,13 +148,15 @@ def find_walls(
     floor_z: float,
     top_z: float,
     params: Parameters,
+    viewpoint: tuple[float, float] | None = None,
 ) -> list[WallLine]:
     """Tall vertical planes that bound the free space (thesis 4.2.1, 4.4).
 
-    A candidate needs ``wall_min_height`` of vertical extent and
+    A candidate must rise ``wall_min_height`` above the floor and have
     ``MIN_WALL_WIDTH`` of width; its inward side is the side where the room's
-    contents are; it is rejected when another tall parallel candidate stands
-    behind it over a shared span, or when much of the scene lies beyond it.
+    contents are (the sensor's side, when ``viewpoint``, aligned (x, y), is
+    known); it is rejected when another tall parallel candidate stands behind
+    most of it, or when much of the scene lies beyond it.
     """
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
     z = aligned[:, 2]
@@ -163,15 +173,29 @@ def find_walls(
                 continue
             z_lo, z_hi = np.percentile(z[sel], [2, 98])
             t_lo, t_hi = np.percentile(aligned[sel, other], [1, 99])
-            if z_hi - z_lo < params.wall_min_height or t_hi - t_lo < MIN_WALL_WIDTH:
+            # Tall: it rises at least wall_min_height above the floor (what is
+            # below may hide behind furniture, what is above may be out of view).
+            if (
+                z_hi - floor_z < params.wall_min_height
+                or z_hi - z_lo < MIN_WALL_VISIBLE_HEIGHT
+                or t_hi - t_lo < MIN_WALL_WIDTH
+            ):
+                log.debug("plane %s=%.3f: not a wall, z %.2f-%.2f, width %.2f", "xy"[axis],
+                          plane.offset, z_lo - floor_z, z_hi - floor_z, t_hi - t_lo)
                 continue
             in_span = (aligned[:, other] >= t_lo) & (aligned[:, other] <= t_hi) & body
             d = aligned[:, axis] - plane.offset
             pos = float(weights[in_span & (d > 2 * plane.tolerance)].sum())
             neg = float(weights[in_span & (d < -2 * plane.tolerance)].sum())
-            inward = 1 if pos >= neg else -1
+            if viewpoint is not None:
+                # A depth camera stands inside the room: inward is its side.
+                inward = 1 if viewpoint[axis] > plane.offset else -1
+            else:
+                inward = 1 if pos >= neg else -1
             beyond, within = (neg, pos) if inward == 1 else (pos, neg)
-            if beyond > 0.25 * within:
+            if beyond > MAX_BEYOND_RATIO * within:
+                log.debug("plane %s=%.3f: %.2f m^2 beyond vs %.2f within", "xy"[axis],
+                          plane.offset, beyond, within)
                 continue
             candidates.append(
                 WallLine(axis, plane.offset, inward, (float(t_lo), float(t_hi)),
@@ -187,11 +211,15 @@ def find_walls(
                 continue
             behind = (other_wall.offset - wall.offset) * -wall.inward > 2 * wall.tolerance
             overlap = min(wall.span[1], other_wall.span[1]) - max(wall.span[0], other_wall.span[0])
-            width = min(wall.span[1] - wall.span[0], other_wall.span[1] - other_wall.span[0])
-            if behind and overlap > 0.3 * width:
+            # A plane behind most of this one (a wall behind a wardrobe front)
+            # shadows it; a niche behind part of a wall does not.
+            if behind and overlap > 0.5 * (wall.span[1] - wall.span[0]):
                 shadowed = True
                 break
-        if not shadowed:
+        if shadowed:
+            log.debug("plane %s=%.3f: shadowed by a plane behind it", "xy"[wall.axis],
+                      wall.offset)
+        else:
             walls.append(wall)
     return walls
 
@@ -251,10 +279,47 @@ def trace_cells(
     return tuple((float(xs[i]), float(ys[j])) for i, j in corners)
 
 
+def _dense_extent(
+    evidence_xy: NDArray[np.float64], res: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Bounding box of the largest connected dense region of the evidence raster.
+
+    Sparse evidence seen through openings (a terrace, the next room) is not
+    part of the room and must not stretch its extent.
+    """
+    origin = evidence_xy.min(axis=0)
+    cells = np.floor((evidence_xy - origin) / res).astype(np.int64)
+    shape = cells.max(axis=0) + 1
+    raster = np.zeros(tuple(shape), dtype=bool)
+    raster[cells[:, 0], cells[:, 1]] = True
+    closed = ndimage.binary_closing(raster, structure=np.ones((3, 3)), iterations=2)
+    dense = ndimage.binary_opening(closed, structure=np.ones((3, 3)))
+    labelled, count = ndimage.label(dense)
+    if count == 0:
+        return evidence_xy.min(axis=0), evidence_xy.max(axis=0)
+    sizes = np.bincount(labelled.ravel())[1:]
+    ii, jj = np.nonzero(labelled == int(np.argmax(sizes)) + 1)
+    lo = origin + np.array([ii.min(), jj.min()]) * res
+    hi = origin + (np.array([ii.max(), jj.max()]) + 1) * res
+    return lo, hi
+
+
+def _behind(wall: WallLine, box: tuple[float, float, float, float]) -> bool:
+    """Whether a grid cell lies wholly on the outer side of ``wall`` within its span."""
+    x0, x1, y0, y1 = box
+    lo, hi = (x0, x1) if wall.axis == 0 else (y0, y1)
+    t0, t1 = (y0, y1) if wall.axis == 0 else (x0, x1)
+    eps = 1e-9
+    beyond = hi <= wall.offset + eps if wall.inward == 1 else lo >= wall.offset - eps
+    covered = min(t1, wall.span[1]) - max(t0, wall.span[0])
+    return beyond and covered >= 0.5 * (t1 - t0)
+
+
 def build_footprint(
     walls: list[WallLine],
     evidence_xy: NDArray[np.float64],
     params: Parameters,
+    viewpoint: tuple[float, float] | None = None,
 ) -> Footprint:
     """The rectilinear footprint (thesis 4.2.1: rooms are not all boxes).
 
@@ -271,11 +336,14 @@ def build_footprint(
     """
     if len(evidence_xy) == 0:
         raise ReconstructionFailed("no floor-level evidence to build a footprint from")
-    lo = np.percentile(evidence_xy, 0.5, axis=0)
-    hi = np.percentile(evidence_xy, 99.5, axis=0)
+    res = params.footprint_resolution
+    lo, hi = _dense_extent(evidence_xy, res)
+    if viewpoint is not None:
+        # The sensor stands in the room, above floor it could not see.
+        lo = np.minimum(lo, np.asarray(viewpoint) - MIN_CELL)
+        hi = np.maximum(hi, np.asarray(viewpoint) + MIN_CELL)
     xs = _grid_lines([w.offset for w in walls if w.axis == 0], float(lo[0]), float(hi[0]))
     ys = _grid_lines([w.offset for w in walls if w.axis == 1], float(lo[1]), float(hi[1]))
-    res = params.footprint_resolution
     # Raster of evidence over the grid's extent, gaps from occlusion closed.
     x0, y0 = xs[0], ys[0]
     nx = max(1, int(np.ceil((xs[-1] - x0) / res)))
@@ -285,14 +353,18 @@ def build_footprint(
     ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
     raster = np.zeros((nx, ny), dtype=bool)
     raster[ix[ok], iy[ok]] = True
-    raster = ndimage.binary_closing(raster, structure=np.ones((3, 3)), iterations=2)
     cx = np.clip(np.round((xs - x0) / res).astype(np.int64), 0, nx)
     cy = np.clip(np.round((ys - y0) / res).astype(np.int64), 0, ny)
     inside = np.zeros((len(xs) - 1, len(ys) - 1), dtype=bool)
     for i in range(len(xs) - 1):
         for j in range(len(ys) - 1):
             block = raster[cx[i] : cx[i + 1], cy[j] : cy[j + 1]]
-            inside[i, j] = block.size > 0 and block.mean() >= MIN_CELL_COVERAGE
+            covered = block.size > 0 and block.mean() >= MIN_CELL_COVERAGE
+            box = (xs[i], xs[i + 1], ys[j], ys[j + 1])
+            has_viewpoint = viewpoint is not None and (
+                box[0] <= viewpoint[0] <= box[1] and box[2] <= viewpoint[1] <= box[3]
+            )
+            inside[i, j] = (covered or has_viewpoint) and not any(_behind(w, box) for w in walls)
     labelled, count = ndimage.label(inside)
     if count == 0:
         raise ReconstructionFailed("no part of the floor plan is covered by floor evidence")
@@ -303,6 +375,11 @@ def build_footprint(
     cell_area = ndimage.sum_labels(areas, labelled, index=np.arange(1, count + 1))
     del sizes
     keep = int(np.argmax(cell_area)) + 1
+    if viewpoint is not None:
+        i = int(np.clip(np.searchsorted(xs, viewpoint[0]) - 1, 0, len(xs) - 2))
+        j = int(np.clip(np.searchsorted(ys, viewpoint[1]) - 1, 0, len(ys) - 2))
+        if labelled[i, j] > 0:
+            keep = int(labelled[i, j])
     inside = ndimage.binary_fill_holes(labelled == keep)
     polygon = trace_cells(xs, ys, inside)
     return Footprint(polygon, xs, ys, inside)
