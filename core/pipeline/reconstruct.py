@@ -299,7 +299,7 @@ def _structure(
     viewpoint = (0.0, 0.0) if samples.kind == "depth" else None
     lines = find_walls(
         frame.planes, aligned, normals, samples.weights, floor_plane.offset, top_z, params,
-        viewpoint,
+        viewpoint, samples.planar,
     )
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
     on_floor = (np.abs(z - floor_plane.offset) <= floor_plane.tolerance) & (
@@ -311,9 +311,7 @@ def _structure(
     inside_walls = np.ones(len(z), dtype=bool)
     for line in lines:
         d = (aligned[:, line.axis] - line.offset) * line.inward
-        t = aligned[:, 1 - line.axis]
-        in_span = (t >= line.span[0]) & (t <= line.span[1])
-        inside_walls &= ~(in_span & (d < -2 * line.tolerance))
+        inside_walls &= ~(line.covers(aligned[:, 1 - line.axis]) & (d < -2 * line.tolerance))
     evidence = aligned[(on_floor | standing) & inside_walls, :2]
     footprint = build_footprint(lines, evidence, params, viewpoint)
     walls = _wall_values(footprint, lines, aligned, normals, floor_plane.offset, top_z, params)

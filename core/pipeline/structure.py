@@ -25,9 +25,14 @@ log = logging.getLogger(__name__)
 #: Least fraction of all sample area allowed below a floor (or above a
 #: ceiling) before it is not the floor: the floor is below almost everything.
 MAX_BEYOND_FRACTION = 0.05
-#: A wall candidate with more than this ratio of the scene beyond it as
-#: within it does not bound the free space.
-MAX_BEYOND_RATIO = 0.5
+#: A wall candidate with more area behind its observed parts than this
+#: fraction of its own does not bound the free space.
+MAX_BEYOND_RATIO = 0.25
+#: Bin and least gap of a wall's observed stretches, m.
+SEGMENT_BIN = 0.05
+SEGMENT_GAP = 0.3
+#: Bin of the occlusion test behind a wall (along it, and height), m.
+OCCLUSION_BIN = 0.1
 #: Least wall width, m.
 MIN_WALL_WIDTH = 0.3
 #: Least observed vertical extent of a wall, m.
@@ -50,6 +55,14 @@ class WallLine:
     span: tuple[float, float]
     z_range: tuple[float, float]
     tolerance: float
+    segments: tuple[tuple[float, float], ...] = ()  # observed stretches along it, m
+
+    def covers(self, along: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether coordinates along the wall fall on one of its observed stretches."""
+        hit = np.zeros(along.shape, dtype=bool)
+        for a, b in self.segments or (self.span,):
+            hit |= (along >= a) & (along <= b)
+        return hit
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +153,49 @@ def find_ceiling(
     return None
 
 
+def _segments(along: NDArray[np.float64]) -> tuple[tuple[float, float], ...]:
+    """Stretches of a wall where it was observed: occupied bins, gaps below
+    ``SEGMENT_GAP`` closed (a real gap is an alcove mouth or a passage).
+
+    Parameters
+    ----------
+    along : (K,) float64, m: the wall samples' coordinate along the wall
+    """
+    origin = float(along.min())
+    bins = np.unique(np.floor((along - origin) / SEGMENT_BIN).astype(np.int64))
+    breaks = np.flatnonzero(np.diff(bins) * SEGMENT_BIN > SEGMENT_GAP)
+    starts = np.r_[bins[0], bins[breaks + 1]]
+    ends = np.r_[bins[breaks], bins[-1]] + 1
+    return tuple(
+        (origin + float(a) * SEGMENT_BIN, origin + float(b) * SEGMENT_BIN)
+        for a, b in zip(starts, ends, strict=True)
+    )
+
+
+def _behind_observed(
+    wall_tz: NDArray[np.float64], beyond_tz: NDArray[np.float64], beyond_w: NDArray[np.float64]
+) -> float:
+    """Area of the samples beyond a wall whose (along, height) bin the wall occupies.
+
+    Parameters
+    ----------
+    wall_tz, beyond_tz : (K, 2) float64, aligned (coordinate along the wall, z), m
+    beyond_w : (K,) float64, m^2
+    """
+    if len(beyond_tz) == 0 or len(wall_tz) == 0:
+        return 0.0
+    origin = np.minimum(wall_tz.min(axis=0), beyond_tz.min(axis=0))
+    wall_bins = np.floor((wall_tz - origin) / OCCLUSION_BIN).astype(np.int64)
+    beyond_bins = np.floor((beyond_tz - origin) / OCCLUSION_BIN).astype(np.int64)
+    width = int(max(wall_bins[:, 1].max(), beyond_bins[:, 1].max())) + 3
+    occupied = np.unique(wall_bins[:, 0] * width + wall_bins[:, 1])
+    # Erode along the wall by one bin: what stands at the edge of an opening
+    # (an alcove's side wall) is not behind the wall.
+    interior = occupied[np.isin(occupied - width, occupied) & np.isin(occupied + width, occupied)]
+    hit = np.isin(beyond_bins[:, 0] * width + beyond_bins[:, 1], interior)
+    return float(beyond_w[hit].sum())
+
+
 def find_walls(
     planes: list[list[PlaneHypothesis]],
     aligned: NDArray[np.float64],
@@ -149,6 +205,7 @@ def find_walls(
     top_z: float,
     params: Parameters,
     viewpoint: tuple[float, float] | None = None,
+    planar: NDArray[np.bool_] | None = None,
 ) -> list[WallLine]:
     """Tall vertical planes that bound the free space (thesis 4.2.1, 4.4).
 
@@ -161,6 +218,8 @@ def find_walls(
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
     z = aligned[:, 2]
     body = (z > floor_z + 0.1) & (z < top_z - 0.05)
+    # Scattered samples (reflections, noise) are not surfaces behind a wall.
+    structured_w = weights if planar is None else np.where(planar, weights, 0.0)
     candidates: list[WallLine] = []
     for axis in (0, 1):
         other = 1 - axis
@@ -192,14 +251,22 @@ def find_walls(
                 inward = 1 if viewpoint[axis] > plane.offset else -1
             else:
                 inward = 1 if pos >= neg else -1
-            beyond, within = (neg, pos) if inward == 1 else (pos, neg)
-            if beyond > MAX_BEYOND_RATIO * within:
-                log.debug("plane %s=%.3f: %.2f m^2 beyond vs %.2f within", "xy"[axis],
-                          plane.offset, beyond, within)
+            # Nothing can lie behind a wall where the wall itself is: count
+            # what lies beyond it behind its observed parts only (what is seen
+            # through doors, windows and alcove mouths does not count).
+            beyond_side = in_span & (d * inward < -2 * plane.tolerance)
+            beyond = _behind_observed(
+                aligned[sel][:, [other, 2]], aligned[beyond_side][:, [other, 2]],
+                structured_w[beyond_side],
+            )
+            if beyond > MAX_BEYOND_RATIO * plane.support:
+                log.debug("plane %s=%.3f: %.2f m^2 behind its %.2f m^2", "xy"[axis],
+                          plane.offset, beyond, plane.support)
                 continue
             candidates.append(
                 WallLine(axis, plane.offset, inward, (float(t_lo), float(t_hi)),
-                         (float(z_lo), float(z_hi)), plane.tolerance)
+                         (float(z_lo), float(z_hi)), plane.tolerance,
+                         _segments(aligned[sel, other]))
             )
     walls: list[WallLine] = []
     for wall in candidates:
@@ -220,22 +287,26 @@ def find_walls(
             log.debug("plane %s=%.3f: shadowed by a plane behind it", "xy"[wall.axis],
                       wall.offset)
         else:
+            log.debug("wall line %s=%.3f inward %+d span %.2f..%.2f", "xy"[wall.axis],
+                      wall.offset, wall.inward, *wall.span)
             walls.append(wall)
     return walls
 
 
-def _grid_lines(
-    offsets: list[float], lo: float, hi: float
-) -> NDArray[np.float64]:
-    """Sorted grid lines from wall offsets plus the evidence extent [lo, hi]."""
-    lines = sorted(set(offsets))
+def _grid_lines(walls: list[WallLine], axis: int, lo: float, hi: float) -> NDArray[np.float64]:
+    """Sorted grid lines along ``axis``: the wall offsets, plus the evidence
+    extent [lo, hi] on each side that no wall closes."""
+    lines = sorted({w.offset for w in walls if w.axis == axis})
     merged: list[float] = []
     for value in lines:
         if merged and value - merged[-1] < MIN_CELL:
             continue
         merged.append(value)
-    for bound in (lo, hi):
-        if all(abs(bound - v) >= MIN_CELL for v in merged):
+    middle = 0.5 * (lo + hi)
+    closed_low = any(w.axis == axis and w.inward == 1 and w.offset <= middle for w in walls)
+    closed_high = any(w.axis == axis and w.inward == -1 and w.offset >= middle for w in walls)
+    for bound, closed in ((lo, closed_low), (hi, closed_high)):
+        if not closed and all(abs(bound - v) >= MIN_CELL for v in merged):
             merged.append(bound)
     return np.asarray(sorted(merged), dtype=np.float64)
 
@@ -311,7 +382,8 @@ def _behind(wall: WallLine, box: tuple[float, float, float, float]) -> bool:
     t0, t1 = (y0, y1) if wall.axis == 0 else (x0, x1)
     eps = 1e-9
     beyond = hi <= wall.offset + eps if wall.inward == 1 else lo >= wall.offset - eps
-    covered = min(t1, wall.span[1]) - max(t0, wall.span[0])
+    segments = wall.segments or (wall.span,)
+    covered = sum(max(0.0, min(t1, b) - max(t0, a)) for a, b in segments)
     return beyond and covered >= 0.5 * (t1 - t0)
 
 
@@ -340,10 +412,12 @@ def build_footprint(
     lo, hi = _dense_extent(evidence_xy, res)
     if viewpoint is not None:
         # The sensor stands in the room, above floor it could not see.
-        lo = np.minimum(lo, np.asarray(viewpoint) - MIN_CELL)
-        hi = np.maximum(hi, np.asarray(viewpoint) + MIN_CELL)
-    xs = _grid_lines([w.offset for w in walls if w.axis == 0], float(lo[0]), float(hi[0]))
-    ys = _grid_lines([w.offset for w in walls if w.axis == 1], float(lo[1]), float(hi[1]))
+        lo = np.minimum(lo, np.asarray(viewpoint))
+        hi = np.maximum(hi, np.asarray(viewpoint))
+    xs = _grid_lines(walls, 0, float(lo[0]), float(hi[0]))
+    ys = _grid_lines(walls, 1, float(lo[1]), float(hi[1]))
+    if len(xs) < 2 or len(ys) < 2:
+        raise ReconstructionFailed("the walls and the floor evidence enclose no area")
     # Raster of evidence over the grid's extent, gaps from occlusion closed.
     x0, y0 = xs[0], ys[0]
     nx = max(1, int(np.ceil((xs[-1] - x0) / res)))
@@ -375,11 +449,6 @@ def build_footprint(
     cell_area = ndimage.sum_labels(areas, labelled, index=np.arange(1, count + 1))
     del sizes
     keep = int(np.argmax(cell_area)) + 1
-    if viewpoint is not None:
-        i = int(np.clip(np.searchsorted(xs, viewpoint[0]) - 1, 0, len(xs) - 2))
-        j = int(np.clip(np.searchsorted(ys, viewpoint[1]) - 1, 0, len(ys) - 2))
-        if labelled[i, j] > 0:
-            keep = int(labelled[i, j])
     inside = ndimage.binary_fill_holes(labelled == keep)
     polygon = trace_cells(xs, ys, inside)
     return Footprint(polygon, xs, ys, inside)
