@@ -41,6 +41,7 @@ from core.pipeline.structure import (
     find_ceiling,
     find_floor,
     find_walls,
+    seen_through,
 )
 from core.scene import (
     LABEL_CEILING,
@@ -312,6 +313,9 @@ def _structure(
     for line in lines:
         d = (aligned[:, line.axis] - line.offset) * line.inward
         inside_walls &= ~(line.covers(aligned[:, 1 - line.axis]) & (d < -2 * line.tolerance))
+    if viewpoint is not None:
+        for line in lines:
+            inside_walls &= ~seen_through(aligned[:, :2], line, lines, viewpoint)
     evidence = aligned[(on_floor | standing) & inside_walls, :2]
     footprint = build_footprint(lines, evidence, params, viewpoint)
     walls = _wall_values(footprint, lines, aligned, normals, floor_plane.offset, top_z, params)

@@ -28,6 +28,10 @@ MAX_BEYOND_FRACTION = 0.05
 #: A wall candidate with more area behind its observed parts than this
 #: fraction of its own does not bound the free space.
 MAX_BEYOND_RATIO = 0.25
+#: How far past a nearer wall's end a ray may pass and still be "through" it, m.
+SEEN_THROUGH_MARGIN = 0.5
+#: A perpendicular wall this close to a wall's end makes a corner, m.
+CORNER_TOLERANCE = 0.3
 #: Bin and least gap of a wall's observed stretches, m.
 SEGMENT_BIN = 0.05
 SEGMENT_GAP = 0.3
@@ -196,6 +200,73 @@ def _behind_observed(
     return float(beyond_w[hit].sum())
 
 
+def _end_margins(near: WallLine, lines: list[WallLine]) -> tuple[float, float]:
+    """How far past each end of ``near`` a ray still counts as through it.
+
+    ``SEEN_THROUGH_MARGIN`` past a free end (a window or door may continue
+    the wall unseen); zero at a corner, where a perpendicular wall starts and
+    the room really goes on beyond (an inner corner of an L, an alcove).
+    """
+    margins = []
+    for end in near.span:
+        corner = any(
+            w.axis != near.axis and abs(w.offset - end) <= CORNER_TOLERANCE for w in lines
+        )
+        margins.append(0.0 if corner else SEEN_THROUGH_MARGIN)
+    return margins[0], margins[1]
+
+
+def seen_through(
+    xy: NDArray[np.float64],
+    near: WallLine,
+    lines: list[WallLine],
+    viewpoint: tuple[float, float],
+) -> NDArray[np.bool_]:
+    """Which aligned (x, y) points a camera at ``viewpoint`` saw through ``near``.
+
+    A point is seen through a wall when it lies beyond the wall's plane and
+    the ray to it crosses that plane within the wall's extent (or just past a
+    free end): it is outside, seen through an opening (thesis 4.4's windows).
+
+    Parameters
+    ----------
+    xy : (K, 2) float64, aligned (x, y), m
+    """
+    axis = near.axis
+    depth_near = (near.offset - viewpoint[axis]) * -near.inward
+    depth = (xy[:, axis] - viewpoint[axis]) * -near.inward
+    beyond = depth > depth_near + 2 * near.tolerance
+    if depth_near <= 0:
+        return np.zeros(len(xy), dtype=bool)
+    t_view = viewpoint[1 - axis]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossing = t_view + (xy[:, 1 - axis] - t_view) * depth_near / depth
+    m_lo, m_hi = _end_margins(near, lines)
+    return beyond & (crossing >= near.span[0] - m_lo) & (crossing <= near.span[1] + m_hi)
+
+
+def _drop_seen_through(
+    candidates: list[WallLine], viewpoint: tuple[float, float]
+) -> list[WallLine]:
+    """Drop planes a depth camera saw through an opening of a nearer wall."""
+    kept: list[WallLine] = []
+    for far in candidates:
+        ts = np.linspace(far.span[0], far.span[1], 9)
+        samples = np.zeros((len(ts), 2))
+        samples[:, far.axis] = far.offset
+        samples[:, 1 - far.axis] = ts
+        through = any(
+            seen_through(samples, near, candidates, viewpoint).mean() >= 0.5
+            for near in candidates
+            if near is not far and near.axis == far.axis and near.inward == far.inward
+        )
+        if through:
+            log.debug("plane %s=%.3f: seen through a nearer wall", "xy"[far.axis], far.offset)
+        else:
+            kept.append(far)
+    return kept
+
+
 def find_walls(
     planes: list[list[PlaneHypothesis]],
     aligned: NDArray[np.float64],
@@ -268,6 +339,8 @@ def find_walls(
                          (float(z_lo), float(z_hi)), plane.tolerance,
                          _segments(aligned[sel, other]))
             )
+    if viewpoint is not None:
+        candidates = _drop_seen_through(candidates, viewpoint)
     walls: list[WallLine] = []
     for wall in candidates:
         shadowed = False
@@ -387,6 +460,36 @@ def _behind(wall: WallLine, box: tuple[float, float, float, float]) -> bool:
     return beyond and covered >= 0.5 * (t1 - t0)
 
 
+def _through_gap(wall: WallLine, box: tuple[float, float, float, float]) -> bool:
+    """Whether a cell lies on the outer side of ``wall`` within its overall extent:
+    seen, if at all, through an opening in it."""
+    x0, x1, y0, y1 = box
+    lo, hi = (x0, x1) if wall.axis == 0 else (y0, y1)
+    t0, t1 = (y0, y1) if wall.axis == 0 else (x0, x1)
+    eps = 1e-9
+    beyond = hi <= wall.offset + eps if wall.inward == 1 else lo >= wall.offset - eps
+    covered = min(t1, wall.span[1]) - max(t0, wall.span[0])
+    return beyond and covered >= 0.5 * (t1 - t0)
+
+
+def _enclosed(box: tuple[float, float, float, float], side_axis: int,
+              walls: list[WallLine]) -> bool:
+    """Whether walls along ``side_axis`` stand on both of the cell's sides (an alcove)."""
+    x0, x1, y0, y1 = box
+    edges = (x0, x1) if side_axis == 0 else (y0, y1)
+    d0, d1 = (y0, y1) if side_axis == 0 else (x0, x1)
+    for edge in edges:
+        side = [w for w in walls if w.axis == side_axis and abs(w.offset - edge) < 1e-9]
+        depth = d1 - d0
+        if not any(
+            sum(max(0.0, min(d1, b) - max(d0, a)) for a, b in w.segments or (w.span,))
+            >= 0.5 * depth
+            for w in side
+        ):
+            return False
+    return True
+
+
 def build_footprint(
     walls: list[WallLine],
     evidence_xy: NDArray[np.float64],
@@ -438,7 +541,11 @@ def build_footprint(
             has_viewpoint = viewpoint is not None and (
                 box[0] <= viewpoint[0] <= box[1] and box[2] <= viewpoint[1] <= box[3]
             )
-            inside[i, j] = (covered or has_viewpoint) and not any(_behind(w, box) for w in walls)
+            blocked = any(
+                _behind(w, box) or (_through_gap(w, box) and not _enclosed(box, 1 - w.axis, walls))
+                for w in walls
+            )
+            inside[i, j] = (covered or has_viewpoint) and not blocked
     labelled, count = ndimage.label(inside)
     if count == 0:
         raise ReconstructionFailed("no part of the floor plan is covered by floor evidence")
