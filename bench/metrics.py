@@ -1,0 +1,544 @@
+"""Accuracy metrics of a reconstruction against synthetic ground truth.
+
+Everything here works on any object shaped like ``core.scene.Reconstruction``
+(``rec.scene.frame.matrix``, ``rec.scene.floor.height``, ``rec.scene.ceiling``,
+``rec.scene.walls``, ``rec.scene.footprint``, ``rec.labels`` and, for plane
+residuals, ``rec.element_index`` and ``rec.points_input``), so the project's
+pipeline and the Open3D baseline go through one code path.
+
+Frames: both the estimate and the truth are Manhattan frames with row 2 up,
+``p_aligned = R @ p_input``. They can only agree up to a symmetry of the
+frame: a quarter turn about up (the 4-element group, for the *frame* error)
+or any of the 24 rotations of the cube (the *axes* error). The estimate is
+compared with the truth after snapping ``R_est @ R_gt.T`` to the nearest
+group element ``G``; positions of the estimate are mapped into the truth's
+aligned frame with ``p_true = G.T @ p_est``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.camera import backproject
+from core.inputs import DepthFrame, PointCloud
+from core.scene import (
+    LABEL_CEILING,
+    LABEL_FLOOR,
+    LABEL_WALL,
+    Ceiling,
+    Cuboid,
+    Floor,
+    InputInfo,
+    ManhattanFrame,
+    Reconstruction,
+    Scene,
+    Wall,
+)
+from core.synthetic import GroundTruth
+
+FloatArray = NDArray[np.float64]
+
+#: A predicted wall matches a true one within this offset, m.
+WALL_MATCH_TOLERANCE_M = 0.10
+#: ... and their spans overlap by this much (or half the shorter span), m.
+WALL_MIN_OVERLAP_M = 0.2
+#: The estimate's up is "correct" within this angle, degrees.
+UP_CORRECT_DEG = 10.0
+#: Raster cell of the footprint IoU, m.
+IOU_CELL_M = 0.01
+STRUCTURE_LABELS = (LABEL_FLOOR, LABEL_CEILING, LABEL_WALL)
+
+
+def _rotation_z(quarter_turns: int) -> FloatArray:
+    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float64)
+
+
+#: Rotations about the up axis by multiples of 90 degrees.
+Z_QUARTER_TURNS: tuple[FloatArray, ...] = tuple(_rotation_z(k) for k in range(4))
+
+
+def _cube_rotations() -> tuple[FloatArray, ...]:
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[range(3), perm] = signs
+            if np.linalg.det(m) > 0:
+                out.append(m)
+    return tuple(out)
+
+
+#: The 24 proper rotations mapping the coordinate axes onto themselves.
+CUBE_ROTATIONS: tuple[FloatArray, ...] = _cube_rotations()
+
+
+def snap_to_group(r_rel: FloatArray, group: Sequence[FloatArray]) -> FloatArray:
+    """The group element nearest ``r_rel`` (3, 3) in the Frobenius norm."""
+    scores = [float(np.sum(g * r_rel)) for g in group]  # trace(G.T @ R)
+    return group[int(np.argmax(scores))]
+
+
+def worst_axis_deg(r_a: FloatArray, r_b: FloatArray) -> float:
+    """Largest angle between corresponding rows (axes) of two rotations, degrees."""
+    return float(_angles_deg(np.asarray(r_a), np.asarray(r_b)).max())
+
+
+def _angles_deg(u: FloatArray, v: FloatArray) -> FloatArray:
+    """Angles between rows of u and v, degrees; atan2 keeps tiny angles accurate."""
+    cross = np.linalg.norm(np.cross(u, v), axis=-1)
+    return np.degrees(np.arctan2(cross, np.sum(u * v, axis=-1)))
+
+
+@dataclass(frozen=True, slots=True)
+class FrameErrors:
+    """Frame errors of an estimate, degrees, and the snapped quarter turn ``snap``."""
+
+    frame_deg: float
+    axes_deg: float
+    up_deg: float
+    snap: FloatArray
+
+    @property
+    def up_correct(self) -> bool:
+        return self.up_deg < UP_CORRECT_DEG
+
+
+def frame_errors(r_est: FloatArray, r_gt: FloatArray) -> FrameErrors:
+    """Compare two aligned-from-input rotations (3, 3), row 2 up.
+
+    ``frame_deg`` allows the 4 quarter turns about up, ``axes_deg`` the 24
+    cube rotations; both report the worst axis of the residual rotation.
+    ``up_deg`` is the angle between the two up vectors (rows 2).
+    """
+    r_est = np.asarray(r_est, dtype=np.float64)
+    r_gt = np.asarray(r_gt, dtype=np.float64)
+    r_rel = r_est @ r_gt.T
+    g4 = snap_to_group(r_rel, Z_QUARTER_TURNS)
+    g24 = snap_to_group(r_rel, CUBE_ROTATIONS)
+    return FrameErrors(
+        frame_deg=worst_axis_deg(r_est, g4 @ r_gt),
+        axes_deg=worst_axis_deg(r_est, g24 @ r_gt),
+        up_deg=float(_angles_deg(r_est[2], r_gt[2])),
+        snap=g4,
+    )
+
+
+# --------------------------------------------------------------------------- walls
+
+
+@dataclass(frozen=True, slots=True)
+class PlainWall:
+    """A wall reduced to what matching needs, in one aligned frame, metres."""
+
+    axis: int  # 0 for x, 1 for y
+    offset: float
+    inward: int
+    start: float
+    end: float
+    observed_fraction: float = 1.0
+
+
+def _axis_index(axis: Any) -> int:
+    if isinstance(axis, str):
+        return {"x": 0, "y": 1}[axis]
+    return int(axis)
+
+
+def plain_wall(wall: Any) -> PlainWall:
+    """A ``core.scene.Wall``, a ``WallTruth`` or anything with those attributes."""
+    return PlainWall(
+        _axis_index(wall.axis), float(wall.offset), int(wall.inward), float(wall.start),
+        float(wall.end), float(getattr(wall, "observed_fraction", 1.0)),
+    )
+
+
+def wall_in_truth_frame(wall: PlainWall, snap: FloatArray) -> PlainWall:
+    """Map a wall of the estimate into the truth's aligned frame, ``p_true = snap.T @ p_est``.
+
+    ``snap`` is a quarter turn about up: the plane ``p_est[a] == offset`` is
+    ``(snap[a] . p_true) == offset``, and ``snap[a]`` is +-1 on one horizontal axis.
+    """
+    a, c = wall.axis, 1 - wall.axis
+    b = int(np.argmax(np.abs(snap[a, :2])))
+    sigma = float(np.sign(snap[a, b]))
+    d = int(np.argmax(np.abs(snap[c, :2])))
+    tau = float(np.sign(snap[c, d]))
+    lo, hi = sorted((tau * wall.start, tau * wall.end))
+    return PlainWall(b, sigma * wall.offset, int(sigma * wall.inward), lo, hi,
+                     wall.observed_fraction)
+
+
+def _compatible(p: PlainWall, t: PlainWall, tolerance: float) -> bool:
+    """Same axis, offsets within ``tolerance`` and spans that really overlap."""
+    overlap = min(p.end, t.end) - max(p.start, t.start)
+    shorter = min(p.end - p.start, t.end - t.start)
+    needed = min(WALL_MIN_OVERLAP_M, 0.5 * shorter)
+    return p.axis == t.axis and abs(p.offset - t.offset) <= tolerance and overlap >= needed
+
+
+@dataclass(frozen=True, slots=True)
+class WallMatch:
+    """Result of matching predicted walls (truth frame) to true walls."""
+
+    pairs: tuple[tuple[int, int, float], ...]  # (true index, predicted index, |d offset| m)
+    n_true: int
+    spurious: int
+
+    @property
+    def recall(self) -> float:
+        return len(self.pairs) / self.n_true if self.n_true else float("nan")
+
+    @property
+    def offset_error_m(self) -> float:
+        return float(np.median([e for _, _, e in self.pairs])) if self.pairs else float("nan")
+
+
+def match_walls(predicted: Sequence[PlainWall], true: Sequence[PlainWall],
+                candidates: Iterable[int] | None = None,
+                tolerance: float = WALL_MATCH_TOLERANCE_M) -> WallMatch:
+    """Match predicted walls to true walls.
+
+    A predicted wall is compatible with a true wall when both lie on the same
+    axis, their offsets differ by at most ``tolerance`` and their spans
+    overlap by at least ``min(WALL_MIN_OVERLAP_M, half the shorter span)``.
+
+    Parameters
+    ----------
+    predicted : walls of the estimate, already in the truth's aligned frame
+    true : every true wall
+    candidates : indices of the true walls that should be found (all by
+        default; the visible ones for a depth frame)
+    tolerance : float
+        Largest offset difference of a match, m.
+
+    Returns
+    -------
+    WallMatch
+        A candidate true wall is found when some predicted wall is compatible
+        with it; its pair is the compatible prediction with the nearest offset
+        (so a wall split in two pieces is found once, and one prediction may
+        cover two coplanar true walls). ``spurious`` counts predicted walls
+        with ``observed_fraction > 0`` compatible with no true wall at all (a
+        wall that exists is not spurious, even when barely visible); inferred
+        walls (``observed_fraction == 0``) are never spurious.
+    """
+    wanted = list(range(len(true))) if candidates is None else sorted(set(candidates))
+    pairs = []
+    for i in wanted:
+        options = [(abs(p.offset - true[i].offset), j) for j, p in enumerate(predicted)
+                   if _compatible(p, true[i], tolerance)]
+        if options:
+            err, j = min(options)
+            pairs.append((i, j, err))
+    spurious = sum(
+        1 for p in predicted
+        if p.observed_fraction > 0 and not any(_compatible(p, t, tolerance) for t in true)
+    )
+    return WallMatch(tuple(pairs), len(wanted), spurious)
+
+
+# --------------------------------------------------------------------------- footprint
+
+
+def inside_polygon(x: FloatArray, y: FloatArray, polygon: FloatArray) -> NDArray[np.bool_]:
+    """Even-odd test of points against a polygon (K, 2), vectorised over the points."""
+    inside = np.zeros(np.shape(x), dtype=bool)
+    for i in range(len(polygon)):
+        x0, y0 = polygon[i]
+        x1, y1 = polygon[i - 1]
+        if y0 == y1:
+            continue
+        crosses = (y0 > y) != (y1 > y)
+        inside ^= crosses & (x < x0 + (y - y0) * (x1 - x0) / (y1 - y0))
+    return inside
+
+
+PolygonLike = FloatArray | Sequence[Sequence[float]]
+
+
+def polygon_iou(a: PolygonLike, b: PolygonLike, cell: float = IOU_CELL_M) -> float:
+    """Intersection over union of two simple polygons (K, 2), rasterised on a ``cell`` grid, m."""
+    pa, pb = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if len(pa) < 3 or len(pb) < 3:
+        return 0.0
+    lo = np.minimum(pa.min(axis=0), pb.min(axis=0))
+    hi = np.maximum(pa.max(axis=0), pb.max(axis=0))
+    xs = np.arange(lo[0] + cell / 2, hi[0], cell)
+    ys = np.arange(lo[1] + cell / 2, hi[1], cell)
+    gx, gy = np.meshgrid(xs, ys)
+    ia, ib = inside_polygon(gx, gy, pa), inside_polygon(gx, gy, pb)
+    union = np.count_nonzero(ia | ib)
+    return float(np.count_nonzero(ia & ib) / union) if union else 0.0
+
+
+# --------------------------------------------------------------------------- labels
+
+
+def f1_score(predicted: NDArray[np.bool_], true: NDArray[np.bool_]) -> float:
+    """F1 of a binary prediction; NaN when both are empty."""
+    tp = np.count_nonzero(predicted & true)
+    wrong = np.count_nonzero(predicted ^ true)
+    return float(2 * tp / (2 * tp + wrong)) if tp + wrong else float("nan")
+
+
+def label_scores(predicted: NDArray[np.integer], true: NDArray[np.integer]) -> dict[str, float]:
+    """Structure F1 (labels 1-3 against the rest) and per-class F1, over valid samples.
+
+    Samples the truth marks unused (0, invalid depth) are left out; a valid
+    sample the prediction leaves unused counts as non-structure.
+    """
+    pred = np.asarray(predicted).ravel()
+    ref = np.asarray(true).ravel()
+    if pred.shape != ref.shape:
+        raise ValueError(f"label shapes differ: {np.shape(predicted)} vs {np.shape(true)}")
+    valid = ref != 0
+    pred, ref = pred[valid], ref[valid]
+    return {
+        "f1_structure": f1_score(np.isin(pred, STRUCTURE_LABELS), np.isin(ref, STRUCTURE_LABELS)),
+        "f1_floor": f1_score(pred == LABEL_FLOOR, ref == LABEL_FLOOR),
+        "f1_ceiling": f1_score(pred == LABEL_CEILING, ref == LABEL_CEILING),
+        "f1_wall": f1_score(pred == LABEL_WALL, ref == LABEL_WALL),
+    }
+
+
+def plane_residuals_m(rec: Any) -> float:
+    """Median over structure planes of the median point-to-plane distance of their samples, m.
+
+    Uses ``rec.element_index`` (index into ``rec.scene.elements``) and
+    ``rec.points_input``; NaN when they are missing or no plane has samples.
+    """
+    index = getattr(rec, "element_index", None)
+    points = getattr(rec, "points_input", None)
+    if index is None or points is None:
+        return float("nan")
+    scene = rec.scene
+    elements = getattr(scene, "elements", None)
+    if elements is None:
+        elements = (scene.floor, *(() if scene.ceiling is None else (scene.ceiling,)),
+                    *scene.walls)
+    index = np.asarray(index).ravel()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    aligned = pts @ np.asarray(scene.frame.matrix).T
+    residuals = []
+    for k, element in enumerate(elements):
+        if hasattr(element, "axis"):
+            axis, offset = _axis_index(element.axis), float(element.offset)
+        elif hasattr(element, "height"):
+            axis, offset = 2, float(element.height)
+        else:
+            continue  # objects are not planes
+        coords = aligned[index == k, axis]
+        coords = coords[np.isfinite(coords)]
+        if len(coords):
+            residuals.append(float(np.median(np.abs(coords - offset))))
+    return float(np.median(residuals)) if residuals else float("nan")
+
+
+# --------------------------------------------------------------------------- one case
+
+
+def evaluate(rec: Any, truth: GroundTruth, kind: str) -> dict[str, Any]:
+    """Every metric of one reconstruction against its truth.
+
+    Parameters
+    ----------
+    rec : Reconstruction-shaped
+    truth : GroundTruth
+    kind : "cloud" (whole room: footprint IoU) or "depth" (walls: the visible ones)
+
+    Returns
+    -------
+    dict
+        Angles in degrees, lengths in centimetres, ratios in [0, 1]; NaN where
+        a metric does not apply (no ceiling predicted) or cannot be computed
+        (up is wrong, so heights and walls are not comparable).
+    """
+    scene = rec.scene
+    fe = frame_errors(scene.frame.matrix, truth.aligned_from_input)
+    out: dict[str, Any] = {
+        "frame_deg": fe.frame_deg,
+        "axes_deg": fe.axes_deg,
+        "up_deg": fe.up_deg,
+        "up_ok": fe.up_correct,
+        "n_walls": len(scene.walls),
+    }
+    nan = float("nan")
+    true_walls = [plain_wall(w) for w in truth.walls]
+    candidates = range(len(true_walls)) if kind == "cloud" else truth.visible_walls
+    if fe.up_correct:
+        out["floor_cm"] = 100 * abs(float(scene.floor.height) - truth.floor_height)
+        ceiling = scene.ceiling
+        out["ceiling_cm"] = (nan if ceiling is None
+                             else 100 * abs(float(ceiling.height) - truth.ceiling_height))
+        predicted = [wall_in_truth_frame(plain_wall(w), fe.snap) for w in scene.walls]
+        match = match_walls(predicted, true_walls, candidates)
+        out["wall_cm"] = 100 * match.offset_error_m
+        out["wall_recall"] = match.recall
+        out["walls_matched"] = len(match.pairs)
+        out["walls_true"] = match.n_true
+        out["spurious"] = match.spurious
+        if kind == "cloud":
+            fp = np.asarray(scene.footprint, dtype=np.float64).reshape(-1, 2)
+            fp_true_frame = fp @ fe.snap[:2, :2]  # rows: (G.T @ p)^T = p^T @ G
+            out["fp_iou"] = polygon_iou(fp_true_frame, truth.footprint)
+        else:
+            out["fp_iou"] = nan
+    else:
+        n_true = len(list(candidates))
+        out.update(floor_cm=nan, ceiling_cm=nan, wall_cm=nan, wall_recall=0.0 if n_true else nan,
+                   walls_matched=0, walls_true=n_true,
+                   spurious=sum(1 for w in scene.walls if w.observed_fraction > 0),
+                   fp_iou=0.0 if kind == "cloud" else nan)
+    out.update(label_scores(rec.labels, truth.labels))
+    out["residual_cm"] = 100 * plane_residuals_m(rec)
+    return out
+
+
+def failed_metrics(truth: GroundTruth, kind: str, error: str) -> dict[str, Any]:
+    """The metrics of a case whose reconstruction raised: every target misses."""
+    nan = float("nan")
+    n_true = len(truth.walls) if kind == "cloud" else len(truth.visible_walls)
+    return {
+        "frame_deg": nan, "axes_deg": nan, "up_deg": nan, "up_ok": False, "n_walls": 0,
+        "floor_cm": nan, "ceiling_cm": nan, "wall_cm": nan,
+        "wall_recall": 0.0 if n_true else nan, "walls_matched": 0, "walls_true": n_true,
+        "spurious": 0, "fp_iou": 0.0 if kind == "cloud" else nan,
+        "f1_structure": 0.0, "f1_floor": 0.0, "f1_ceiling": nan, "f1_wall": 0.0,
+        "residual_cm": nan, "error": error,
+    }
+
+
+# --------------------------------------------------------------------------- summary
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """An accuracy target: ``statistic`` of ``metric`` over cases compared with ``bound``."""
+
+    label: str
+    metric: str
+    statistic: str  # "median", "worst", "all", "pooled", "total"
+    bound: float
+    higher_is_better: bool = False
+    kinds: tuple[str, ...] = ("cloud", "depth")
+
+    def describe(self) -> str:
+        if self.statistic == "all":
+            return "every case"
+        op = ">=" if self.higher_is_better else "<="
+        if self.statistic == "total":
+            return f"total == {self.bound:g}"
+        return f"{self.statistic} {op} {self.bound:g}"
+
+
+TARGETS: tuple[Target, ...] = (
+    Target("frame error deg", "frame_deg", "median", 0.05),
+    Target("frame error deg", "frame_deg", "worst", 0.3),
+    Target("up correct", "up_ok", "all", 1.0, higher_is_better=True),
+    Target("floor error cm", "floor_cm", "median", 0.5),
+    Target("wall offset cm", "wall_cm", "median", 1.0),
+    Target("wall recall", "wall_recall", "pooled", 0.98, higher_is_better=True),
+    Target("spurious walls", "spurious", "total", 0.0),
+    Target("footprint IoU", "fp_iou", "median", 0.97, higher_is_better=True, kinds=("cloud",)),
+    Target("structure F1", "f1_structure", "median", 0.98, higher_is_better=True),
+)
+
+#: Metrics whose NaN means "the method failed here" (counted as worst), not "not applicable".
+_FAILURE_IF_NAN = {"frame_deg": math.inf, "axes_deg": math.inf, "up_deg": math.inf,
+                   "floor_cm": math.inf, "fp_iou": 0.0, "f1_structure": 0.0}
+
+
+def statistic(rows: Sequence[Mapping[str, Any]], metric: str, how: str,
+              higher_is_better: bool = False) -> float:
+    """One summary value over cases; NaNs of failures count as the worst value."""
+    if how == "pooled":  # wall recall over every true wall of every case
+        n_true = sum(int(r.get("walls_true", 0)) for r in rows)
+        n_hit = sum(int(r.get("walls_matched", 0)) for r in rows)
+        return n_hit / n_true if n_true else float("nan")
+    values = np.array([float(r.get(metric, math.nan)) for r in rows], dtype=np.float64)
+    if metric in _FAILURE_IF_NAN:
+        values = np.where(np.isnan(values), _FAILURE_IF_NAN[metric], values)
+    values = values[~np.isnan(values)]
+    if len(values) == 0:
+        return float("nan")
+    if how == "median":
+        return float(np.median(values))
+    if how == "worst":
+        return float(values.min() if higher_is_better else values.max())
+    if how == "all":
+        return float(values.min())
+    if how == "total":
+        return float(values.sum())
+    raise ValueError(f"unknown statistic {how!r}; known: median, worst, all, pooled, total")
+
+
+def passes(target: Target, value: float) -> bool:
+    """Whether a summary value meets its target (NaN never does)."""
+    if math.isnan(value):
+        return False
+    if target.statistic == "total":
+        return value == target.bound
+    return value >= target.bound if target.higher_is_better else value <= target.bound
+
+
+def summarise(rows: Sequence[Mapping[str, Any]], kind: str) -> list[dict[str, Any]]:
+    """Check every target that applies to ``kind`` on the per-case metric rows."""
+    out = []
+    for t in TARGETS:
+        if kind not in t.kinds:
+            continue
+        value = statistic(rows, t.metric, t.statistic, t.higher_is_better)
+        out.append({"target": t.label, "rule": t.describe(), "metric": t.metric,
+                    "statistic": t.statistic, "value": value, "pass": passes(t, value)})
+    return out
+
+
+# ----------------------------------------------------------------- the truth as an estimate
+
+
+def input_points(data: PointCloud | DepthFrame) -> FloatArray:
+    """Input-frame positions of every sample: (N, 3) or (H, W, 3) float64, metres."""
+    if isinstance(data, DepthFrame):
+        return backproject(data.depth_m, data.intrinsics)
+    return np.asarray(data.points_input, dtype=np.float64)
+
+
+def _vec3(v: Iterable[float]) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
+
+
+def truth_as_reconstruction(truth: GroundTruth, data: PointCloud | DepthFrame) -> Reconstruction:
+    """The ground truth dressed as a ``Reconstruction``: the perfect prediction."""
+    r = truth.aligned_from_input
+    rows = (_vec3(r[0]), _vec3(r[1]), _vec3(r[2]))
+    is_depth = isinstance(data, DepthFrame)
+    walls = tuple(
+        Wall(f"wall_{i}", w.axis, w.offset, w.inward, w.start, w.end,
+             1.0 if i in truth.visible_walls else 0.0)
+        for i, w in enumerate(truth.walls)
+    )
+    objects = tuple(
+        Cuboid(f"object_{j}", o.center, o.size, "clutter" if o.kind == "round" else "object")
+        for j, o in enumerate(truth.objects)
+    )
+    scene = Scene(
+        input=InputInfo("depth" if is_depth else "points", truth.n_samples,
+                        int(np.count_nonzero(truth.labels)),
+                        data.shape if isinstance(data, DepthFrame) else None),
+        frame=ManhattanFrame(rows, 1.0, True, 1.0, "px" if is_depth else "m"),
+        floor=Floor(truth.floor_height, 1.0, 0.0),
+        ceiling=Ceiling(truth.ceiling_height, True, 0.0),
+        walls=walls,
+        footprint=truth.footprint,
+        objects=objects,
+    )
+    return Reconstruction(scene, truth.labels, truth.element_index, input_points(data))

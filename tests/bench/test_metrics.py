@@ -1,0 +1,247 @@
+"""Benchmark metrics on the perfect prediction (the truth itself) and on perturbed truth."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bench.metrics import (
+    CUBE_ROTATIONS,
+    TARGETS,
+    Z_QUARTER_TURNS,
+    PlainWall,
+    evaluate,
+    failed_metrics,
+    frame_errors,
+    label_scores,
+    match_walls,
+    polygon_iou,
+    statistic,
+    summarise,
+    truth_as_reconstruction,
+    wall_in_truth_frame,
+)
+from core.inputs import DepthFrame, PointCloud
+from core.scene import LABEL_CLUTTER, LABEL_WALL, Reconstruction, Wall
+from core.synthetic import (
+    QUICK_INTRINSICS,
+    GroundTruth,
+    _walls_from_footprint,
+    make_room,
+    render_depth,
+    sample_cloud,
+)
+
+
+@pytest.fixture(scope="module")
+def cloud_case() -> tuple[PointCloud, GroundTruth]:
+    room = make_room("l_shaped", 21, windows=1)
+    return sample_cloud(room, 21, n_points=20_000)
+
+
+@pytest.fixture(scope="module")
+def depth_case() -> tuple[DepthFrame, GroundTruth]:
+    room = make_room("rectangular", 22)
+    return render_depth(room, 22, intrinsics=QUICK_INTRINSICS)
+
+
+def _replace_scene(rec: Reconstruction, **changes: object) -> Reconstruction:
+    scene = dataclasses.replace(rec.scene, **changes)
+    return Reconstruction(scene, rec.labels, rec.element_index, rec.points_input)
+
+
+def _with_rotation(rec: Reconstruction, r: np.ndarray) -> Reconstruction:
+    rows = tuple(tuple(float(v) for v in row) for row in r)
+    frame = dataclasses.replace(rec.scene.frame, aligned_from_input=rows)
+    return _replace_scene(rec, frame=frame)
+
+
+def _walls(truth_walls: tuple, observed: float = 1.0) -> tuple[Wall, ...]:
+    return tuple(Wall(f"wall_{i}", w.axis, w.offset, w.inward, w.start, w.end, observed)
+                 for i, w in enumerate(truth_walls))
+
+
+def test_groups_are_proper_rotations() -> None:
+    assert len(Z_QUARTER_TURNS) == 4 and len(CUBE_ROTATIONS) == 24
+    for g in CUBE_ROTATIONS:
+        np.testing.assert_allclose(g @ g.T, np.eye(3))
+        assert np.linalg.det(g) == pytest.approx(1.0)
+    assert len({g.tobytes() for g in CUBE_ROTATIONS}) == 24
+
+
+def test_frame_errors_respect_the_symmetries() -> None:
+    r = Rotation.random(rng=np.random.default_rng(3)).as_matrix()
+    for g in CUBE_ROTATIONS:
+        fe = frame_errors(g @ r, r)
+        assert fe.axes_deg == pytest.approx(0.0, abs=1e-9)
+        in_z4 = any(np.array_equal(g, z) for z in Z_QUARTER_TURNS)
+        assert (fe.frame_deg < 1e-9) == in_z4
+        assert fe.up_correct == in_z4
+    tilted = Rotation.from_rotvec([0.0, 0.0, np.radians(30.0)]).as_matrix() @ r
+    fe = frame_errors(tilted, r)  # 30 deg about up: halfway is 45, so 30 stays 30
+    assert fe.frame_deg == pytest.approx(30.0) and fe.up_deg == pytest.approx(0.0, abs=1e-9)
+    fe = frame_errors(Rotation.from_rotvec([0.0, 0.0, np.radians(60.0)]).as_matrix() @ r, r)
+    assert fe.frame_deg == pytest.approx(30.0)  # nearer the quarter turn
+
+
+@pytest.mark.parametrize("which", ["cloud", "depth"])
+def test_perfect_prediction_scores_perfectly(which: str, request: pytest.FixtureRequest) -> None:
+    data, truth = request.getfixturevalue(f"{which}_case")
+    m = evaluate(truth_as_reconstruction(truth, data), truth, which)
+    for key in ("frame_deg", "axes_deg", "up_deg", "floor_cm", "ceiling_cm", "wall_cm"):
+        assert m[key] == pytest.approx(0.0, abs=1e-6), key
+    assert m["up_ok"] and m["wall_recall"] == 1.0 and m["spurious"] == 0
+    assert m["f1_structure"] == 1.0 and m["f1_floor"] == 1.0 and m["f1_wall"] == 1.0
+    if which == "cloud":
+        assert m["fp_iou"] == pytest.approx(1.0)
+        assert m["f1_ceiling"] == 1.0
+        assert m["residual_cm"] < 0.6  # 5 mm noise: median |N(0, 5 mm)| = 3.4 mm
+    else:
+        assert math.isnan(m["fp_iou"])
+        assert m["walls_true"] == len(truth.visible_walls)
+    for row in summarise([m], which):
+        if row["metric"] != "residual_cm":
+            assert row["pass"], row
+
+
+def test_small_rotations_are_measured(cloud_case: tuple[PointCloud, GroundTruth]) -> None:
+    data, truth = cloud_case
+    rec = truth_as_reconstruction(truth, data)
+    r_gt = truth.aligned_from_input
+    # 0.2 deg about aligned x tilts up by 0.2 deg; about up it leaves up alone
+    for axis, up_expected in (("x", 0.2), ("z", 0.0)):
+        tilt = Rotation.from_euler(axis, 0.2, degrees=True).as_matrix()
+        m = evaluate(_with_rotation(rec, tilt @ r_gt), truth, "cloud")
+        assert m["frame_deg"] == pytest.approx(0.2, abs=1e-6)
+        assert m["axes_deg"] == pytest.approx(0.2, abs=1e-6)
+        assert m["up_deg"] == pytest.approx(up_expected, abs=1e-6)
+        assert m["wall_recall"] == 1.0
+
+
+def test_quarter_turn_about_up_is_the_same_frame(
+    cloud_case: tuple[PointCloud, GroundTruth],
+) -> None:
+    data, truth = cloud_case
+    rec = truth_as_reconstruction(truth, data)
+    for g in Z_QUARTER_TURNS[1:]:
+        turned = np.asarray(truth.footprint) @ g[:2, :2].T
+        footprint = tuple((float(x), float(y)) for x, y in turned)
+        rotated = _replace_scene(
+            _with_rotation(rec, g @ truth.aligned_from_input),
+            footprint=footprint, walls=_walls(_walls_from_footprint(footprint)),
+        )
+        m = evaluate(rotated, truth, "cloud")
+        assert m["frame_deg"] == pytest.approx(0.0, abs=1e-6)
+        assert m["wall_recall"] == 1.0 and m["wall_cm"] == pytest.approx(0.0, abs=1e-6)
+        assert m["spurious"] == 0
+        assert m["fp_iou"] == pytest.approx(1.0)
+        assert m["residual_cm"] == pytest.approx(evaluate(rec, truth, "cloud")["residual_cm"])
+
+
+def test_upside_down_frame_is_a_wrong_up(cloud_case: tuple[PointCloud, GroundTruth]) -> None:
+    data, truth = cloud_case
+    flip = np.diag([1.0, -1.0, -1.0])
+    m = evaluate(_with_rotation(truth_as_reconstruction(truth, data),
+                                flip @ truth.aligned_from_input), truth, "cloud")
+    assert m["frame_deg"] == pytest.approx(180.0) and m["up_deg"] == pytest.approx(180.0)
+    assert m["axes_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert not m["up_ok"] and math.isnan(m["floor_cm"]) and m["wall_recall"] == 0.0
+    assert statistic([m], "floor_cm", "median") == math.inf
+
+
+def test_offsets_and_walls(cloud_case: tuple[PointCloud, GroundTruth]) -> None:
+    data, truth = cloud_case
+    rec = truth_as_reconstruction(truth, data)
+    floor = dataclasses.replace(rec.scene.floor, height=truth.floor_height + 0.01)
+    m = evaluate(_replace_scene(rec, floor=floor), truth, "cloud")
+    assert m["floor_cm"] == pytest.approx(1.0)
+    walls = list(rec.scene.walls)
+    walls[0] = dataclasses.replace(walls[0], offset=walls[0].offset + 0.03)
+    m = evaluate(_replace_scene(rec, walls=tuple(walls)), truth, "cloud")
+    assert m["wall_recall"] == 1.0 and m["spurious"] == 0
+    walls[0] = dataclasses.replace(walls[0], offset=walls[0].offset + 0.12)  # 15 cm off now
+    m = evaluate(_replace_scene(rec, walls=tuple(walls)), truth, "cloud")
+    assert m["walls_matched"] == len(truth.walls) - 1 and m["spurious"] == 1
+    walls[0] = dataclasses.replace(walls[0], observed_fraction=0.0)  # inferred: not spurious
+    m = evaluate(_replace_scene(rec, walls=tuple(walls)), truth, "cloud")
+    assert m["spurious"] == 0
+
+
+def test_wall_matching_rules() -> None:
+    true = [PlainWall(0, 2.0, -1, 0.0, 3.0), PlainWall(1, 0.0, 1, 0.0, 2.0)]
+    split = [PlainWall(0, 2.02, -1, 0.0, 1.4), PlainWall(0, 1.99, -1, 1.5, 3.0)]
+    m = match_walls(split, true)
+    assert m.recall == 0.5 and m.spurious == 0  # the second piece is not spurious
+    assert m.offset_error_m == pytest.approx(0.01)
+    coplanar = [PlainWall(1, 3.0, -1, 0.0, 1.0), PlainWall(1, 3.0, -1, 2.0, 3.0)]
+    whole = [PlainWall(1, 3.05, -1, 0.0, 3.0)]  # one prediction across both pieces
+    assert match_walls(whole, coplanar).recall == 1.0
+    grazing = [PlainWall(1, 3.0, -1, 0.995, 1.9)]  # shares 5 mm of span: no match
+    assert match_walls(grazing, coplanar).recall == 0.0
+    assert match_walls(grazing, coplanar).spurious == 1
+    far_span = [PlainWall(0, 2.0, -1, 5.0, 6.0)]
+    assert match_walls(far_span, true).spurious == 1
+    assert match_walls(far_span, true, candidates=[1]).recall == 0.0
+    # a quarter turn maps x-walls to y-walls and flips spans where the axis flips
+    g = Z_QUARTER_TURNS[1]  # p_est = g @ p_true: x_est = -y_true, y_est = x_true
+    est = PlainWall(1, 2.0, -1, -1.0, 0.5)  # y_est = 2  <=>  x_true = 2
+    mapped = wall_in_truth_frame(est, g)
+    assert (mapped.axis, mapped.offset, mapped.inward) == (0, 2.0, -1)
+    assert (mapped.start, mapped.end) == (-0.5, 1.0)  # x_est in [-1, 0.5] <=> y_true in [-0.5, 1]
+
+
+def test_polygon_iou() -> None:
+    a = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    b = [(0.5, 0), (1.5, 0), (1.5, 1), (0.5, 1)]
+    assert polygon_iou(a, a) == pytest.approx(1.0)
+    assert polygon_iou(a, b) == pytest.approx(1 / 3, abs=0.01)
+    ell = [(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)]
+    square = [(0, 0), (2, 0), (2, 2), (0, 2)]
+    assert polygon_iou(ell, square) == pytest.approx(0.75, abs=0.01)
+
+
+def test_label_scores() -> None:
+    truth = np.array([0, 1, 1, 2, 3, 3, 3, 3, 4, 5])
+    assert label_scores(truth, truth)["f1_structure"] == 1.0
+    pred = truth.copy()
+    pred[4] = LABEL_CLUTTER  # one wall sample missed
+    pred[8] = LABEL_WALL  # one object sample called wall
+    scores = label_scores(pred, truth)
+    assert scores["f1_structure"] == pytest.approx(2 * 6 / (2 * 6 + 2))
+    assert scores["f1_wall"] == pytest.approx(2 * 3 / (2 * 3 + 2))
+    assert scores["f1_floor"] == 1.0
+    pred[0] = LABEL_WALL  # samples the truth marks invalid do not count
+    assert label_scores(pred, truth) == scores
+
+
+def test_summaries_count_failures(depth_case: tuple[DepthFrame, GroundTruth]) -> None:
+    data, truth = depth_case
+    good = evaluate(truth_as_reconstruction(truth, data), truth, "depth")
+    bad = failed_metrics(truth, "depth", "ReconstructionFailed: no floor")
+    assert statistic([good, good, bad], "frame_deg", "worst") == math.inf
+    assert statistic([good, good, bad], "frame_deg", "median") == pytest.approx(0.0, abs=1e-9)
+    assert statistic([good, bad], "up_ok", "all") == 0.0
+    n = len(truth.visible_walls)
+    assert statistic([good, bad], "wall_recall", "pooled") == pytest.approx(n / (2 * n))
+    rows = summarise([good, bad], "depth")
+    assert {r["metric"] for r in rows} == {t.metric for t in TARGETS if "depth" in t.kinds}
+    assert not all(r["pass"] for r in rows)
+
+
+def test_open3d_baseline_runs(cloud_case: tuple[PointCloud, GroundTruth],
+                              depth_case: tuple[DepthFrame, GroundTruth]) -> None:
+    pytest.importorskip("open3d")
+    from bench.o3d_baseline import reconstruct_o3d
+
+    for kind, (data, truth) in (("cloud", cloud_case), ("depth", depth_case)):
+        rec = reconstruct_o3d(data, seed=0)
+        assert rec.labels.shape == truth.labels.shape
+        assert np.all(rec.labels[truth.labels == 0] == 0) if kind == "depth" else True
+        m = evaluate(rec, truth, kind)
+        assert m["axes_deg"] < 2.0  # RANSAC planes give the axes, if not always up
+        again = reconstruct_o3d(data, seed=0)
+        np.testing.assert_array_equal(again.labels, rec.labels)
