@@ -67,6 +67,8 @@ Progress = Callable[[str, float], None]
 #: structure plane to be labelled as it (looser than the frame's: labels
 #: see every sample, edges included).
 LABEL_NORMAL_DEG = 35.0
+#: Points taken along each camera ray as free-space evidence of the floor plan.
+RAY_EVIDENCE_STEPS = 9
 #: Samples with no normal may join a plane only this close to it, in units of
 #: their tolerance.
 NO_NORMAL_FACTOR = 0.5
@@ -313,10 +315,18 @@ def _structure(
     for line in lines:
         d = (aligned[:, line.axis] - line.offset) * line.inward
         inside_walls &= ~(line.covers(aligned[:, 1 - line.axis]) & (d < -2 * line.tolerance))
-    if viewpoint is not None:
-        for line in lines:
-            inside_walls &= ~seen_through(aligned[:, :2], line, lines, viewpoint)
     evidence = aligned[(on_floor | standing) & inside_walls, :2]
+    if viewpoint is not None:
+        # Every ray from the camera to what it saw crossed free space inside
+        # the room: its trace on the floor plan is evidence too (a far wall
+        # seen over furniture has no visible floor in front of it).
+        fractions = np.linspace(0.1, 0.9, RAY_EVIDENCE_STEPS)
+        along_rays = (fractions[:, None, None] * aligned[None, :, :2]).reshape(-1, 2)
+        evidence = np.vstack([evidence, along_rays])
+        keep = np.ones(len(evidence), dtype=bool)
+        for line in lines:
+            keep &= ~seen_through(evidence, line, lines, viewpoint)
+        evidence = evidence[keep]
     footprint = build_footprint(lines, evidence, params, viewpoint)
     walls = _wall_values(footprint, lines, aligned, normals, floor_plane.offset, top_z, params)
 

@@ -32,6 +32,8 @@ MAX_BEYOND_RATIO = 0.25
 SEEN_THROUGH_MARGIN = 0.5
 #: A perpendicular wall this close to a wall's end makes a corner, m.
 CORNER_TOLERANCE = 0.3
+#: Walls close a side of the footprint when they cover this much of it.
+CLOSING_COVERAGE = 0.8
 #: Bin and least gap of a wall's observed stretches, m.
 SEGMENT_BIN = 0.05
 SEGMENT_GAP = 0.3
@@ -366,9 +368,24 @@ def find_walls(
     return walls
 
 
-def _grid_lines(walls: list[WallLine], axis: int, lo: float, hi: float) -> NDArray[np.float64]:
+def _closes(walls: list[WallLine], t_lo: float, t_hi: float) -> bool:
+    """Whether the walls' observed stretches cover most of [t_lo, t_hi]."""
+    if t_hi <= t_lo:
+        return bool(walls)
+    grid = np.linspace(t_lo, t_hi, 200)
+    covered = np.zeros(len(grid), dtype=bool)
+    for w in walls:
+        covered |= w.covers(grid)
+    return bool(covered.mean() >= CLOSING_COVERAGE)
+
+
+def _grid_lines(
+    walls: list[WallLine], axis: int, lo: float, hi: float, t_range: tuple[float, float]
+) -> NDArray[np.float64]:
     """Sorted grid lines along ``axis``: the wall offsets, plus the evidence
-    extent [lo, hi] on each side that no wall closes."""
+    extent [lo, hi] on each side that the walls do not close (their observed
+    stretches cover less than ``CLOSING_COVERAGE`` of the extent ``t_range``
+    along the other axis)."""
     lines = sorted({w.offset for w in walls if w.axis == axis})
     merged: list[float] = []
     for value in lines:
@@ -376,8 +393,12 @@ def _grid_lines(walls: list[WallLine], axis: int, lo: float, hi: float) -> NDArr
             continue
         merged.append(value)
     middle = 0.5 * (lo + hi)
-    closed_low = any(w.axis == axis and w.inward == 1 and w.offset <= middle for w in walls)
-    closed_high = any(w.axis == axis and w.inward == -1 and w.offset >= middle for w in walls)
+    closed_low = _closes(
+        [w for w in walls if w.axis == axis and w.inward == 1 and w.offset <= middle], *t_range
+    )
+    closed_high = _closes(
+        [w for w in walls if w.axis == axis and w.inward == -1 and w.offset >= middle], *t_range
+    )
     for bound, closed in ((lo, closed_low), (hi, closed_high)):
         if not closed and all(abs(bound - v) >= MIN_CELL for v in merged):
             merged.append(bound)
@@ -517,8 +538,8 @@ def build_footprint(
         # The sensor stands in the room, above floor it could not see.
         lo = np.minimum(lo, np.asarray(viewpoint))
         hi = np.maximum(hi, np.asarray(viewpoint))
-    xs = _grid_lines(walls, 0, float(lo[0]), float(hi[0]))
-    ys = _grid_lines(walls, 1, float(lo[1]), float(hi[1]))
+    xs = _grid_lines(walls, 0, float(lo[0]), float(hi[0]), (float(lo[1]), float(hi[1])))
+    ys = _grid_lines(walls, 1, float(lo[1]), float(hi[1]), (float(lo[0]), float(hi[0])))
     if len(xs) < 2 or len(ys) < 2:
         raise ReconstructionFailed("the walls and the floor evidence enclose no area")
     # Raster of evidence over the grid's extent, gaps from occlusion closed.
