@@ -29,7 +29,7 @@ MAX_BEYOND_FRACTION = 0.05
 #: fraction of its own does not bound the free space.
 MAX_BEYOND_RATIO = 0.25
 #: How far past a nearer wall's end a ray may pass and still be "through" it, m.
-SEEN_THROUGH_MARGIN = 0.5
+SEEN_THROUGH_MARGIN = 0.3
 #: A perpendicular wall this close to a wall's end makes a corner, m.
 CORNER_TOLERANCE = 0.3
 #: Walls close a side of the footprint when they cover this much of it.
@@ -202,20 +202,15 @@ def _behind_observed(
     return float(beyond_w[hit].sum())
 
 
-def _end_margins(near: WallLine, lines: list[WallLine]) -> tuple[float, float]:
-    """How far past each end of ``near`` a ray still counts as through it.
+def _end_margin(end: float, axis: int, lines: list[WallLine]) -> float:
+    """How far past a stretch's end a ray still counts as through the wall.
 
-    ``SEEN_THROUGH_MARGIN`` past a free end (a window or door may continue
-    the wall unseen); zero at a corner, where a perpendicular wall starts and
-    the room really goes on beyond (an inner corner of an L, an alcove).
+    ``SEEN_THROUGH_MARGIN`` past a free end (a window or a glass door may
+    continue the wall unseen); zero at a corner, where a perpendicular wall
+    starts and the room really goes on (an inner corner of an L, an alcove).
     """
-    margins = []
-    for end in near.span:
-        corner = any(
-            w.axis != near.axis and abs(w.offset - end) <= CORNER_TOLERANCE for w in lines
-        )
-        margins.append(0.0 if corner else SEEN_THROUGH_MARGIN)
-    return margins[0], margins[1]
+    corner = any(w.axis != axis and abs(w.offset - end) <= CORNER_TOLERANCE for w in lines)
+    return 0.0 if corner else SEEN_THROUGH_MARGIN
 
 
 def seen_through(
@@ -227,8 +222,9 @@ def seen_through(
     """Which aligned (x, y) points a camera at ``viewpoint`` saw through ``near``.
 
     A point is seen through a wall when it lies beyond the wall's plane and
-    the ray to it crosses that plane within the wall's extent (or just past a
-    free end): it is outside, seen through an opening (thesis 4.4's windows).
+    the ray to it crosses that plane where the wall was observed (or just past
+    a free end of an observed stretch): it is outside, seen through an opening
+    (thesis 4.4's windows).
 
     Parameters
     ----------
@@ -243,20 +239,33 @@ def seen_through(
     t_view = viewpoint[1 - axis]
     with np.errstate(divide="ignore", invalid="ignore"):
         crossing = t_view + (xy[:, 1 - axis] - t_view) * depth_near / depth
-    m_lo, m_hi = _end_margins(near, lines)
-    return beyond & (crossing >= near.span[0] - m_lo) & (crossing <= near.span[1] + m_hi)
+    segments = near.segments or (near.span,)
+    margins = [[_end_margin(a, axis, lines), _end_margin(b, axis, lines)] for a, b in segments]
+    # A gap between two stretches with a corner at either side is an alcove
+    # mouth (its other side wall may be hidden): no margin on either side.
+    for k in range(len(segments) - 1):
+        if margins[k][1] == 0.0 or margins[k + 1][0] == 0.0:
+            margins[k][1] = margins[k + 1][0] = 0.0
+    through = np.zeros(len(xy), dtype=bool)
+    for (a, b), (m_a, m_b) in zip(segments, margins, strict=True):
+        through |= (crossing >= a - m_a) & (crossing <= b + m_b)
+    return beyond & through
 
 
 def _drop_seen_through(
-    candidates: list[WallLine], viewpoint: tuple[float, float]
+    candidates: list[WallLine],
+    along: list[NDArray[np.float64]],
+    viewpoint: tuple[float, float],
 ) -> list[WallLine]:
-    """Drop planes a depth camera saw through an opening of a nearer wall."""
+    """Drop planes a depth camera saw through an opening of a nearer wall.
+
+    ``along[i]`` holds the coordinates along candidate ``i`` of its samples.
+    """
     kept: list[WallLine] = []
-    for far in candidates:
-        ts = np.linspace(far.span[0], far.span[1], 9)
-        samples = np.zeros((len(ts), 2))
+    for far, far_along in zip(candidates, along, strict=True):
+        samples = np.zeros((len(far_along), 2))
         samples[:, far.axis] = far.offset
-        samples[:, 1 - far.axis] = ts
+        samples[:, 1 - far.axis] = far_along
         through = any(
             seen_through(samples, near, candidates, viewpoint).mean() >= 0.5
             for near in candidates
@@ -294,6 +303,7 @@ def find_walls(
     # Scattered samples (reflections, noise) are not surfaces behind a wall.
     structured_w = weights if planar is None else np.where(planar, weights, 0.0)
     candidates: list[WallLine] = []
+    candidate_along: list[NDArray[np.float64]] = []
     for axis in (0, 1):
         other = 1 - axis
         along = np.abs(normals_aligned[:, axis]) >= cos_in
@@ -341,8 +351,9 @@ def find_walls(
                          (float(z_lo), float(z_hi)), plane.tolerance,
                          _segments(aligned[sel, other]))
             )
+            candidate_along.append(aligned[sel, other])
     if viewpoint is not None:
-        candidates = _drop_seen_through(candidates, viewpoint)
+        candidates = _drop_seen_through(candidates, candidate_along, viewpoint)
     walls: list[WallLine] = []
     for wall in candidates:
         shadowed = False
