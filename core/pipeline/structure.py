@@ -9,6 +9,7 @@ openings; thesis 4.4) neither move it nor make it less of a wall.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from dataclasses import dataclass
 
@@ -37,6 +38,7 @@ CLOSING_COVERAGE = 0.8
 #: Bin and least gap of a wall's observed stretches, m.
 SEGMENT_BIN = 0.05
 SEGMENT_GAP = 0.3
+MIN_SEGMENT = 0.25
 #: Bin of the occlusion test behind a wall (along it, and height), m.
 OCCLUSION_BIN = 0.1
 #: Least wall width, m.
@@ -172,10 +174,13 @@ def _segments(along: NDArray[np.float64]) -> tuple[tuple[float, float], ...]:
     breaks = np.flatnonzero(np.diff(bins) * SEGMENT_BIN > SEGMENT_GAP)
     starts = np.r_[bins[0], bins[breaks + 1]]
     ends = np.r_[bins[breaks], bins[-1]] + 1
-    return tuple(
+    segments = [
         (origin + float(a) * SEGMENT_BIN, origin + float(b) * SEGMENT_BIN)
         for a, b in zip(starts, ends, strict=True)
-    )
+    ]
+    # Slivers (a few stray samples in an opening) are not stretches of wall.
+    solid = [seg for seg in segments if seg[1] - seg[0] >= MIN_SEGMENT]
+    return tuple(solid or [max(segments, key=lambda seg: seg[1] - seg[0])])
 
 
 def _behind_observed(
@@ -391,13 +396,27 @@ def _closes(walls: list[WallLine], t_lo: float, t_hi: float) -> bool:
 
 
 def _grid_lines(
-    walls: list[WallLine], axis: int, lo: float, hi: float, t_range: tuple[float, float]
+    walls: list[WallLine],
+    axis: int,
+    lo: float,
+    hi: float,
+    t_range: tuple[float, float],
+    gap_edges: bool,
 ) -> NDArray[np.float64]:
     """Sorted grid lines along ``axis``: the wall offsets, plus the evidence
     extent [lo, hi] on each side that the walls do not close (their observed
     stretches cover less than ``CLOSING_COVERAGE`` of the extent ``t_range``
     along the other axis)."""
     lines = sorted({w.offset for w in walls if w.axis == axis})
+    # The edges of the gaps in perpendicular walls (alcove mouths, passages)
+    # are where the floor plan may change too.
+    if gap_edges:
+        edges = sorted(
+            {end for w in walls if w.axis != axis
+             for (_, a), (b, _) in itertools.pairwise(w.segments) for end in (a, b)}
+        )
+        lines += [e for e in edges if all(abs(e - v) >= MIN_CELL for v in lines)]
+        lines.sort()
     merged: list[float] = []
     for value in lines:
         if merged and value - merged[-1] < MIN_CELL:
@@ -549,8 +568,11 @@ def build_footprint(
         # The sensor stands in the room, above floor it could not see.
         lo = np.minimum(lo, np.asarray(viewpoint))
         hi = np.maximum(hi, np.asarray(viewpoint))
-    xs = _grid_lines(walls, 0, float(lo[0]), float(hi[0]), (float(lo[1]), float(hi[1])))
-    ys = _grid_lines(walls, 1, float(lo[1]), float(hi[1]), (float(lo[0]), float(hi[0])))
+    # Depth frames split cells at the edges of gaps in walls (what lies beyond
+    # a gap was filtered by the camera's rays); clouds judge gaps by _enclosed.
+    split = viewpoint is not None
+    xs = _grid_lines(walls, 0, float(lo[0]), float(hi[0]), (float(lo[1]), float(hi[1])), split)
+    ys = _grid_lines(walls, 1, float(lo[1]), float(hi[1]), (float(lo[0]), float(hi[0])), split)
     if len(xs) < 2 or len(ys) < 2:
         raise ReconstructionFailed("the walls and the floor evidence enclose no area")
     # Raster of evidence over the grid's extent, gaps from occlusion closed.
@@ -573,8 +595,11 @@ def build_footprint(
             has_viewpoint = viewpoint is not None and (
                 box[0] <= viewpoint[0] <= box[1] and box[2] <= viewpoint[1] <= box[3]
             )
+            # Depth frames filtered what was seen through openings already.
             blocked = any(
-                _behind(w, box) or (_through_gap(w, box) and not _enclosed(box, 1 - w.axis, walls))
+                _behind(w, box)
+                or (viewpoint is None and _through_gap(w, box)
+                    and not _enclosed(box, 1 - w.axis, walls))
                 for w in walls
             )
             inside[i, j] = (covered or has_viewpoint) and not blocked
