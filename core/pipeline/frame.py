@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from core.params import Parameters
@@ -24,6 +25,12 @@ from core.pipeline.planes import PlaneHypothesis
 
 #: Camera "up" in the camera frame (x right, y down, z forward).
 UP_CAM = np.array([0.0, -1.0, 0.0])
+#: Cell of the in-plane grid that splits a hypothesis into connected patches, m.
+PATCH_CELL = 0.1
+#: Plane fits keep samples within this distance of the fitted plane (plus
+#: 2.5 sigma of depth noise), m; and refit this many times.
+FIT_BAND = 0.012
+FIT_ITERATIONS = 3
 #: A gravity hint further than this from every axis is reported.
 GRAVITY_WARN_DEG = 15.0
 
@@ -110,30 +117,68 @@ def refine_with_normals(
     return r
 
 
+def _largest_patch(
+    sel: NDArray[np.bool_], aligned: NDArray[np.float64], axis: int
+) -> NDArray[np.bool_]:
+    """The samples of ``sel`` in the largest 8-connected patch of their plane.
+
+    Parameters
+    ----------
+    sel : (M,) bool
+    aligned : (M, 3) float64, aligned frame, m
+    axis : int: the plane's normal axis
+    """
+    index = np.flatnonzero(sel)
+    others = [k for k in range(3) if k != axis]
+    uv = aligned[index][:, others]
+    cells = np.floor((uv - uv.min(axis=0)) / PATCH_CELL).astype(np.int64)
+    grid = np.zeros(tuple(cells.max(axis=0) + 1), dtype=bool)
+    grid[cells[:, 0], cells[:, 1]] = True
+    labelled, count = ndimage.label(grid, structure=np.ones((3, 3)))
+    if count <= 1:
+        return sel
+    of_sample = labelled[cells[:, 0], cells[:, 1]]
+    biggest = int(np.argmax(np.bincount(of_sample)[1:])) + 1
+    out = np.zeros_like(sel)
+    out[index[of_sample == biggest]] = True
+    return out
+
+
 def refine_with_planes(
     aligned_from_input: NDArray[np.float64],
     points: NDArray[np.float64],
     normals: NDArray[np.float64],
     planes: list[list[PlaneHypothesis]],
     angle_deg: float,
+    sigma: NDArray[np.float64] | None = None,
     max_planes_per_axis: int = 6,
 ) -> NDArray[np.float64]:
     """Re-fit the rotation to the big planes themselves (METHOD step 8).
 
     Each big hypothesis plane's inliers are fitted by PCA (total least
-    squares), giving a normal far more precise than any one sample's; the
-    rotation that best maps those normals onto their axes, weighted by
-    inlier count, solves Wahba's problem by SVD.
+    squares, weighted by the samples' inverse noise variance), giving a normal
+    far more precise than any one sample's; the rotation that best maps those
+    normals onto their axes, weighted by each fit's information, solves
+    Wahba's problem by SVD.
 
     Parameters
     ----------
     points : (M, 3) float64, input frame
     normals : (M, 3) float64, input frame
     planes : per-axis hypotheses in the frame ``aligned_from_input``
+    sigma : (M,) float64, m, optional: expected noise of each sample
     """
     r = aligned_from_input
     aligned = points @ r.T
     label = axis_inliers(r, normals, angle_deg)
+    # Depth noise grows with depth squared: weight by the inverse variance so
+    # far, noisy samples do not tilt the fit (weighted total least squares).
+    if sigma is None or not np.any(sigma > 0):
+        precision = np.ones(len(points))
+        band = np.full(len(points), FIT_BAND)
+    else:
+        precision = 1.0 / np.maximum(sigma, 1e-4) ** 2
+        band = FIT_BAND + 2.5 * sigma
     b = np.zeros((3, 3))
     for axis, axis_planes in enumerate(planes):
         biggest = sorted(axis_planes, key=lambda p: -p.support)[:max_planes_per_axis]
@@ -141,11 +186,33 @@ def refine_with_planes(
             sel = (label == axis) & (np.abs(aligned[:, axis] - plane.offset) <= plane.tolerance)
             if sel.sum() < 20:
                 continue
-            local = points[sel] - points[sel].mean(axis=0)
-            _, vectors = np.linalg.eigh(local.T @ local)
-            n = vectors[:, 0]
+            # Two parallel faces a few centimetres apart (two cabinets) share
+            # a hypothesis; fitting both at once tilts the normal. Fit the
+            # largest connected patch only.
+            sel = _largest_patch(sel, aligned, axis)
+            if sel.sum() < 20:
+                continue
+            candidates_p = points[sel]
+            w_all = precision[sel]
+            keep = np.ones(len(candidates_p), dtype=bool)
+            for _ in range(FIT_ITERATIONS):
+                w = w_all[keep]
+                center = (w @ candidates_p[keep]) / w.sum()
+                local = candidates_p[keep] - center
+                values, vectors = np.linalg.eigh((local * w[:, None]).T @ local)
+                n = vectors[:, 0]
+                # Refit on the samples close to the fitted plane itself: the
+                # band around the axis-aligned offset also holds the fringe of
+                # adjacent faces at the plane's edges.
+                residual = np.abs((candidates_p - center) @ n)
+                keep = residual <= band[sel]
+                if keep.sum() < 20:
+                    break
             n = n if n @ r[axis] >= 0 else -n
-            b[axis] += float(sel.sum()) * n
+            # The fitted normal's tilt has variance ~ 1 / (in-plane weighted
+            # scatter): weight each plane by that information, so a large,
+            # near, precise plane counts more than a small, far, noisy one.
+            b[axis] += float(values[1]) * n
     if np.count_nonzero(np.linalg.norm(b, axis=1) > 0) < 2:
         return r
     for axis in range(3):

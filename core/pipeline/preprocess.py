@@ -58,6 +58,8 @@ class Samples:
         Flat index of each valid sample in the input (pixel or point order).
     full_sigma : (K,) float64, m
         Expected noise of each valid sample (depth model; 0 for clouds).
+    sigma : (M,) float64, m
+        Expected noise of each down-sampled sample (depth model; 0 for clouds).
     n_input : int
         Samples in the input (H*W or N).
     step : float
@@ -73,6 +75,7 @@ class Samples:
     full_normals_input: NDArray[np.float64]
     full_index: NDArray[np.int64]
     full_sigma: NDArray[np.float64]
+    sigma: NDArray[np.float64]
     n_input: int
     step: float
 
@@ -218,6 +221,7 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
         full_normals_input=full_normals,
         full_index=flat_full.astype(np.int64),
         full_sigma=axial_noise(full_points[:, 2], params),
+        sigma=axial_noise(z, params),
         n_input=int(depth.size),
         step=float(step),
     )
@@ -319,6 +323,7 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
         full_normals_input=normals[cell_of_point],
         full_index=full_index,
         full_sigma=np.zeros(len(full_points)),
+        sigma=np.zeros(len(cell_points)),
         n_input=cloud.n_samples,
         step=float(cell_size),
     )

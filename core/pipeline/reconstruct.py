@@ -170,7 +170,7 @@ def estimate_frame(
         planes = _planes(r, samples, params, tolerance)
         r = refine_with_planes(
             r, samples.points_input, samples.normals_input, planes,
-            params.refine_inlier_angle_deg,
+            params.refine_inlier_angle_deg, samples.sigma,
         )
     planes = _planes(r, samples, params, tolerance)
     return FrameResult(r, agreement, validated, up, planes)
