@@ -68,7 +68,7 @@ Progress = Callable[[str, float], None]
 #: see every sample, edges included).
 LABEL_NORMAL_DEG = 35.0
 #: Points taken along each camera ray as free-space evidence of the floor plan.
-RAY_EVIDENCE_STEPS = 9
+RAY_EVIDENCE_STEPS = 20
 #: Samples with no normal may join a plane only this close to it, in units of
 #: their tolerance.
 NO_NORMAL_FACTOR = 0.5
@@ -320,7 +320,7 @@ def _structure(
         # Every ray from the camera to what it saw crossed free space inside
         # the room: its trace on the floor plan is evidence too (a far wall
         # seen over furniture has no visible floor in front of it).
-        fractions = np.linspace(0.1, 0.9, RAY_EVIDENCE_STEPS)
+        fractions = np.linspace(0.05, 0.98, RAY_EVIDENCE_STEPS)
         along_rays = (fractions[:, None, None] * aligned[None, :, :2]).reshape(-1, 2)
         evidence = np.vstack([evidence, along_rays])
         keep = np.ones(len(evidence), dtype=bool)
