@@ -60,6 +60,9 @@ class Samples:
         Expected noise of each valid sample (depth model; 0 for clouds).
     sigma : (M,) float64, m
         Expected noise of each down-sampled sample (depth model; 0 for clouds).
+    at_border : (M,) bool
+        The sample lies at the edge of the sensor's view (depth maps: within
+        two strides of the image border); a surface there may go on unseen.
     n_input : int
         Samples in the input (H*W or N).
     step : float
@@ -76,6 +79,7 @@ class Samples:
     full_index: NDArray[np.int64]
     full_sigma: NDArray[np.float64]
     sigma: NDArray[np.float64]
+    at_border: NDArray[np.bool_]
     n_input: int
     step: float
 
@@ -199,6 +203,10 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
 
     grid = np.zeros_like(valid)
     grid[::step, ::step] = True
+    margin = 2 * step
+    border = np.zeros_like(valid)
+    border[:margin, :] = border[-margin:, :] = True
+    border[:, :margin] = border[:, -margin:] = True
     take = grid & valid & has_normal
     z = depth[take]
     # Area a pixel covers at depth z grows with z^2 (pinhole); a stride of
@@ -222,6 +230,7 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
         full_index=flat_full.astype(np.int64),
         full_sigma=axial_noise(full_points[:, 2], params),
         sigma=axial_noise(z, params),
+        at_border=border[take],
         n_input=int(depth.size),
         step=float(step),
     )
@@ -324,6 +333,7 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
         full_index=full_index,
         full_sigma=np.zeros(len(full_points)),
         sigma=np.zeros(len(cell_points)),
+        at_border=np.zeros(len(cell_points), dtype=bool),
         n_input=cloud.n_samples,
         step=float(cell_size),
     )

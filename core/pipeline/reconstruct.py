@@ -302,7 +302,7 @@ def _structure(
     viewpoint = (0.0, 0.0) if samples.kind == "depth" else None
     lines = find_walls(
         frame.planes, aligned, normals, samples.weights, floor_plane.offset, top_z, params,
-        viewpoint, samples.planar,
+        viewpoint, samples.planar, samples.at_border,
     )
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
     on_floor = (np.abs(z - floor_plane.offset) <= floor_plane.tolerance) & (

@@ -45,6 +45,12 @@ OCCLUSION_BIN = 0.1
 MIN_WALL_WIDTH = 0.3
 #: Least observed vertical extent of a wall, m.
 MIN_WALL_VISIBLE_HEIGHT = 0.3
+#: A wall cut by the top of a depth frame's view must still rise this much
+#: above the floor (more than any counter or table), m; one cut at the side
+#: must be this wide, m; "at the cut" means within this band of its extent, m.
+MIN_CLIPPED_WALL_RISE = 0.6
+MIN_CLIPPED_WIDTH = 0.15
+CLIP_BAND = 0.1
 #: Grid lines of the footprint closer than this are merged, m.
 MIN_CELL = 0.15
 #: Least evidence coverage of a footprint cell for it to be inside the room.
@@ -293,6 +299,7 @@ def find_walls(
     params: Parameters,
     viewpoint: tuple[float, float] | None = None,
     planar: NDArray[np.bool_] | None = None,
+    at_border: NDArray[np.bool_] | None = None,
 ) -> list[WallLine]:
     """Tall vertical planes that bound the free space (thesis 4.2.1, 4.4).
 
@@ -322,11 +329,17 @@ def find_walls(
             t_lo, t_hi = np.percentile(aligned[sel, other], [1, 99])
             # Tall: it rises at least wall_min_height above the floor (what is
             # below may hide behind furniture, what is above may be out of view).
-            if (
-                z_hi - floor_z < params.wall_min_height
-                or z_hi - z_lo < MIN_WALL_VISIBLE_HEIGHT
-                or t_hi - t_lo < MIN_WALL_WIDTH
-            ):
+            # A depth frame cuts walls at its border: a plane that leaves the
+            # view at its top (or side) may be taller (wider) than seen.
+            z_sel, t_sel = z[sel], aligned[sel, other]
+            border = at_border[sel] if at_border is not None else np.zeros(len(z_sel), bool)
+            top_cut = bool(border[z_sel >= z_hi - CLIP_BAND].any())
+            side_cut = bool(border[(t_sel <= t_lo + CLIP_BAND) | (t_sel >= t_hi - CLIP_BAND)].any())
+            tall = z_hi - floor_z >= params.wall_min_height or (
+                top_cut and z_hi - floor_z >= MIN_CLIPPED_WALL_RISE
+            )
+            wide = t_hi - t_lo >= MIN_WALL_WIDTH or (side_cut and t_hi - t_lo >= MIN_CLIPPED_WIDTH)
+            if not tall or z_hi - z_lo < MIN_WALL_VISIBLE_HEIGHT or not wide:
                 log.debug("plane %s=%.3f: not a wall, z %.2f-%.2f, width %.2f", "xy"[axis],
                           plane.offset, z_lo - floor_z, z_hi - floor_z, t_hi - t_lo)
                 continue
@@ -407,7 +420,17 @@ def _grid_lines(
     extent [lo, hi] on each side that the walls do not close (their observed
     stretches cover less than ``CLOSING_COVERAGE`` of the extent ``t_range``
     along the other axis)."""
-    lines = sorted({w.offset for w in walls if w.axis == axis})
+    # Of two walls closer than a cell (a pillar before its wall), the one seen
+    # over the longer stretch makes the line.
+    observed = sorted(
+        ((sum(b - a for a, b in w.segments or (w.span,)), w.offset)
+         for w in walls if w.axis == axis),
+        reverse=True,
+    )
+    merged: list[float] = []
+    for _, value in observed:
+        if all(abs(value - v) >= MIN_CELL for v in merged):
+            merged.append(value)
     # The edges of the gaps in perpendicular walls (alcove mouths, passages)
     # are where the floor plan may change too.
     if gap_edges:
@@ -415,13 +438,8 @@ def _grid_lines(
             {end for w in walls if w.axis != axis
              for (_, a), (b, _) in itertools.pairwise(w.segments) for end in (a, b)}
         )
-        lines += [e for e in edges if all(abs(e - v) >= MIN_CELL for v in lines)]
-        lines.sort()
-    merged: list[float] = []
-    for value in lines:
-        if merged and value - merged[-1] < MIN_CELL:
-            continue
-        merged.append(value)
+        merged += [e for e in edges if all(abs(e - v) >= MIN_CELL for v in merged)]
+    merged.sort()
     middle = 0.5 * (lo + hi)
     closed_low = _closes(
         [w for w in walls if w.axis == axis and w.inward == 1 and w.offset <= middle], *t_range
