@@ -253,10 +253,15 @@ def cell_grid(
     counts : (C,) int64: points per cell
     """
     keys = np.floor((points - points.min(axis=0)) / cell_size).astype(np.int64)
-    _, cell_of_point, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    dims = keys.max(axis=0) + 1
+    # One integer per cell: a 1-D unique is far cheaper than a row-wise one.
+    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, cell_of_point, counts = np.unique(flat, return_inverse=True, return_counts=True)
     cell_of_point = cell_of_point.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, cell_of_point, points)
+    sums = np.stack(
+        [np.bincount(cell_of_point, weights=points[:, c], minlength=len(counts)) for c in range(3)],
+        axis=1,
+    )
     return sums / counts[:, None], cell_of_point, counts
 
 
