@@ -69,7 +69,9 @@ class Parameters:
     min_plane_area : float
         Least observed area for a plane to be a structure candidate, m^2.
     wall_min_height : float
-        Least vertical extent of a wall, m (thesis 4.2.1, threshold ``ht``).
+        How far above the floor a wall must rise, m (thesis 4.2.1, threshold
+        ``ht``); its lower part may hide behind furniture. A depth frame's
+        border may cut a wall lower (at least 0.6 m above the floor).
     min_room_height : float
         Least floor-to-ceiling distance for a ceiling, m.
     footprint_resolution : float
