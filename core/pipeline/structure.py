@@ -51,6 +51,8 @@ MIN_WALL_VISIBLE_HEIGHT = 0.3
 MIN_CLIPPED_WALL_RISE = 0.6
 MIN_CLIPPED_WIDTH = 0.15
 CLIP_BAND = 0.1
+#: ... and a wall cut at the top must be this wide (a cut-off box is not), m.
+MIN_CLIPPED_WALL_WIDTH = 1.0
 #: Grid lines of the footprint closer than this are merged, m.
 MIN_CELL = 0.15
 #: Least evidence coverage of a footprint cell for it to be inside the room.
@@ -336,7 +338,9 @@ def find_walls(
             top_cut = bool(border[z_sel >= z_hi - CLIP_BAND].any())
             side_cut = bool(border[(t_sel <= t_lo + CLIP_BAND) | (t_sel >= t_hi - CLIP_BAND)].any())
             tall = z_hi - floor_z >= params.wall_min_height or (
-                top_cut and z_hi - floor_z >= MIN_CLIPPED_WALL_RISE
+                top_cut
+                and z_hi - floor_z >= MIN_CLIPPED_WALL_RISE
+                and t_hi - t_lo >= MIN_CLIPPED_WALL_WIDTH
             )
             wide = t_hi - t_lo >= MIN_WALL_WIDTH or (side_cut and t_hi - t_lo >= MIN_CLIPPED_WIDTH)
             if not tall or z_hi - z_lo < MIN_WALL_VISIBLE_HEIGHT or not wide:
