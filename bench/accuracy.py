@@ -188,7 +188,7 @@ def _timing_line(label: str, rows: Sequence[dict[str, Any]]) -> str:
 
 def run_real(methods: dict[str, Method]) -> tuple[str, list[dict[str, Any]]]:
     """Run each method on every known file of the real data; a table and the rows."""
-    lines = [f"Real data ({REAL_DIR})"]
+    lines = [f"Real data ({REAL_DIR}); walls: all / observed (the rest close the footprint)"]
     try:
         from core.readers import read_input  # type: ignore[attr-defined]
     except Exception as exc:  # absent, or still being written
@@ -197,7 +197,7 @@ def run_real(methods: dict[str, Method]) -> tuple[str, list[dict[str, Any]]]:
     if not REAL_DIR.is_dir():
         return "\n".join([*lines, "  skipped: the directory does not exist"]), []
     head = (f"{'file':<46}{'method':<10}{'floor m':>9}{'ceil m':>8}{'height':>8}{'walls':>6}"
-            f"{'resid cm':>9}{'time s':>8}")
+            f"{'seen':>5}{'resid cm':>9}{'time s':>8}")
     lines += [head, "-" * len(head)]
     rows: list[dict[str, Any]] = []
     for path in sorted(REAL_DIR.iterdir()):
@@ -223,13 +223,16 @@ def run_real(methods: dict[str, Method]) -> tuple[str, list[dict[str, Any]]]:
             row = {
                 "file": path.name, "method": label, "floor_m": floor, "ceiling_m": ceiling,
                 "room_height_m": None if ceiling is None else ceiling - floor,
-                "walls": len(scene.walls), "residual_cm": 100 * plane_residuals_m(rec),
+                "walls": len(scene.walls),
+                "walls_observed": sum(1 for w in scene.walls if w.observed_fraction > 0),
+                "residual_cm": 100 * plane_residuals_m(rec),
                 "time_s": elapsed,
             }
             rows.append(row)
             lines.append(
                 f"{path.name[:45]:<46}{label:<10}{_fmt(floor, '.3f', 9)}{_fmt(ceiling, '.3f', 8)}"
-                f"{_fmt(row['room_height_m'], '.3f', 8)}{row['walls']:>6d}"
+                f"{_fmt(row['room_height_m'], '.3f', 8)}"
+                f"{row['walls']:>6d}{row['walls_observed']:>5d}"
                 f"{_fmt(row['residual_cm'], '.2f', 9)}{elapsed:>8.2f}"
             )
     return "\n".join(lines), rows

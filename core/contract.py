@@ -257,10 +257,14 @@ def scene_from_dict(document: Mapping[str, Any]) -> Scene:
 def scene_to_json(scene: Scene) -> bytes:
     """``scene.json`` bytes: UTF-8, contract key order, indent 2, trailing newline.
 
-    Deterministic: the same scene gives the same bytes.
+    Deterministic: the same scene gives the same bytes. The document is
+    validated against the contract's schema first, so no written scene breaks
+    the contract silently.
     """
+    document = scene_to_dict(scene)
+    validate_scene_dict(document)
     try:
-        text = json.dumps(scene_to_dict(scene), indent=2, ensure_ascii=False, allow_nan=False)
+        text = json.dumps(document, indent=2, ensure_ascii=False, allow_nan=False)
     except (TypeError, ValueError) as exc:  # a parameter value JSON cannot hold
         raise InvalidInput(f"scene cannot be written as JSON: {exc}") from exc
     return (text + "\n").encode("utf-8")
