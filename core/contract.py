@@ -155,6 +155,12 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
                 "observed_faces": int(cuboid.observed_faces),
                 "confidence": _num(cuboid.confidence),
                 "attached_to": cuboid.attached_to,
+                "faces": {
+                    "observed": list(cuboid.faces_observed),
+                    "inferred": list(cuboid.faces_inferred),
+                },
+                "supported_by": cuboid.supported_by,
+                "shape": cuboid.shape,
             }
             for cuboid in scene.objects
         ],
@@ -242,6 +248,10 @@ def scene_from_dict(document: Mapping[str, Any]) -> Scene:
                 observed_faces=int(o["observed_faces"]),
                 confidence=float(o["confidence"]),
                 attached_to=o["attached_to"],
+                faces_observed=tuple(o.get("faces", {}).get("observed", ())),
+                faces_inferred=tuple(o.get("faces", {}).get("inferred", ())),
+                supported_by=o.get("supported_by"),
+                shape=o.get("shape", "box"),
             )
             for o in d["objects"]
         ),

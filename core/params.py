@@ -84,6 +84,27 @@ class Parameters:
         (Kinect model of Nguyen et al. 2012); widens plane tolerances with depth.
     depth_noise_quadratic : float
         Quadratic coefficient of the axial noise model, 1/m.
+    object_voxel : float
+        Voxel of the object grid: connected components, splits, completion
+        (thesis 5.1, 5.3), m.
+    min_object_voxels : int
+        Least occupied voxels for a group of samples to be an object.
+    split_jump : float
+        Two side-by-side objects are split where their top or front steps by
+        at least this much (a stove beside a sink; thesis 5.4), m.
+    edge_gamma : float
+        Eq. 5.1: a cuboid face sits where the density histogram along an axis
+        changes by more than this fraction of its peak.
+    attach_distance : float
+        A face this close to a wall is put against it (``attached_to``), m.
+    max_attach_depth : float
+        When only an object's front is seen, its back goes to the wall behind
+        it if that wall is at most this far (thesis Fig. 5.2), m.
+    round_fraction : float
+        Below this fraction of samples with Manhattan normals an object is
+        round or free-form: a low-confidence cuboid with ``shape="round"``.
+    min_round_volume : float
+        Round things smaller than this stay clutter (label 5), m^3.
     seed : int
         Seed of every random choice (patches, subsets, k-means).
     """
@@ -113,6 +134,14 @@ class Parameters:
     outlier_margin: float = 0.08
     depth_noise_base: float = 0.0012
     depth_noise_quadratic: float = 0.0019
+    object_voxel: float = 0.05
+    min_object_voxels: int = 6
+    split_jump: float = 0.1
+    edge_gamma: float = 0.1
+    attach_distance: float = 0.15
+    max_attach_depth: float = 1.2
+    round_fraction: float = 0.6
+    min_round_volume: float = 0.1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -132,7 +161,8 @@ class Parameters:
             "axis_inlier_angle_deg", "refine_inlier_angle_deg", "validation_patches",
             "validation_patch_size", "validation_angle_deg", "plane_bandwidth",
             "plane_tolerance", "min_plane_area", "wall_min_height", "min_room_height",
-            "footprint_resolution", "outlier_margin",
+            "footprint_resolution", "outlier_margin", "object_voxel", "min_object_voxels",
+            "split_jump", "edge_gamma", "attach_distance", "max_attach_depth",
         ]
         for name in positive:
             if getattr(self, name) <= 0:
@@ -164,6 +194,11 @@ class Parameters:
             )
         if self.refine_inlier_angle_deg > self.axis_inlier_angle_deg:
             raise InvalidInput("refine_inlier_angle_deg must not exceed axis_inlier_angle_deg")
+        if not 0 < self.edge_gamma < 1 or not 0 < self.round_fraction < 1:
+            raise InvalidInput(
+                f"edge_gamma and round_fraction must be in (0, 1), got {self.edge_gamma} "
+                f"and {self.round_fraction}"
+            )
         if self.axis_inlier_angle_deg >= 45:
             raise InvalidInput(
                 f"axis_inlier_angle_deg must be < 45, got {self.axis_inlier_angle_deg}"

@@ -39,6 +39,8 @@ LABEL_NAMES: dict[int, str] = {
 }
 
 AXIS_NAMES = ("x", "y", "z")
+#: Faces of a cuboid: axis and side.
+FACE_NAMES = ("x-", "x+", "y-", "y+", "z-", "z+")
 
 
 def _check_finite(owner: str, **values: float) -> None:
@@ -156,7 +158,15 @@ class Wall:
 
 @dataclass(frozen=True, slots=True)
 class Cuboid:
-    """An object: a box with edges parallel to the aligned axes."""
+    """An object: a box with edges parallel to the aligned axes.
+
+    Faces are named by axis and side: ``"x-"`` is the face at the lowest
+    aligned x, ``"z+"`` the top. ``faces_observed`` were seen in the data,
+    ``faces_inferred`` were completed (gravity, a wall behind, thesis 5.2).
+    ``supported_by`` is the floor or the object it stands on; ``attached_to``
+    the wall it touches. ``shape`` is ``"box"``, or ``"round"`` for a curved
+    or free-form thing given a tight, low-confidence cuboid.
+    """
 
     id: str
     center: Vec3
@@ -165,10 +175,36 @@ class Cuboid:
     observed_faces: int = 0
     confidence: float = 0.0
     attached_to: str | None = None
+    faces_observed: tuple[str, ...] = ()
+    faces_inferred: tuple[str, ...] = ()
+    supported_by: str | None = None
+    shape: Literal["box", "round"] = "box"
 
     def __post_init__(self) -> None:
         if any(s <= 0 or not math.isfinite(s) for s in self.size):
             raise InvalidInput(f"cuboid {self.id}: sizes must be positive, got {self.size}")
+        if not all(math.isfinite(c) for c in self.center):
+            raise InvalidInput(f"cuboid {self.id}: centre must be finite, got {self.center}")
+        if not 0.0 <= self.confidence <= 1.0:
+            raise InvalidInput(f"cuboid {self.id}: confidence must be in [0, 1]")
+        unknown = set(self.faces_observed + self.faces_inferred) - set(FACE_NAMES)
+        if unknown:
+            raise InvalidInput(f"cuboid {self.id}: unknown faces {sorted(unknown)}")
+        if self.faces_observed and self.observed_faces != len(self.faces_observed):
+            raise InvalidInput(
+                f"cuboid {self.id}: observed_faces ({self.observed_faces}) must count "
+                f"faces_observed {self.faces_observed}"
+            )
+
+    @property
+    def lo(self) -> NDArray[np.float64]:
+        """Lowest corner, (3,) aligned frame, m."""
+        return np.asarray(self.center) - 0.5 * np.asarray(self.size)
+
+    @property
+    def hi(self) -> NDArray[np.float64]:
+        """Highest corner, (3,) aligned frame, m."""
+        return np.asarray(self.center) + 0.5 * np.asarray(self.size)
 
 
 @dataclass(frozen=True, slots=True)

@@ -31,6 +31,7 @@ from core.pipeline.frame import (
     validate_frame,
     with_up,
 )
+from core.pipeline.objects import RoomBounds, find_objects
 from core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
 from core.pipeline.structure import (
@@ -47,10 +48,12 @@ from core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,
+    LABEL_OBJECT,
     LABEL_OUTLIER,
     LABEL_UNUSED,
     LABEL_WALL,
     Ceiling,
+    Cuboid,
     Floor,
     InputInfo,
     ManhattanFrame,
@@ -355,6 +358,42 @@ def _structure(
     return floor, ceiling, walls, footprint
 
 
+def _objects(
+    samples: Samples,
+    r: NDArray[np.float64],
+    floor: Floor,
+    ceiling: Ceiling | None,
+    walls: tuple[Wall, ...],
+    params: Parameters,
+    labels: NDArray[np.uint8],
+    element: NDArray[np.int32],
+) -> tuple[Cuboid, ...]:
+    """Step 11: cuboids for what is left; samples inside one become label 4 (in place)."""
+    aligned = samples.full_points_input @ r.T
+    normals = samples.full_normals_input @ r.T
+    z = aligned[:, 2]
+    top = ceiling.height if ceiling is not None else float(np.percentile(z, 99.5))
+    room = RoomBounds(
+        floor.height, top, walls, (0.0, 0.0, 0.0) if samples.kind == "depth" else None
+    )
+    # Samples hugging a structure plane (the fringe of a wall's noise, a
+    # skirting board) are not objects and would chain objects together.
+    band = 2.0 * (params.plane_tolerance + 2.0 * samples.full_sigma)
+    clear = (z - floor.height > band) & (top - z > band)
+    for wall in walls:
+        t = aligned[:, 1 - wall.axis_index]
+        in_span = (t >= wall.start) & (t <= wall.end)
+        clear &= ~(in_span & (np.abs(aligned[:, wall.axis_index] - wall.offset) <= band))
+    cuboids, inside = find_objects(
+        aligned, normals, samples.full_sigma, (labels == LABEL_CLUTTER) & clear, room, params
+    )
+    first = 1 + (ceiling is not None) + len(walls)
+    claim = (inside >= 0) & (labels == LABEL_CLUTTER)
+    labels[claim] = LABEL_OBJECT
+    element[claim] = first + inside[claim]
+    return cuboids
+
+
 def _prepare(data: InputData, params: Parameters, step: float) -> Samples:
     if isinstance(data, DepthFrame):
         return prepare_depth(data, params, int(step))
@@ -432,10 +471,13 @@ def reconstruct(
 
     with timer.stage("structure", 0.7):
         floor, ceiling, walls, footprint = _structure(samples, frame, params)
-    with timer.stage("labels", 0.9):
+    with timer.stage("labels", 0.8):
         labels_valid, element_valid = _label_samples(
             samples, frame.aligned_from_input, floor, ceiling, walls, footprint, params
         )
+    with timer.stage("objects", 0.9):
+        objects = _objects(samples, frame.aligned_from_input, floor, ceiling, walls, params,
+                           labels_valid, element_valid)
     shape = data.depth_m.shape if isinstance(data, DepthFrame) else (data.n_samples,)
     labels = np.full(int(np.prod(shape)), LABEL_UNUSED, dtype=np.uint8)
     element = np.full(int(np.prod(shape)), -1, dtype=np.int32)
@@ -465,7 +507,7 @@ def reconstruct(
         ceiling=ceiling,
         walls=walls,
         footprint=footprint.polygon,
-        objects=(),
+        objects=objects,
         timings_ms=tuple((k, round(v, 2)) for k, v in timer.timings.items()),
         warnings=tuple(warnings),
         parameters=tuple(params.to_dict().items()),

@@ -11,14 +11,19 @@ from scipy.spatial.transform import Rotation
 
 from bench.metrics import (
     CUBE_ROTATIONS,
+    OBJECT_MIN_SAMPLES,
+    REPORTED,
     TARGETS,
     Z_QUARTER_TURNS,
     PlainWall,
+    box_iou_matrix,
     evaluate,
     failed_metrics,
     frame_errors,
     label_scores,
     match_walls,
+    object_candidates,
+    object_metrics,
     polygon_iou,
     statistic,
     summarise,
@@ -26,7 +31,7 @@ from bench.metrics import (
     wall_in_truth_frame,
 )
 from core.inputs import DepthFrame, PointCloud
-from core.scene import LABEL_CLUTTER, LABEL_WALL, Reconstruction, Wall
+from core.scene import LABEL_CLUTTER, LABEL_OBJECT, LABEL_WALL, Cuboid, Reconstruction, Wall
 from core.synthetic import (
     QUICK_INTRINSICS,
     GroundTruth,
@@ -103,8 +108,10 @@ def test_perfect_prediction_scores_perfectly(which: str, request: pytest.Fixture
     else:
         assert math.isnan(m["fp_iou"])
         assert m["walls_true"] == len(truth.visible_walls)
+    assert m["obj_iou"] == 1.0 and m["obj_recall50"] == 1.0 and m["obj_precision25"] == 1.0
+    assert m["f1_object"] == 1.0
     for row in summarise([m], which):
-        if row["metric"] != "residual_cm":
+        if row["metric"] != "residual_cm" and row["pass"] is not None:
             assert row["pass"], row
 
 
@@ -227,9 +234,143 @@ def test_summaries_count_failures(depth_case: tuple[DepthFrame, GroundTruth]) ->
     assert statistic([good, bad], "up_ok", "all") == 0.0
     n = len(truth.visible_walls)
     assert statistic([good, bad], "wall_recall", "pooled") == pytest.approx(n / (2 * n))
+    n_obj = len(object_candidates(truth, "depth")[0])
+    assert n_obj > 0 and bad["obj_true"] == n_obj
+    assert statistic([good, bad], "obj_iou", "pooled") == pytest.approx(0.5)
+    assert statistic([good, bad], "obj_recall25", "pooled") == pytest.approx(0.5)
+    assert statistic([good, bad], "obj_precision25", "pooled") == 1.0  # bad predicts nothing
     rows = summarise([good, bad], "depth")
-    assert {r["metric"] for r in rows} == {t.metric for t in TARGETS if "depth" in t.kinds}
+    assert {r["metric"] for r in rows} == {t.metric for t in (*TARGETS, *REPORTED)
+                                           if "depth" in t.kinds}
     assert not all(r["pass"] for r in rows)
+    assert all(r["pass"] is None for r in rows if r["metric"] in {t.metric for t in REPORTED})
+
+
+# --------------------------------------------------------------------------- objects
+
+
+def _with_objects(rec: Reconstruction, cuboids: list[Cuboid]) -> Reconstruction:
+    return _replace_scene(rec, objects=tuple(cuboids))
+
+
+def _counted(truth: GroundTruth, kind: str) -> list[int]:
+    return object_candidates(truth, kind)[0]
+
+
+def test_box_iou_matrix() -> None:
+    lo = np.array([[0.0, 0, 0], [0.5, 0, 0], [5.0, 5, 5]])
+    hi = lo + 1.0
+    iou = box_iou_matrix(lo, hi, lo[:1], hi[:1])
+    np.testing.assert_allclose(iou[:, 0], [1.0, 1 / 3, 0.0])
+    assert box_iou_matrix(np.zeros((0, 3)), np.zeros((0, 3)), lo, hi).shape == (0, 3)
+
+
+def test_object_candidates(cloud_case: tuple[PointCloud, GroundTruth],
+                           depth_case: tuple[DepthFrame, GroundTruth]) -> None:
+    _, truth = cloud_case
+    boxes, round_ = object_candidates(truth, "cloud")
+    assert [truth.objects[k].kind for k in round_] == ["round"] * len(round_)
+    assert len(boxes) + len(round_) == len(truth.objects) and boxes
+    _, truth = depth_case
+    boxes, round_ = object_candidates(truth, "depth")
+    first = 2 + len(truth.walls)
+    for k, o in enumerate(truth.objects):
+        n = int(np.count_nonzero(truth.element_index == first + k))
+        assert (k in boxes) == (n >= OBJECT_MIN_SAMPLES and o.kind != "round")
+        if n:  # the numbering of core.synthetic: object k's samples carry its label
+            expected = LABEL_CLUTTER if o.kind == "round" else LABEL_OBJECT
+            assert np.all(truth.labels[truth.element_index == first + k] == expected)
+    assert boxes  # the fixture's frame sees some furniture
+
+
+@pytest.mark.parametrize("which", ["cloud", "depth"])
+def test_objects_of_the_truth_score_perfectly(which: str,
+                                              request: pytest.FixtureRequest) -> None:
+    data, truth = request.getfixturevalue(f"{which}_case")
+    rec = truth_as_reconstruction(truth, data)
+    m = object_metrics(rec, truth, which, np.eye(3))
+    n = len(_counted(truth, which))
+    assert m["obj_true"] == n and m["obj_pred"] == len(truth.objects)
+    assert m["obj_iou"] == pytest.approx(1.0) and m["obj_iou_sum"] == pytest.approx(n)
+    assert m["obj_recall25"] == 1.0 and m["obj_recall50"] == 1.0
+    assert m["obj_precision25"] == 1.0 and m["f1_object"] == 1.0
+    assert m["round_matched"] == m["round_true"]
+    if m["round_true"]:
+        assert m["round_iou"] == pytest.approx(1.0)
+    # nothing predicted: every counted object missed, precision undefined
+    m = object_metrics(_with_objects(rec, []), truth, which, np.eye(3))
+    assert m["obj_iou"] == 0.0 and m["obj_recall25"] == 0.0 and math.isnan(m["obj_precision25"])
+    # frames not comparable: the same
+    m = object_metrics(rec, truth, which, None)
+    assert m["obj_iou"] == 0.0 and m["obj_precision25"] == 0.0
+
+
+def test_half_shifted_boxes(cloud_case: tuple[PointCloud, GroundTruth]) -> None:
+    data, truth = cloud_case
+    rec = truth_as_reconstruction(truth, data)
+    counted = _counted(truth, "cloud")
+    moved = counted[::2]  # every other counted box moves by half its size along x
+    cuboids = list(rec.scene.objects)
+    for k in moved:
+        shift = np.array([cuboids[k].size[0] / 2, 0.0, 0.0])
+        center = tuple(float(v) for v in np.asarray(cuboids[k].center) + shift)
+        cuboids[k] = dataclasses.replace(cuboids[k], center=center)
+    m = object_metrics(_with_objects(rec, cuboids), truth, "cloud", np.eye(3))
+    # overlap 1/2 of each volume: IoU = (1/2) / (1 + 1 - 1/2) = 1/3 exactly
+    iou = np.ones(len(counted))
+    iou[[counted.index(k) for k in moved]] = 1 / 3
+    assert m["obj_iou"] == pytest.approx(float(iou.mean()), abs=1e-12)
+    assert m["obj_hit25"] == len(counted)
+    assert m["obj_hit50"] == len(counted) - len(moved)
+    assert m["obj_precision25"] == 1.0
+
+
+def test_spurious_and_missing_boxes(depth_case: tuple[DepthFrame, GroundTruth]) -> None:
+    data, truth = depth_case
+    rec = truth_as_reconstruction(truth, data)
+    cuboids = list(rec.scene.objects)
+    n_pred = len(cuboids)
+    far = Cuboid(id="object_far", center=(50.0, 50.0, 50.0), size=(1.0, 1.0, 1.0))
+    m = object_metrics(_with_objects(rec, [*cuboids, far]), truth, "depth", np.eye(3))
+    assert m["obj_precision25"] == pytest.approx(n_pred / (n_pred + 1))
+    assert m["obj_iou"] == pytest.approx(1.0) and m["obj_recall25"] == 1.0
+    counted = _counted(truth, "depth")
+    gone = counted[0]
+    m = object_metrics(_with_objects(rec, cuboids[:gone] + cuboids[gone + 1:]), truth,
+                       "depth", np.eye(3))
+    n = len(counted)
+    assert m["obj_recall25"] == pytest.approx((n - 1) / n)
+    assert m["obj_recall50"] == pytest.approx((n - 1) / n)
+    assert m["obj_iou"] == pytest.approx((n - 1) / n)
+    assert m["obj_precision25"] == 1.0
+
+
+def test_objects_survive_a_quarter_turn(cloud_case: tuple[PointCloud, GroundTruth]) -> None:
+    data, truth = cloud_case
+    rec = truth_as_reconstruction(truth, data)
+    for g in Z_QUARTER_TURNS[1:]:
+        # the estimate's frame turned by g: p_est = g @ p_true, sizes permuted
+        cuboids = [dataclasses.replace(c, center=tuple(g @ np.asarray(c.center)),
+                                       size=tuple(np.abs(g) @ np.asarray(c.size)))
+                   for c in rec.scene.objects]
+        turned = _with_objects(_with_rotation(rec, g @ truth.aligned_from_input), cuboids)
+        m = evaluate(turned, truth, "cloud")
+        assert m["obj_iou"] == pytest.approx(1.0) and m["obj_recall50"] == 1.0
+        assert m["obj_precision25"] == 1.0
+        # without mapping the frame back, the boxes do not line up
+        assert object_metrics(turned, truth, "cloud", np.eye(3))["obj_iou"] < 0.5
+
+
+def test_labels_give_the_object_f1(depth_case: tuple[DepthFrame, GroundTruth]) -> None:
+    data, truth = depth_case
+    rec = truth_as_reconstruction(truth, data)
+    labels = np.array(truth.labels)
+    on_object = np.flatnonzero(labels.ravel() == LABEL_OBJECT)
+    labels.ravel()[on_object[: len(on_object) // 2]] = LABEL_CLUTTER  # half missed
+    half = Reconstruction(rec.scene, labels, rec.element_index, rec.points_input)
+    tp = len(on_object) - len(on_object) // 2
+    expected = 2 * tp / (2 * tp + len(on_object) // 2)
+    assert object_metrics(half, truth, "depth", np.eye(3))["f1_object"] == pytest.approx(expected)
 
 
 def test_open3d_baseline_runs(cloud_case: tuple[PointCloud, GroundTruth],
@@ -245,3 +386,11 @@ def test_open3d_baseline_runs(cloud_case: tuple[PointCloud, GroundTruth],
         assert m["axes_deg"] < 2.0  # RANSAC planes give the axes, if not always up
         again = reconstruct_o3d(data, seed=0)
         np.testing.assert_array_equal(again.labels, rec.labels)
+        assert again.scene.objects == rec.scene.objects
+        ids = [o.id for o in rec.scene.objects]
+        assert ids == [f"object_{k}" for k in range(len(ids))]
+        first = 1 + (rec.scene.ceiling is not None) + len(rec.scene.walls)
+        on_objects = rec.element_index >= first
+        assert np.all(rec.labels[on_objects] == LABEL_OBJECT)
+        assert np.all(rec.element_index[rec.labels == LABEL_OBJECT] >= first)
+        assert np.isfinite(m["obj_iou"]) and m["obj_pred"] == len(ids)

@@ -1,0 +1,556 @@
+"""Step 11 of METHOD.md: objects as completed cuboids (thesis chapter 5).
+
+Once floor, walls and ceiling are known, what is left inside the room is
+objects. They are found as connected components on a voxel grid (thesis
+5.1), split where two objects stand side by side (a stove beside a sink,
+which thesis 5.4 could not separate) and where one stands on another (an
+item on a table), and fitted with cuboids aligned with the Manhattan frame:
+faces where the density along an axis changes sharply (eq. 5.1), completed by
+the thesis's rules (5.2): gravity (an object stands on the floor or on the
+object below it) and, when only the front is seen, the wall behind it. Curved
+things get a tight, low-confidence cuboid flagged ``round``, or stay clutter
+when small; objects never cut into walls, floor, ceiling or each other.
+
+All positions here are in the aligned frame, metres.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from core.params import Parameters
+from core.scene import FACE_NAMES, Cuboid, Wall
+
+log = logging.getLogger(__name__)
+
+#: Bin of the density histograms of eq. 5.1, in voxels.
+EDGE_BIN_VOXELS = 0.4
+#: Least width of each side of a split between two side-by-side objects, m.
+MIN_SPLIT_SIDE = 0.25
+#: A slice this much emptier than the object's median is a density gap.
+DENSITY_GAP = 0.3
+#: A support surface (a table top) has at least this many voxels of area...
+MIN_SUPPORT_AREA_VOXELS = 8
+#: ...and the layers above it hold less than this fraction of its area.
+SUPPORT_DROP = 0.4
+#: A face is observed when samples cover this fraction of it.
+MIN_FACE_COVERAGE = 0.12
+#: Normals within this angle of an axis count as Manhattan (shape test), deg.
+MANHATTAN_NORMAL_DEG = 20.0
+#: Least horizontal size for the shape (box or round) to be judged, m; the
+#: confidence of a smaller object is capped here.
+ROUND_MIN_SIZE = 0.3
+SMALL_OBJECT_CONFIDENCE = 0.6
+#: An object's bottom within this of a support's top stands on it, m.
+SUPPORT_GAP = 0.25
+#: Least size of a cuboid along any axis, m.
+MIN_SIZE = 0.02
+#: Overlap volumes below this are touching, not intersecting, m^3.
+TOUCH_VOLUME = 1e-6
+
+
+@dataclass(frozen=True, slots=True)
+class RoomBounds:
+    """What objects must stay inside, aligned frame, m.
+
+    Attributes
+    ----------
+    floor_z, top_z : heights of the floor and of the ceiling (or the top of
+        the data when there is no ceiling)
+    walls : the scene's walls
+    viewpoint : the sensor's position for a depth frame (the aligned origin),
+        None for a cloud
+    """
+
+    floor_z: float
+    top_z: float
+    walls: tuple[Wall, ...]
+    viewpoint: tuple[float, float, float] | None
+
+
+@dataclass(slots=True)
+class _Box:
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+    index: NDArray[np.int64]  # the candidate samples of this object
+    inferred: set[str]
+    attached_to: str | None = None
+    supported_by: str | None = None
+
+
+def density_edges(
+    points: NDArray[np.float64], axis: int, bin_width: float, cell: float, gamma: float
+) -> tuple[float, float]:
+    """Where an object's density along one axis starts and ends (thesis eq. 5.1).
+
+    The density ``D(x)`` of a slice of width ``bin_width`` is the area the
+    object occupies in it (distinct cells of size ``cell`` across the other
+    two axes), so a face across the axis and the faces along it weigh by
+    their extent, not by how densely they were sampled. From each end, the
+    face is the first slice edge where ``|D(x) - D(x + g)|`` exceeds
+    ``gamma`` of the typical (median) slice: stray samples beyond a face do
+    not move it, and a hollow shell is not mistaken for its densest face.
+
+    Parameters
+    ----------
+    points : (K, 3) float64, aligned frame, m
+
+    Returns
+    -------
+    lo, hi : float, m
+    """
+    coords = points[:, axis]
+    lo, hi = float(coords.min()), float(coords.max())
+    n_bins = max(1, int(np.ceil((hi - lo) / bin_width)))
+    if n_bins < 3:
+        return lo, max(hi, lo + MIN_SIZE)
+    others = [k for k in range(3) if k != axis]
+    slice_index = np.minimum(((coords - lo) / bin_width).astype(np.int64), n_bins - 1)
+    uv = np.floor((points[:, others] - points[:, others].min(axis=0)) / cell).astype(np.int64)
+    width = int(uv[:, 1].max()) + 1
+    keys = np.unique((slice_index * (int(uv[:, 0].max()) + 1) + uv[:, 0]) * width + uv[:, 1])
+    density = np.bincount(keys // ((int(uv[:, 0].max()) + 1) * width), minlength=n_bins)
+    typical = float(np.median(density[density > 0]))
+    threshold = max(1.0, gamma * typical)
+    jumps = np.abs(np.diff(np.r_[0, density, 0])) > threshold  # jump k at lo + k * bin_width
+    k_lo = int(np.argmax(jumps))
+    k_hi = len(jumps) - 1 - int(np.argmax(jumps[::-1]))
+    start, end = lo + k_lo * bin_width, lo + k_hi * bin_width
+    if end - start < MIN_SIZE:
+        return lo, max(hi, lo + MIN_SIZE)
+    return start, min(end, hi + bin_width)
+
+
+def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
+    """Separate what stands on a support surface (items on a table top).
+
+    The support is the layer with the largest area under which... more
+    precisely the highest-area layer whose layers above hold much less; what
+    lies above it inside its outline, in connected pieces, are separate
+    objects. A backrest at the edge of a seat is not inside the outline.
+    """
+    area = mask.sum(axis=(0, 1))
+    nz = len(area)
+    best = -1
+    for z in range(nz - 2):
+        above = area[z + 1 : z + 3]
+        if (
+            area[z] >= MIN_SUPPORT_AREA_VOXELS
+            and area[z] >= 0.5 * area.max()
+            and above.mean() < SUPPORT_DROP * area[z]
+            and mask[:, :, z + 2 :].any()
+        ) and (best < 0 or area[z] >= area[best]):
+            best = z
+    if best < 0:
+        return [mask]
+    top = mask[:, :, best]
+    xs, ys = np.nonzero(top)
+    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+    upper = mask.copy()
+    upper[:, :, : best + 2] = False
+    pieces, count = ndimage.label(upper, structure=np.ones((3, 3, 3)))
+    rest = mask.copy()
+    out: list[NDArray[np.bool_]] = []
+    for k in range(1, count + 1):
+        piece = pieces == k
+        px, py, _ = np.nonzero(piece)
+        if px.min() > x0 and px.max() < x1 and py.min() > y0 and py.max() < y1:
+            out.append(piece)
+            rest &= ~piece
+    return [rest, *out] if out else [mask]
+
+
+def _split_side_by_side(
+    mask: NDArray[np.bool_], voxel: float, jump: float
+) -> list[NDArray[np.bool_]]:
+    """Split at internal vertical planes and density gaps (thesis 5.4's failure).
+
+    Seen from above, an object is a region of columns of about one top
+    height; where the top steps by ``jump`` or more between neighbouring
+    columns (a stove beside a taller cabinet: the internal vertical plane),
+    the columns fall into separate regions. A region too small to be an
+    object (an edge, a handle) joins its nearest large neighbour. Then each
+    part is cut again where a slice of it is nearly empty (a density gap).
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the voxels of one connected component
+    """
+    columns = mask.any(axis=2)
+    top = np.where(columns, mask.shape[2] - 1 - np.argmax(mask[..., ::-1], axis=2), -1)
+    jump_vox = max(1.0, jump / voxel)
+    ids = -np.ones(columns.shape, dtype=np.int64)
+    ids[columns] = np.arange(int(columns.sum()))
+    edges = []
+    for shift in ((1, 0), (0, 1)):
+        a = ids[: columns.shape[0] - shift[0], : columns.shape[1] - shift[1]]
+        b = ids[shift[0] :, shift[1] :]
+        ta = top[: columns.shape[0] - shift[0], : columns.shape[1] - shift[1]]
+        tb = top[shift[0] :, shift[1] :]
+        ok = (a >= 0) & (b >= 0) & (np.abs(ta - tb) < jump_vox)
+        edges.append(np.stack([a[ok], b[ok]], axis=1))
+    pairs = np.vstack(edges)
+    n = int(columns.sum())
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, region = connected_components(graph, directed=False)
+    region_map = -np.ones(columns.shape, dtype=np.int64)
+    region_map[columns] = region
+    sizes = np.bincount(region)
+    min_columns = max(4, round((MIN_SPLIT_SIDE / voxel) ** 2 / 4))
+    big = sizes >= min_columns
+    if big.sum() <= 1:
+        return _split_gaps(mask, voxel)
+    # Small regions join the nearest large one.
+    large = np.where(columns & big[np.maximum(region_map, 0)], region_map, -1)
+    _, (ix, iy) = ndimage.distance_transform_edt(large < 0, return_indices=True)
+    nearest = large[ix, iy]
+    parts: list[NDArray[np.bool_]] = []
+    for r in np.flatnonzero(big):
+        own = columns & (nearest == r)
+        parts.extend(_split_gaps(mask & own[:, :, None], voxel))
+    return parts
+
+
+def _split_gaps(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]]:
+    """Cut where a slice of the object's top view is nearly empty (a density gap)."""
+    columns = mask.any(axis=2)
+    window = max(1, round(MIN_SPLIT_SIDE / voxel))
+    for axis in (0, 1):
+        count = columns.sum(axis=1 - axis)
+        n = len(count)
+        for i in range(window, n - window + 1):
+            sides = min(np.median(count[i - window : i]), np.median(count[i : i + window]))
+            if sides > 0 and min(count[i - 1], count[i]) < DENSITY_GAP * sides:
+                first = np.zeros_like(mask)
+                second = np.zeros_like(mask)
+                if axis == 0:
+                    first[:i], second[i:] = mask[:i], mask[i:]
+                else:
+                    first[:, :i], second[:, i:] = mask[:, :i], mask[:, i:]
+                return [*_split_gaps(first, voxel), *_split_gaps(second, voxel)]
+    return [mask]
+
+
+def _faces_observed(
+    points: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+    tolerance: float, cell: float,
+) -> list[str]:
+    """Faces of the box ``[lo, hi]`` that samples cover (thesis 5.3: observed vs unseen)."""
+    observed: list[str] = []
+    for axis in range(3):
+        others = [k for k in range(3) if k != axis]
+        n_cells = np.maximum(1, np.ceil((hi[others] - lo[others]) / cell)).astype(np.int64)
+        for side, plane in (("-", lo[axis]), ("+", hi[axis])):
+            near = np.abs(points[:, axis] - plane) <= tolerance
+            if not near.any():
+                continue
+            uv = np.floor((points[near][:, others] - lo[others]) / cell).astype(np.int64)
+            uv = np.clip(uv, 0, n_cells - 1)
+            covered = len(np.unique(uv[:, 0] * n_cells[1] + uv[:, 1]))
+            if covered >= MIN_FACE_COVERAGE * n_cells[0] * n_cells[1]:
+                observed.append(f"{'xyz'[axis]}{side}")
+    return observed
+
+
+def _wall_behind(
+    box: _Box, walls: tuple[Wall, ...], axis: int, side: int, reach: float
+) -> Wall | None:
+    """The nearest wall facing the box's ``side`` face along ``axis`` within ``reach``."""
+    face = box.hi[axis] if side > 0 else box.lo[axis]
+    other = 1 - axis
+    best: Wall | None = None
+    for wall in walls:
+        if wall.axis_index != axis or wall.inward != -side:
+            continue
+        gap = (wall.offset - face) * side
+        if -reach * 0.25 <= gap <= reach and min(box.hi[other], wall.end) - max(
+            box.lo[other], wall.start
+        ) > 0.5 * (box.hi[other] - box.lo[other]) and (
+            best is None or abs(wall.offset - face) < abs(best.offset - face)
+        ):
+            best = wall
+    return best
+
+
+def _complete(boxes: list[_Box], room: RoomBounds, params: Parameters) -> None:
+    """Thesis 5.2: gravity and walls complete what the sensor did not see."""
+    order = sorted(range(len(boxes)), key=lambda i: boxes[i].lo[2])
+    for rank, i in enumerate(order):
+        box = boxes[i]
+        # Gravity: stand on the highest object top below, else on the floor.
+        support_z, support = room.floor_z, "floor"
+        for j in order[:rank]:
+            other = boxes[j]
+            overlap = np.minimum(box.hi[:2], other.hi[:2]) - np.maximum(box.lo[:2], other.lo[:2])
+            area = float(np.prod(np.maximum(overlap, 0.0)))
+            own = float(np.prod(box.hi[:2] - box.lo[:2]))
+            if (
+                area > 0.3 * own
+                and other.hi[2] <= box.lo[2] + params.attach_distance
+                and other.hi[2] >= box.lo[2] - SUPPORT_GAP
+                and other.hi[2] > support_z
+            ):
+                support_z, support = float(other.hi[2]), f"#{j}"
+        if box.lo[2] - support_z > 1e-9:
+            box.inferred.add("z-")
+        box.lo[2] = support_z
+        box.supported_by = support
+        # Walls: a face close to a wall goes against it; an object seen only
+        # from the front (thin along an axis) reaches back to the wall behind.
+        for axis in (0, 1):
+            thin = box.hi[axis] - box.lo[axis] < 2 * params.object_voxel
+            for side in (-1, 1):
+                near = _wall_behind(box, room.walls, axis, side, params.attach_distance)
+                if near is None and thin and _is_back(box, axis, side, room):
+                    near = _wall_behind(box, room.walls, axis, side, params.max_attach_depth)
+                if near is None:
+                    continue
+                if side > 0:
+                    box.hi[axis] = near.offset
+                else:
+                    box.lo[axis] = near.offset
+                box.inferred.add(f"{'xyz'[axis]}{'+' if side > 0 else '-'}")
+                box.attached_to = box.attached_to or near.id
+
+
+def _is_back(box: _Box, axis: int, side: int, room: RoomBounds) -> bool:
+    """Whether the ``side`` face along ``axis`` faces away from the sensor (its back)."""
+    if room.viewpoint is None:
+        return True
+    center = 0.5 * (box.lo[axis] + box.hi[axis])
+    return bool((center - room.viewpoint[axis]) * side > 0)
+
+
+def _clip_to_room(box: _Box, room: RoomBounds) -> None:
+    """No object cuts into floor, ceiling or a wall: clip it on the room's side."""
+    box.lo[2] = max(box.lo[2], room.floor_z)
+    box.hi[2] = min(box.hi[2], room.top_z)
+    for wall in room.walls:
+        axis, other = wall.axis_index, 1 - wall.axis_index
+        if min(box.hi[other], wall.end) - max(box.lo[other], wall.start) <= 0:
+            continue
+        if wall.inward == 1 and box.lo[axis] < wall.offset < box.hi[axis]:
+            box.lo[axis] = wall.offset
+        elif wall.inward == -1 and box.lo[axis] < wall.offset < box.hi[axis]:
+            box.hi[axis] = wall.offset
+
+
+def _separate(boxes: list[_Box], strength: list[float]) -> None:
+    """No two objects intersect: the weaker gives way along its shallowest overlap."""
+    for _ in range(4):
+        moved = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                overlap = np.minimum(a.hi, b.hi) - np.maximum(a.lo, b.lo)
+                if np.any(overlap <= 0) or float(np.prod(overlap)) < TOUCH_VOLUME:
+                    continue
+                weak, strong = (a, b) if strength[i] < strength[j] else (b, a)
+                axis = int(np.argmin(overlap))
+                if weak.lo[axis] + weak.hi[axis] < strong.lo[axis] + strong.hi[axis]:
+                    weak.hi[axis] = strong.lo[axis]
+                else:
+                    weak.lo[axis] = strong.hi[axis]
+                moved = True
+        if not moved:
+            return
+
+
+def find_objects(
+    points_aligned: NDArray[np.float64],
+    normals_aligned: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    candidate: NDArray[np.bool_],
+    room: RoomBounds,
+    params: Parameters,
+) -> tuple[tuple[Cuboid, ...], NDArray[np.int32]]:
+    """Objects among the candidate samples, as completed cuboids (thesis chapter 5).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: every valid sample
+    normals_aligned : (K, 3) float64, aligned frame (NaN where unknown)
+    sigma : (K,) float64, m: each sample's expected noise
+    candidate : (K,) bool: samples that are not structure nor outliers
+    room : RoomBounds
+
+    Returns
+    -------
+    cuboids : tuple of Cuboid, ids ``object_0``, ...
+    object_of_sample : (K,) int32: index into ``cuboids`` of the cuboid each
+        sample lies in (samples inside a cuboid, candidate or not), -1 if none
+    """
+    none = np.full(len(points_aligned), -1, dtype=np.int32)
+    index = np.flatnonzero(candidate)
+    voxel = params.object_voxel
+    if len(index) == 0:
+        return (), none
+    pts = points_aligned[index]
+    origin = pts.min(axis=0) - voxel
+    cells = np.floor((pts - origin) / voxel).astype(np.int64)
+    dims = cells.max(axis=0) + 2
+    if int(np.prod(dims)) > 50_000_000:
+        log.warning("object grid of %s voxels is too large; no objects", dims.tolist())
+        return (), none
+    occupied = np.zeros(tuple(dims), dtype=bool)
+    occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    components, _ = ndimage.label(occupied, structure=np.ones((3, 3, 3)))
+    part_grid = np.zeros(tuple(dims), dtype=np.int32)
+    n_parts = 0
+    for k, slices in enumerate(ndimage.find_objects(components), start=1):
+        if slices is None:
+            continue
+        mask = components[slices] == k
+        if mask.sum() < params.min_object_voxels:
+            continue
+        for stacked in _split_stacked(mask):
+            for part in _split_side_by_side(stacked, voxel, params.split_jump):
+                labelled, n_pieces = ndimage.label(part, structure=np.ones((3, 3, 3)))
+                for piece in range(1, n_pieces + 1):
+                    piece_mask = labelled == piece
+                    if piece_mask.sum() < params.min_object_voxels:
+                        continue
+                    n_parts += 1
+                    part_grid[slices][piece_mask] = n_parts
+    part_of = part_grid[cells[:, 0], cells[:, 1], cells[:, 2]]
+    boxes: list[_Box] = []
+    shapes: list[str] = []
+    manhattan: list[float] = []
+    cos_m = np.cos(np.radians(MANHATTAN_NORMAL_DEG))
+    bin_width = voxel * EDGE_BIN_VOXELS
+    for p in range(1, n_parts + 1):
+        members = index[part_of == p]
+        if len(members) < 10:
+            continue
+        coords = points_aligned[members]
+        lo = np.empty(3)
+        hi = np.empty(3)
+        for axis in range(3):
+            lo[axis], hi[axis] = density_edges(
+                coords, axis, bin_width, voxel, params.edge_gamma
+            )
+        normals = normals_aligned[members]
+        known = np.isfinite(normals[:, 0])
+        fraction = (
+            float(np.mean(np.abs(normals[known]).max(axis=1) >= cos_m)) if known.any() else 1.0
+        )
+        # Normals at the sampling scale say little about a small thing's
+        # shape: only an object a few cells wide is judged round.
+        judged = float(np.min(hi[:2] - lo[:2])) >= ROUND_MIN_SIZE
+        shape = "round" if judged and fraction < params.round_fraction else "box"
+        if not judged:
+            fraction = min(fraction, SMALL_OBJECT_CONFIDENCE)
+        if shape == "round" and float(np.prod(hi - lo)) < params.min_round_volume:
+            continue  # small and curved: clutter, not forced into a box
+        boxes.append(_Box(lo, hi, members, set()))
+        shapes.append(shape)
+        manhattan.append(fraction)
+
+    _complete(boxes, room, params)
+    for box in boxes:
+        _clip_to_room(box, room)
+    strength = [float(np.prod(b.hi - b.lo)) * m for b, m in zip(boxes, manhattan, strict=True)]
+    _separate(boxes, strength)
+
+    cuboids: list[Cuboid] = []
+    kept: list[int] = []
+    tolerance = params.plane_tolerance
+    for i, box in enumerate(boxes):
+        size = box.hi - box.lo
+        if np.any(size < MIN_SIZE):
+            continue
+        kept.append(i)
+    rename = {f"#{i}": f"object_{k}" for k, i in enumerate(kept)}
+    for k, i in enumerate(kept):
+        box = boxes[i]
+        members = box.index
+        band = tolerance + 2.0 * float(np.median(sigma[members]))
+        observed = _faces_observed(points_aligned[members], box.lo, box.hi, band, voxel)
+        observed = [f for f in observed if f not in box.inferred]
+        inferred = [f for f in FACE_NAMES if f not in observed]
+        fraction_seen = len(observed) / 6.0
+        confidence = manhattan[i] * (0.5 + 0.5 * min(1.0, fraction_seen * 2.0))
+        if shapes[i] == "round":
+            confidence = min(confidence, 0.4)
+        supported = box.supported_by
+        cuboids.append(
+            Cuboid(
+                id=f"object_{k}",
+                center=tuple(float(v) for v in 0.5 * (box.lo + box.hi)),  # type: ignore[arg-type]
+                size=tuple(float(v) for v in box.hi - box.lo),  # type: ignore[arg-type]
+                label="object",
+                observed_faces=len(observed),
+                confidence=round(float(np.clip(confidence, 0.0, 1.0)), 4),
+                attached_to=box.attached_to,
+                faces_observed=tuple(observed),
+                faces_inferred=tuple(inferred),
+                supported_by=rename.get(supported, supported) if supported else None,
+                shape=shapes[i],  # type: ignore[arg-type]
+            )
+        )
+    object_of_sample = none.copy()
+    margin = tolerance
+    for k, cuboid in enumerate(cuboids):
+        lo = cuboid.lo - margin
+        hi = cuboid.hi + margin
+        inside = np.all((points_aligned >= lo) & (points_aligned <= hi), axis=1)
+        object_of_sample[inside & (object_of_sample < 0)] = k
+    return tuple(cuboids), object_of_sample
+
+
+def complete_object(
+    points_aligned: NDArray[np.float64], cuboid: Cuboid, voxel: float
+) -> NDArray[np.float64]:
+    """Voxel-based completion (thesis 5.3): observed detail plus the unseen faces.
+
+    Samples are laid on every face of the cuboid on a grid of ``voxel``;
+    those whose voxel already holds observed samples are dropped, so the
+    observed detail (a handle, a recess) is kept and only what the sensor did
+    not see is filled.
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: the object's observed samples
+
+    Returns
+    -------
+    completed : (K + F, 3) float64, aligned frame, m
+    """
+    lo, hi = cuboid.lo, cuboid.hi
+    filled: list[NDArray[np.float64]] = []
+    for axis in range(3):
+        others = [k for k in range(3) if k != axis]
+        n = np.maximum(1, np.ceil((hi[others] - lo[others]) / voxel)).astype(np.int64)
+        u = lo[others[0]] + (np.arange(n[0]) + 0.5) * (hi[others[0]] - lo[others[0]]) / n[0]
+        v = lo[others[1]] + (np.arange(n[1]) + 0.5) * (hi[others[1]] - lo[others[1]]) / n[1]
+        uu, vv = np.meshgrid(u, v, indexing="ij")
+        for plane in (lo[axis], hi[axis]):
+            face = np.empty((uu.size, 3))
+            face[:, axis] = plane
+            face[:, others[0]] = uu.ravel()
+            face[:, others[1]] = vv.ravel()
+            filled.append(face)
+    synthetic = np.vstack(filled)
+    origin = lo - voxel
+    observed_keys = np.unique(
+        _voxel_keys(points_aligned, origin, voxel, hi + voxel)
+    ) if len(points_aligned) else np.empty(0, dtype=np.int64)
+    synthetic_keys = _voxel_keys(synthetic, origin, voxel, hi + voxel)
+    keep = ~np.isin(synthetic_keys, observed_keys)
+    return np.vstack([points_aligned, synthetic[keep]])
+
+
+def _voxel_keys(
+    points: NDArray[np.float64], origin: NDArray[np.float64], voxel: float,
+    top: NDArray[np.float64],
+) -> NDArray[np.int64]:
+    dims = np.floor((top - origin) / voxel).astype(np.int64) + 2
+    cells = np.clip(np.floor((points - origin) / voxel).astype(np.int64), 0, dims - 1)
+    return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
