@@ -162,8 +162,13 @@ def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
         piece = pieces == k
         px, py, _ = np.nonzero(piece)
         if px.min() > x0 and px.max() < x1 and py.min() > y0 and py.max() < y1:
-            out.append(piece)
-            rest &= ~piece
+            # The item's own bottom layer rests in the support's top layer
+            # plus one: take its columns down to just above the support.
+            columns = piece.any(axis=2)
+            above = np.zeros_like(mask)
+            above[:, :, best + 1 :] = mask[:, :, best + 1 :] & columns[:, :, None]
+            out.append(above)
+            rest &= ~above
     return [rest, *out] if out else [mask]
 
 
