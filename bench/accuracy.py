@@ -19,6 +19,9 @@ Angles are degrees, lengths centimetres, times seconds. Tables go to stdout.
 Cloud case names carry their options: ``w`` windows, ``o`` outliers seen
 through them, ``u`` uneven density. "recall" is found/expected true walls
 (every wall of a whole-room cloud, the visible walls of a depth frame).
+The objects table matches each method's cuboids to the true boxes and items
+(in a depth frame, those with 150 samples or more) by 3-D IoU: mean IoU, recall
+at IoU 0.25 and 0.5, precision at 0.25 and the F1 of the object label.
 """
 
 from __future__ import annotations
@@ -154,6 +157,55 @@ def case_table(title: str, names: Sequence[str], rows: Sequence[dict[str, Any]])
     return "\n".join(lines)
 
 
+#: Object columns of one method: (header, unit, metric key or count pair, format spec, width).
+_OBJECT_COLUMNS: tuple[tuple[str, str, str, str, int], ...] = (
+    ("pred", "", "obj_pred", "d", 5),
+    ("IoU", "mean", "obj_iou", ".3f", 6),
+    ("R@.25", "", "obj_hit25/obj_true", "", 7),
+    ("R@.5", "", "obj_hit50/obj_true", "", 7),
+    ("P@.25", "", "obj_pred_hit25/obj_pred", "", 7),
+    ("F1", "obj", "f1_object", ".3f", 6),
+    ("IoU", "round", "round_iou", ".3f", 6),
+)
+
+
+def _object_cells(row: dict[str, Any] | None) -> str:
+    cells = []
+    for _, _, key, spec, width in _OBJECT_COLUMNS:
+        if row is None:
+            cells.append("-".rjust(width))
+        elif "/" in key:
+            hit, total = key.split("/")
+            cells.append(f"{row.get(hit, 0)}/{row.get(total, 0)}".rjust(width))
+        else:
+            cells.append(_fmt(row.get(key), spec, width))
+    return "".join(cells)
+
+
+def object_table(title: str, names: Sequence[str],
+                 rows: dict[str, Sequence[dict[str, Any]]]) -> str:
+    """Object metrics of every method side by side: a row per case.
+
+    ``true`` counts the true boxes and items that should be found (the seen
+    ones in a depth frame); R and P are matched/true and matched/predicted
+    counts; "round IoU" is the mean IoU of the round things that got a box.
+    """
+    methods = list(rows)
+    block = sum(w for *_, w in _OBJECT_COLUMNS)
+    head0 = "".ljust(_NAME_WIDTH + 5) + "".join(f"  {m}".ljust(block) for m in methods)
+    head1 = "case".ljust(_NAME_WIDTH) + "true".rjust(5) + "".join(
+        "".join(h.rjust(w) for h, _, _, _, w in _OBJECT_COLUMNS) for _ in methods)
+    head2 = "".ljust(_NAME_WIDTH + 5) + "".join(
+        "".join(u.rjust(w) for _, u, _, _, w in _OBJECT_COLUMNS) for _ in methods)
+    lines = [title, head0.rstrip(), head1, head2, "-" * len(head1)]
+    for k, name in enumerate(names):
+        n_true = next((r[k].get("obj_true") for r in rows.values()), None)
+        line = name[:_NAME_WIDTH].ljust(_NAME_WIDTH) + _fmt(n_true, "d", 5)
+        line += "".join(_object_cells(rows[m][k]) for m in methods)
+        lines.append(line)
+    return "\n".join(lines)
+
+
 def summary_table(title: str, summaries: dict[str, list[dict[str, Any]] | None]) -> str:
     """Targets against the medians/worst values of each method."""
     methods = list(summaries)
@@ -172,7 +224,8 @@ def summary_table(title: str, summaries: dict[str, list[dict[str, Any]] | None])
             value = s[k]["value"]
             text = ("yes" if value == 1.0 else "no") if s[k]["statistic"] == "all" \
                 else _fmt(value, ".4f", 12).strip()
-            line += f"{text:>12}{'PASS' if s[k]['pass'] else 'MISS':>6}"
+            verdict = "" if s[k]["pass"] is None else ("PASS" if s[k]["pass"] else "MISS")
+            line += f"{text:>12}{verdict:>6}"
         lines.append(line)
     return "\n".join(lines)
 
@@ -313,6 +366,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(case_table(f"{titles[kind]}: {label} ({len(rows)} cases)", names, rows))
             print(_timing_line(f"  {label} time", rows) + "\n")
             summaries[label] = summarise(rows, kind)
+        ran = {m: results[kind][m] for m in ("ours", "o3d") if m in results.get(kind, {})}
+        if ran:
+            print(object_table(f"{titles[kind]}: objects", names, ran) + "\n")
         print(summary_table(f"{titles[kind]}: targets", summaries) + "\n")
         report["kinds"][kind] = {
             "cases": names,

@@ -13,6 +13,10 @@ or any of the 24 rotations of the cube (the *axes* error). The estimate is
 compared with the truth after snapping ``R_est @ R_gt.T`` to the nearest
 group element ``G``; positions of the estimate are mapped into the truth's
 aligned frame with ``p_true = G.T @ p_est``.
+
+Objects (``rec.scene.objects``, cuboids with ``center`` and ``size``) are
+mapped the same way (sizes by ``|G.T|``) and matched one-to-one to the true
+boxes by 3-D IoU (``object_metrics``).
 """
 
 from __future__ import annotations
@@ -25,12 +29,14 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
 
 from core.camera import backproject
 from core.inputs import DepthFrame, PointCloud
 from core.scene import (
     LABEL_CEILING,
     LABEL_FLOOR,
+    LABEL_OBJECT,
     LABEL_WALL,
     Ceiling,
     Cuboid,
@@ -53,6 +59,13 @@ WALL_MIN_OVERLAP_M = 0.2
 UP_CORRECT_DEG = 10.0
 #: Raster cell of the footprint IoU, m.
 IOU_CELL_M = 0.01
+#: A depth frame "sees" an object with at least this many samples of it.
+OBJECT_MIN_SAMPLES = 150
+#: IoU thresholds of object recall and precision.
+OBJECT_IOU_LOOSE = 0.25
+OBJECT_IOU_STRICT = 0.5
+#: Object kinds of the truth that count for the object targets (round things are clutter).
+OBJECT_KINDS = ("box", "item")
 STRUCTURE_LABELS = (LABEL_FLOOR, LABEL_CEILING, LABEL_WALL)
 
 
@@ -99,12 +112,17 @@ def _angles_deg(u: FloatArray, v: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True, slots=True)
 class FrameErrors:
-    """Frame errors of an estimate, degrees, and the snapped quarter turn ``snap``."""
+    """Frame errors of an estimate, degrees, and the snapped rotations.
+
+    ``snap`` is the nearest quarter turn about up, ``snap_axes`` the nearest of
+    the 24 cube rotations (they agree when up is correct).
+    """
 
     frame_deg: float
     axes_deg: float
     up_deg: float
     snap: FloatArray
+    snap_axes: FloatArray
 
     @property
     def up_correct(self) -> bool:
@@ -128,6 +146,7 @@ def frame_errors(r_est: FloatArray, r_gt: FloatArray) -> FrameErrors:
         axes_deg=worst_axis_deg(r_est, g24 @ r_gt),
         up_deg=float(_angles_deg(r_est[2], r_gt[2])),
         snap=g4,
+        snap_axes=g24,
     )
 
 
@@ -342,6 +361,123 @@ def plane_residuals_m(rec: Any) -> float:
     return float(np.median(residuals)) if residuals else float("nan")
 
 
+# --------------------------------------------------------------------------- objects
+
+
+def box_iou_matrix(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray,
+                   hi_b: FloatArray) -> FloatArray:
+    """3-D IoU of every pair of axis-aligned boxes: corners (A, 3), (B, 3) -> (A, B)."""
+    lo_a, hi_a, lo_b, hi_b = (np.asarray(v, dtype=np.float64).reshape(-1, 3)
+                              for v in (lo_a, hi_a, lo_b, hi_b))
+    edges = np.minimum(hi_a[:, None], hi_b[None]) - np.maximum(lo_a[:, None], lo_b[None])
+    inter = np.prod(np.clip(edges, 0.0, None), axis=-1)
+    vol_a = np.prod(hi_a - lo_a, axis=-1)
+    vol_b = np.prod(hi_b - lo_b, axis=-1)
+    union = vol_a[:, None] + vol_b[None] - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(union > 0, inter / union, 0.0)
+
+
+def object_candidates(truth: GroundTruth, kind: str) -> tuple[list[int], list[int]]:
+    """Indices of the true objects that should be found: (boxes and items, round things).
+
+    Every object of a whole-room cloud; for a depth frame, the objects with at
+    least ``OBJECT_MIN_SAMPLES`` samples (object ``k`` has element index
+    ``2 + len(truth.walls) + k``, the numbering of ``core.synthetic``).
+    """
+    n = len(truth.objects)
+    if kind == "cloud":
+        seen = np.ones(n, dtype=bool)
+    else:
+        index = np.asarray(truth.element_index).ravel()
+        first = 2 + len(truth.walls)
+        counts = np.bincount(index[index >= first] - first, minlength=n)[:n]
+        seen = counts >= OBJECT_MIN_SAMPLES
+    boxes = [k for k, o in enumerate(truth.objects) if seen[k] and o.kind in OBJECT_KINDS]
+    round_ = [k for k, o in enumerate(truth.objects) if seen[k] and o.kind not in OBJECT_KINDS]
+    return boxes, round_
+
+
+def _corners(centers: FloatArray, sizes: FloatArray) -> tuple[FloatArray, FloatArray]:
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    h = np.asarray(sizes, dtype=np.float64).reshape(-1, 3) / 2
+    return c - h, c + h
+
+
+def object_metrics(rec: Any, truth: GroundTruth, kind: str,
+                   snap: FloatArray | None) -> dict[str, Any]:
+    """Object metrics of one reconstruction: cuboids against the true boxes.
+
+    Parameters
+    ----------
+    rec : Reconstruction-shaped (``rec.scene.objects``: cuboids with ``center``
+        and ``size`` in the estimate's aligned frame; ``rec.labels``)
+    truth : GroundTruth
+    kind : "cloud" or "depth" (which true objects count: ``object_candidates``)
+    snap : (3, 3) signed permutation ``G`` with ``p_est = G @ p_true``, or None
+        when the frames are not comparable (every object is then missed)
+
+    Returns
+    -------
+    dict
+        Each cuboid is mapped into the truth frame (``G.T @ center``,
+        ``|G.T| @ size``) and assigned one-to-one to a true object (any kind,
+        seen or not) by the Hungarian method on the 3-D IoU. Over the counted
+        true objects (boxes and items; in a depth frame only the seen ones):
+        ``obj_iou`` mean IoU (0 for a missed object), ``obj_recall25`` /
+        ``obj_recall50`` the fraction matched with IoU >= 0.25 / 0.5, with
+        their counts ``obj_true``, ``obj_hit25``, ``obj_hit50`` and
+        ``obj_iou_sum``. ``obj_precision25`` is the fraction of the
+        ``obj_pred`` cuboids matched with IoU >= 0.25 to some true object (a
+        cuboid on a round thing or on a hidden object is not spurious),
+        ``obj_pred_hit25`` its count. ``round_iou`` is the mean IoU of the
+        counted round objects that got a cuboid (IoU > 0; ``round_matched`` of
+        ``round_true``), outside the targets. ``f1_object`` is the F1 of label
+        4 (object) per valid sample.
+    """
+    nan = float("nan")
+    boxes, round_ = object_candidates(truth, kind)
+    cuboids = tuple(rec.scene.objects)
+    iou_true = np.zeros(len(truth.objects))
+    pred_best = np.zeros(len(cuboids))
+    if cuboids and truth.objects and snap is not None:
+        g = np.asarray(snap, dtype=np.float64)
+        centers = np.array([c.center for c in cuboids], dtype=np.float64) @ g  # rows of G.T @ c
+        sizes = np.array([c.size for c in cuboids], dtype=np.float64) @ np.abs(g)
+        t_lo, t_hi = _corners(np.array([o.center for o in truth.objects]),
+                              np.array([o.size for o in truth.objects]))
+        iou = box_iou_matrix(*_corners(centers, sizes), t_lo, t_hi)  # (predicted, true)
+        rows, cols = linear_sum_assignment(iou, maximize=True)
+        iou_true[cols] = iou[rows, cols]
+        pred_best[rows] = iou[rows, cols]
+    counted = iou_true[boxes]
+    n_true, n_pred = len(boxes), len(cuboids)
+    hit25 = int(np.count_nonzero(counted >= OBJECT_IOU_LOOSE))
+    hit50 = int(np.count_nonzero(counted >= OBJECT_IOU_STRICT))
+    pred_hit25 = int(np.count_nonzero(pred_best >= OBJECT_IOU_LOOSE))
+    round_iou = iou_true[round_]
+    round_iou = round_iou[round_iou > 0]
+    labels = np.asarray(rec.labels).ravel()
+    ref = np.asarray(truth.labels).ravel()
+    valid = ref != 0
+    return {
+        "obj_true": n_true,
+        "obj_pred": n_pred,
+        "obj_iou": float(counted.mean()) if n_true else nan,
+        "obj_iou_sum": float(counted.sum()),
+        "obj_hit25": hit25,
+        "obj_hit50": hit50,
+        "obj_recall25": hit25 / n_true if n_true else nan,
+        "obj_recall50": hit50 / n_true if n_true else nan,
+        "obj_pred_hit25": pred_hit25,
+        "obj_precision25": pred_hit25 / n_pred if n_pred else nan,
+        "round_true": len(round_),
+        "round_matched": len(round_iou),
+        "round_iou": float(round_iou.mean()) if len(round_iou) else nan,
+        "f1_object": f1_score(labels[valid] == LABEL_OBJECT, ref[valid] == LABEL_OBJECT),
+    }
+
+
 # --------------------------------------------------------------------------- one case
 
 
@@ -399,6 +535,9 @@ def evaluate(rec: Any, truth: GroundTruth, kind: str) -> dict[str, Any]:
                    fp_iou=0.0 if kind == "cloud" else nan)
     out.update(label_scores(rec.labels, truth.labels))
     out["residual_cm"] = 100 * plane_residuals_m(rec)
+    # Objects: in the quarter-turn frame when up is right; otherwise the boxes are still
+    # compared in the nearest cube-rotation frame (a wrong up already misses its targets).
+    out.update(object_metrics(rec, truth, kind, fe.snap if fe.up_correct else fe.snap_axes))
     return out
 
 
@@ -406,13 +545,21 @@ def failed_metrics(truth: GroundTruth, kind: str, error: str) -> dict[str, Any]:
     """The metrics of a case whose reconstruction raised: every target misses."""
     nan = float("nan")
     n_true = len(truth.walls) if kind == "cloud" else len(truth.visible_walls)
+    boxes, round_ = object_candidates(truth, kind)
+    n_objects = len(boxes)
     return {
         "frame_deg": nan, "axes_deg": nan, "up_deg": nan, "up_ok": False, "n_walls": 0,
         "floor_cm": nan, "ceiling_cm": nan, "wall_cm": nan,
         "wall_recall": 0.0 if n_true else nan, "walls_matched": 0, "walls_true": n_true,
         "spurious": 0, "fp_iou": 0.0 if kind == "cloud" else nan,
         "f1_structure": 0.0, "f1_floor": 0.0, "f1_ceiling": nan, "f1_wall": 0.0,
-        "residual_cm": nan, "error": error,
+        "residual_cm": nan,
+        "obj_true": n_objects, "obj_pred": 0, "obj_iou": 0.0 if n_objects else nan,
+        "obj_iou_sum": 0.0, "obj_hit25": 0, "obj_hit50": 0,
+        "obj_recall25": 0.0 if n_objects else nan, "obj_recall50": 0.0 if n_objects else nan,
+        "obj_pred_hit25": 0, "obj_precision25": nan,
+        "round_true": len(round_), "round_matched": 0, "round_iou": nan, "f1_object": 0.0,
+        "error": error,
     }
 
 
@@ -449,7 +596,29 @@ TARGETS: tuple[Target, ...] = (
     Target("spurious walls", "spurious", "total", 0.0),
     Target("footprint IoU", "fp_iou", "median", 0.97, higher_is_better=True, kinds=("cloud",)),
     Target("structure F1", "f1_structure", "median", 0.98, higher_is_better=True),
+    Target("object mean IoU", "obj_iou", "pooled", 0.80, higher_is_better=True,
+           kinds=("cloud",)),
+    Target("object mean IoU", "obj_iou", "pooled", 0.55, higher_is_better=True,
+           kinds=("depth",)),
+    Target("object P@.25", "obj_precision25", "pooled", 0.8, higher_is_better=True),
+    Target("object F1", "f1_object", "median", 0.9, higher_is_better=True),
 )
+
+#: Summary values shown beside the targets, without one of their own.
+REPORTED: tuple[Target, ...] = (
+    Target("object R@.25", "obj_recall25", "pooled", math.nan, higher_is_better=True),
+    Target("object R@.5", "obj_recall50", "pooled", math.nan, higher_is_better=True),
+)
+
+#: Pooled statistics: metric -> (numerator, denominator) counts summed over cases.
+#: Object mean IoU pools every counted true object of every case.
+POOLED: dict[str, tuple[str, str]] = {
+    "wall_recall": ("walls_matched", "walls_true"),
+    "obj_iou": ("obj_iou_sum", "obj_true"),
+    "obj_recall25": ("obj_hit25", "obj_true"),
+    "obj_recall50": ("obj_hit50", "obj_true"),
+    "obj_precision25": ("obj_pred_hit25", "obj_pred"),
+}
 
 #: Metrics whose NaN means "the method failed here" (counted as worst), not "not applicable".
 _FAILURE_IF_NAN = {"frame_deg": math.inf, "axes_deg": math.inf, "up_deg": math.inf,
@@ -459,10 +628,13 @@ _FAILURE_IF_NAN = {"frame_deg": math.inf, "axes_deg": math.inf, "up_deg": math.i
 def statistic(rows: Sequence[Mapping[str, Any]], metric: str, how: str,
               higher_is_better: bool = False) -> float:
     """One summary value over cases; NaNs of failures count as the worst value."""
-    if how == "pooled":  # wall recall over every true wall of every case
-        n_true = sum(int(r.get("walls_true", 0)) for r in rows)
-        n_hit = sum(int(r.get("walls_matched", 0)) for r in rows)
-        return n_hit / n_true if n_true else float("nan")
+    if how == "pooled":  # e.g. wall recall over every true wall of every case
+        if metric not in POOLED:
+            raise ValueError(f"no pooled form of {metric!r}; known: {', '.join(POOLED)}")
+        numerator, denominator = POOLED[metric]
+        total = sum(float(r.get(denominator, 0)) for r in rows)
+        hits = sum(float(r.get(numerator, 0)) for r in rows)
+        return hits / total if total else float("nan")
     values = np.array([float(r.get(metric, math.nan)) for r in rows], dtype=np.float64)
     if metric in _FAILURE_IF_NAN:
         values = np.where(np.isnan(values), _FAILURE_IF_NAN[metric], values)
@@ -490,7 +662,10 @@ def passes(target: Target, value: float) -> bool:
 
 
 def summarise(rows: Sequence[Mapping[str, Any]], kind: str) -> list[dict[str, Any]]:
-    """Check every target that applies to ``kind`` on the per-case metric rows."""
+    """Check every target that applies to ``kind`` on the per-case metric rows.
+
+    The rows of ``REPORTED`` follow the targets, with ``"pass": None``.
+    """
     out = []
     for t in TARGETS:
         if kind not in t.kinds:
@@ -498,6 +673,12 @@ def summarise(rows: Sequence[Mapping[str, Any]], kind: str) -> list[dict[str, An
         value = statistic(rows, t.metric, t.statistic, t.higher_is_better)
         out.append({"target": t.label, "rule": t.describe(), "metric": t.metric,
                     "statistic": t.statistic, "value": value, "pass": passes(t, value)})
+    for t in REPORTED:  # no target: "pass" is None
+        if kind not in t.kinds:
+            continue
+        value = statistic(rows, t.metric, t.statistic, t.higher_is_better)
+        out.append({"target": t.label, "rule": f"{t.statistic} (no target)", "metric": t.metric,
+                    "statistic": t.statistic, "value": value, "pass": None})
     return out
 
 
@@ -527,7 +708,8 @@ def truth_as_reconstruction(truth: GroundTruth, data: PointCloud | DepthFrame) -
         for i, w in enumerate(truth.walls)
     )
     objects = tuple(
-        Cuboid(f"object_{j}", o.center, o.size, "clutter" if o.kind == "round" else "object")
+        Cuboid(id=f"object_{j}", center=o.center, size=o.size,
+               label="clutter" if o.kind == "round" else "object")
         for j, o in enumerate(truth.objects)
     )
     scene = Scene(

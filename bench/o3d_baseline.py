@@ -2,7 +2,9 @@
 
 Voxel down-sampling, normals, iterative RANSAC plane segmentation
 (``segment_plane``), the largest plane taken as the floor, near-vertical
-planes as walls, the frame from the floor normal and the first wall's normal.
+planes as walls, the frame from the floor normal and the first wall's normal;
+then DBSCAN (``cluster_dbscan``) on what the floor, ceiling and walls leave,
+each cluster's axis-aligned box in that frame an object.
 It returns a ``core.scene.Reconstruction`` so that the benchmark's metric code
 serves both methods. Open3D is a benchmark dependency only (the ``bench``
 extra); ``core`` never imports it.
@@ -22,9 +24,11 @@ from core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,
+    LABEL_OBJECT,
     LABEL_UNUSED,
     LABEL_WALL,
     Ceiling,
+    Cuboid,
     Floor,
     InputInfo,
     ManhattanFrame,
@@ -58,6 +62,15 @@ class BaselineOptions:
         A horizontal plane this far above the floor is the ceiling, m.
     depth_max : float
         Depth truncation of ``create_from_depth_image``, m.
+    cluster_eps_cloud, cluster_eps_depth : float
+        Neighbour distance of ``cluster_dbscan`` for clouds / depth frames, m.
+    cluster_min_points : int
+        ``min_points`` of ``cluster_dbscan``.
+    min_cluster_size : int
+        Clusters with fewer down-sampled points are dropped (left clutter).
+    cluster_other_planes : bool
+        Also cluster the points of RANSAC planes that are neither floor,
+        ceiling nor wall (table tops, box faces); else only what no plane took.
     threads : int
         Open3D's thread count during the run. ``segment_plane`` runs its
         RANSAC iterations in parallel, and with more than one thread the
@@ -73,6 +86,11 @@ class BaselineOptions:
     vertical_tolerance_deg: float = 10.0
     ceiling_min_height: float = 1.8
     depth_max: float = 4.5
+    cluster_eps_cloud: float = 0.08
+    cluster_eps_depth: float = 0.05
+    cluster_min_points: int = 10
+    min_cluster_size: int = 50
+    cluster_other_planes: bool = True
     threads: int = 1
 
 
@@ -115,7 +133,10 @@ def reconstruct_o3d(data: PointCloud | DepthFrame, seed: int = 0,
     Returns
     -------
     Reconstruction
-        Labels: floor 1, ceiling 2, walls 3, every other sample 5, invalid 0.
+        Labels: floor 1, ceiling 2, walls 3, clustered objects 4, every other
+        sample 5, invalid 0. ``scene.objects`` holds one cuboid per kept
+        cluster (``object_0``, ... largest first), the axis-aligned box of its
+        down-sampled points in the baseline's own frame.
 
     Raises
     ------
@@ -243,6 +264,26 @@ def _reconstruct(o3d: Any, data: PointCloud | DepthFrame, opt: BaselineOptions) 
     for k, i in enumerate(wall_is):
         down_label[planes[i][2]] = LABEL_WALL
         down_element[planes[i][2]] = next_element + k
+    # Objects: DBSCAN on what floor, ceiling and walls leave; a box per cluster.
+    objects = []
+    if opt.cluster_other_planes:
+        rest = np.flatnonzero(~np.isin(down_label, (LABEL_FLOOR, LABEL_CEILING, LABEL_WALL)))
+    else:
+        rest = remaining
+    if len(rest) >= opt.cluster_min_points:
+        eps = opt.cluster_eps_depth if is_depth else opt.cluster_eps_cloud
+        cluster = np.asarray(down.select_by_index(rest.tolist()).cluster_dbscan(
+            eps, opt.cluster_min_points, print_progress=False), dtype=np.int64)
+        sizes = np.bincount(cluster[cluster >= 0])
+        kept = [c for c in np.argsort(-sizes, kind="stable") if sizes[c] >= opt.min_cluster_size]
+        first_object = next_element + len(wall_is)
+        for k, c in enumerate(kept):
+            idx = rest[cluster == c]
+            lo, hi = aligned[idx].min(axis=0), aligned[idx].max(axis=0)
+            objects.append(Cuboid(id=f"object_{k}", center=_vec3((lo + hi) / 2),
+                                  size=_vec3(np.maximum(hi - lo, 1e-3))))
+            down_label[idx] = LABEL_OBJECT
+            down_element[idx] = first_object + k
     labels[members] = down_label[owner]
     element[members] = down_element[owner]
 
@@ -260,6 +301,7 @@ def _reconstruct(o3d: Any, data: PointCloud | DepthFrame, opt: BaselineOptions) 
         ceiling=ceiling,
         walls=tuple(walls),
         footprint=footprint,
+        objects=tuple(objects),
     )
     return Reconstruction(scene, labels.reshape(shape), element.reshape(shape),
                           points_all.reshape((*shape, 3)))
