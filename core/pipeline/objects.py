@@ -48,6 +48,13 @@ MANHATTAN_NORMAL_DEG = 20.0
 #: confidence of a smaller object is capped here.
 ROUND_MIN_SIZE = 0.3
 SMALL_OBJECT_CONFIDENCE = 0.6
+#: Least samples of an object.
+MIN_OBJECT_SAMPLES = 30
+#: Things under this size across are also split at fine gaps between their
+#: samples, at least this wide, with this much on both sides, m.
+FINE_GAP_MAX_SIZE = 1.0
+FINE_GAP = 0.015
+FINE_GAP_MIN_SIDE = 0.05
 #: An object's bottom within this of a support's top stands on it, m.
 SUPPORT_GAP = 0.25
 #: Least size of a cuboid along any axis, m.
@@ -169,7 +176,14 @@ def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
             above[:, :, best + 1 :] = mask[:, :, best + 1 :] & columns[:, :, None]
             out.append(above)
             rest &= ~above
-    return [rest, *out] if out else [mask]
+    if not out:
+        return [mask]
+    # Above the support, inside its outline, what is not an item is noise on
+    # the top or an item's fringe: it must not lift the support's top face.
+    inner = np.zeros_like(top)
+    inner[x0 + 1 : x1, y0 + 1 : y1] = True
+    rest[:, :, best + 1 :] &= ~inner[:, :, None]
+    return [rest, *out]
 
 
 def _split_side_by_side(
@@ -241,6 +255,39 @@ def _split_gaps(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]
                     first[:, :i], second[:, i:] = mask[:, :i], mask[:, i:]
                 return [*_split_gaps(first, voxel), *_split_gaps(second, voxel)]
     return [mask]
+
+
+def _split_fine_gaps(points: NDArray[np.float64]) -> list[NDArray[np.bool_]]:
+    """Split a small object's samples where a thin empty gap runs across them.
+
+    Only for things under ``FINE_GAP_MAX_SIZE`` across: the gap must be at
+    least ``FINE_GAP`` wide with ``FINE_GAP_MIN_SIDE`` of samples on both
+    sides. Returns masks over ``points``; one mask when nothing splits.
+    """
+    extent = np.ptp(points[:, :2], axis=0)
+    if float(extent.max()) > FINE_GAP_MAX_SIZE:
+        return [np.ones(len(points), dtype=bool)]
+    for axis in (0, 1):
+        coords = points[:, axis]
+        order = np.sort(coords)
+        gaps = np.diff(order)
+        k = int(np.argmax(gaps))
+        if (
+            gaps[k] >= FINE_GAP
+            and order[k] - order[0] >= FINE_GAP_MIN_SIDE
+            and order[-1] - order[k + 1] >= FINE_GAP_MIN_SIDE
+        ):
+            cut = 0.5 * (order[k] + order[k + 1])
+            left = coords < cut
+            out: list[NDArray[np.bool_]] = []
+            for side in (left, ~left):
+                index = np.flatnonzero(side)
+                for piece in _split_fine_gaps(points[side]):
+                    mask = np.zeros(len(points), dtype=bool)
+                    mask[index[piece]] = True
+                    out.append(mask)
+            return out
+    return [np.ones(len(points), dtype=bool)]
 
 
 def _faces_observed(
@@ -425,6 +472,15 @@ def find_objects(
                     n_parts += 1
                     part_grid[slices][piece_mask] = n_parts
     part_of = part_grid[cells[:, 0], cells[:, 1], cells[:, 2]]
+    # Small things touching each other (items side by side on a table) are
+    # often apart by less than a voxel: look for gaps between their samples.
+    for p in range(1, n_parts + 1):
+        members = np.flatnonzero(part_of == p)
+        if len(members) < 2 * MIN_OBJECT_SAMPLES:
+            continue
+        for piece in _split_fine_gaps(pts[members])[1:]:
+            n_parts += 1
+            part_of[members[piece]] = n_parts
     boxes: list[_Box] = []
     shapes: list[str] = []
     manhattan: list[float] = []
@@ -432,7 +488,7 @@ def find_objects(
     bin_width = voxel * EDGE_BIN_VOXELS
     for p in range(1, n_parts + 1):
         members = index[part_of == p]
-        if len(members) < 10:
+        if len(members) < MIN_OBJECT_SAMPLES:
             continue
         coords = points_aligned[members]
         lo = np.empty(3)
