@@ -48,6 +48,11 @@ MANHATTAN_NORMAL_DEG = 20.0
 #: confidence of a smaller object is capped here.
 ROUND_MIN_SIZE = 0.3
 SMALL_OBJECT_CONFIDENCE = 0.6
+#: A face snaps to the samples within this far outside / inside its density
+#: edge whose normals face along its axis, when there are this many, m.
+FACE_SNAP_OUT = 0.03
+FACE_SNAP_IN = 0.06
+FACE_SNAP_MIN_SAMPLES = 10
 #: Least samples of an object.
 MIN_OBJECT_SAMPLES = 30
 #: Things under this size across are also split at fine gaps between their
@@ -133,6 +138,34 @@ def density_edges(
     if end - start < MIN_SIZE:
         return lo, max(hi, lo + MIN_SIZE)
     return start, min(end, hi + bin_width)
+
+
+def _snap_faces(
+    coords: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+) -> None:
+    """Put each observed face on its samples: the median of the samples near
+    the density edge whose normals face along the axis (in place).
+
+    Eq. 5.1 finds where the density starts, which is the outer tail of the
+    noise; the face itself is where its samples are.
+    """
+    cos = np.cos(np.radians(MANHATTAN_NORMAL_DEG))
+    with np.errstate(invalid="ignore"):
+        along = np.abs(normals) >= cos
+    for axis in range(3):
+        c = coords[:, axis]
+        for side, edge in ((-1, lo[axis]), (1, hi[axis])):
+            inward = (edge - c) * side
+            near = along[:, axis] & (inward >= -FACE_SNAP_OUT) & (inward <= FACE_SNAP_IN)
+            if near.sum() >= FACE_SNAP_MIN_SAMPLES:
+                value = float(np.median(c[near]))
+                if side < 0:
+                    lo[axis] = min(value, hi[axis] - MIN_SIZE)
+                else:
+                    hi[axis] = max(value, lo[axis] + MIN_SIZE)
 
 
 def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
@@ -498,6 +531,7 @@ def find_objects(
                 coords, axis, bin_width, voxel, params.edge_gamma
             )
         normals = normals_aligned[members]
+        _snap_faces(coords, normals, lo, hi)
         known = np.isfinite(normals[:, 0])
         fraction = (
             float(np.mean(np.abs(normals[known]).max(axis=1) >= cos_m)) if known.any() else 1.0
