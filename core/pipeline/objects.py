@@ -53,6 +53,11 @@ SMALL_OBJECT_CONFIDENCE = 0.6
 FACE_SNAP_OUT = 0.03
 FACE_SNAP_IN = 0.06
 FACE_SNAP_MIN_SAMPLES = 10
+#: Depth given to an object seen only from the front with no wall behind, m.
+DEFAULT_DEPTH = 0.5
+#: A box thinner than this in both horizontal directions is a sliver (a door
+#: frame's edge, a wall's fringe), not an object, m.
+SLIVER = 0.08
 #: Least samples of an object.
 MIN_OBJECT_SAMPLES = 30
 #: Things under this size across are also split at fine gaps between their
@@ -95,6 +100,7 @@ class _Box:
     inferred: set[str]
     attached_to: str | None = None
     supported_by: str | None = None
+    guessed: bool = False  # its depth is a default, not seen nor bounded by a wall
 
 
 def density_edges(
@@ -392,17 +398,30 @@ def _complete(boxes: list[_Box], room: RoomBounds, params: Parameters) -> None:
         for axis in (0, 1):
             thin = box.hi[axis] - box.lo[axis] < 2 * params.object_voxel
             for side in (-1, 1):
+                face = f"{'xyz'[axis]}{'+' if side > 0 else '-'}"
+                back = _is_back(box, axis, side, room)
                 near = _wall_behind(box, room.walls, axis, side, params.attach_distance)
-                if near is None and thin and _is_back(box, axis, side, room):
+                if near is None and thin and back:
                     near = _wall_behind(box, room.walls, axis, side, params.max_attach_depth)
-                if near is None:
-                    continue
-                if side > 0:
-                    box.hi[axis] = near.offset
-                else:
-                    box.lo[axis] = near.offset
-                box.inferred.add(f"{'xyz'[axis]}{'+' if side > 0 else '-'}")
-                box.attached_to = box.attached_to or near.id
+                if near is not None:
+                    if side > 0:
+                        box.hi[axis] = near.offset
+                    else:
+                        box.lo[axis] = near.offset
+                    box.inferred.add(face)
+                    box.attached_to = box.attached_to or near.id
+                elif thin and back and room.viewpoint is not None:
+                    # Only the front was seen and no wall stands behind it:
+                    # give it a furniture's depth, no more than its width.
+                    width = box.hi[1 - axis] - box.lo[1 - axis]
+                    depth = float(np.clip(width, params.object_voxel * 2, DEFAULT_DEPTH))
+                    if side > 0:
+                        box.hi[axis] = box.lo[axis] + depth
+                    else:
+                        box.lo[axis] = box.hi[axis] - depth
+                    box.inferred.add(face)
+                    box.guessed = True
+                    thin = False
 
 
 def _is_back(box: _Box, axis: int, side: int, room: RoomBounds) -> bool:
@@ -559,8 +578,11 @@ def find_objects(
     tolerance = params.plane_tolerance
     for i, box in enumerate(boxes):
         size = box.hi - box.lo
-        if np.any(size < MIN_SIZE):
+        if np.any(size < MIN_SIZE) or (size[0] < SLIVER and size[1] < SLIVER):
             continue
+        thin = min(size[0], size[1]) < 2 * voxel
+        if thin and size[2] >= params.wall_min_height and box.attached_to is None:
+            continue  # a tall, thin, free-standing surface: a wall fragment
         kept.append(i)
     rename = {f"#{i}": f"object_{k}" for k, i in enumerate(kept)}
     for k, i in enumerate(kept):
@@ -574,6 +596,8 @@ def find_objects(
         confidence = manhattan[i] * (0.5 + 0.5 * min(1.0, fraction_seen * 2.0))
         if shapes[i] == "round":
             confidence = min(confidence, 0.4)
+        if box.guessed:
+            confidence *= 0.5
         supported = box.supported_by
         cuboids.append(
             Cuboid(
