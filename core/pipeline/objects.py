@@ -551,6 +551,8 @@ def find_objects(
             )
         normals = normals_aligned[members]
         _snap_faces(coords, normals, lo, hi)
+        if hi[0] - lo[0] < SLIVER and hi[1] - lo[1] < SLIVER:
+            continue  # what was seen is a sliver, not an object
         known = np.isfinite(normals[:, 0])
         fraction = (
             float(np.mean(np.abs(normals[known]).max(axis=1) >= cos_m)) if known.any() else 1.0
@@ -578,7 +580,7 @@ def find_objects(
     tolerance = params.plane_tolerance
     for i, box in enumerate(boxes):
         size = box.hi - box.lo
-        if np.any(size < MIN_SIZE) or (size[0] < SLIVER and size[1] < SLIVER):
+        if np.any(size < MIN_SIZE):
             continue
         thin = min(size[0], size[1]) < 2 * voxel
         if thin and size[2] >= params.wall_min_height and box.attached_to is None:
