@@ -53,6 +53,10 @@ SMALL_OBJECT_CONFIDENCE = 0.6
 FACE_SNAP_OUT = 0.03
 FACE_SNAP_IN = 0.06
 FACE_SNAP_MIN_SAMPLES = 10
+#: An object's bottom this far above the floor, m, with no support found
+#: under it, looks for a support top within this distance beside it, m.
+FLOATING = 0.15
+NEAR_SUPPORT = 0.3
 #: Depth given to an object seen only from the front with no wall behind, m.
 DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
@@ -177,10 +181,10 @@ def _snap_faces(
 def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
     """Separate what stands on a support surface (items on a table top).
 
-    The support is the layer with the largest area under which... more
-    precisely the highest-area layer whose layers above hold much less; what
-    lies above it inside its outline, in connected pieces, are separate
-    objects. A backrest at the edge of a seat is not inside the outline.
+    The support is the layer of largest area whose next layers hold much
+    less; each connected piece above it whose centre lies inside the
+    support's outline, and which is clearly smaller than the support, is a
+    separate object. A backrest along a seat's whole edge is not.
     """
     area = mask.sum(axis=(0, 1))
     nz = len(area)
@@ -207,7 +211,11 @@ def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
     for k in range(1, count + 1):
         piece = pieces == k
         px, py, _ = np.nonzero(piece)
-        if px.min() > x0 and px.max() < x1 and py.min() > y0 and py.max() < y1:
+        cx, cy = 0.5 * (px.min() + px.max()), 0.5 * (py.min() + py.max())
+        small = (px.max() - px.min()) < 0.6 * (x1 - x0 + 1) or (py.max() - py.min()) < 0.6 * (
+            y1 - y0 + 1
+        )
+        if x0 < cx < x1 and y0 < cy < y1 and small:
             # The item's own bottom layer rests in the support's top layer
             # plus one: take its columns down to just above the support.
             columns = piece.any(axis=2)
@@ -389,6 +397,24 @@ def _complete(boxes: list[_Box], room: RoomBounds, params: Parameters) -> None:
                 and other.hi[2] > support_z
             ):
                 support_z, support = float(other.hi[2]), f"#{j}"
+        if support == "floor" and box.lo[2] - room.floor_z > FLOATING:
+            # Nothing found under a raised object: the top it rests on may be
+            # partly hidden (behind what stands on it). Take the nearest top
+            # at its bottom's height and extend that support under it.
+            best_gap, best_j = NEAR_SUPPORT, -1
+            for j in order[:rank]:
+                other = boxes[j]
+                if abs(other.hi[2] - box.lo[2]) > params.attach_distance:
+                    continue
+                gap = np.maximum(np.maximum(other.lo[:2] - box.hi[:2], box.lo[:2] - other.hi[:2]),
+                                 0.0)
+                if float(gap.max()) < best_gap:
+                    best_gap, best_j = float(gap.max()), j
+            if best_j >= 0:
+                other = boxes[best_j]
+                other.lo[:2] = np.minimum(other.lo[:2], box.lo[:2])
+                other.hi[:2] = np.maximum(other.hi[:2], box.hi[:2])
+                support_z, support = float(other.hi[2]), f"#{best_j}"
         if box.lo[2] - support_z > 1e-9:
             box.inferred.add("z-")
         box.lo[2] = support_z
