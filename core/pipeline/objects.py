@@ -62,6 +62,8 @@ DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
 #: frame's edge, a wall's fringe), not an object, m.
 SLIVER = 0.08
+#: What stands on a support is at most this wide, m.
+ITEM_MAX = 0.8
 #: Least samples of an object.
 MIN_OBJECT_SAMPLES = 30
 #: Things under this size across are also split at fine gaps between their
@@ -178,13 +180,14 @@ def _snap_faces(
                     hi[axis] = max(value, lo[axis] + MIN_SIZE)
 
 
-def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
+def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bool_]]:
     """Separate what stands on a support surface (items on a table top).
 
     The support is the layer of largest area whose next layers hold much
     less; each connected piece above it whose centre lies inside the
-    support's outline, and which is clearly smaller than the support, is a
-    separate object. A backrest along a seat's whole edge is not.
+    support's outline, and which is clearly smaller than the support and no
+    wider than ``item_max`` voxels, is a separate object. A backrest along a
+    seat's whole edge is not, nor a table top above its chairs' seats.
     """
     area = mask.sum(axis=(0, 1))
     nz = len(area)
@@ -212,8 +215,9 @@ def _split_stacked(mask: NDArray[np.bool_]) -> list[NDArray[np.bool_]]:
         piece = pieces == k
         px, py, _ = np.nonzero(piece)
         cx, cy = 0.5 * (px.min() + px.max()), 0.5 * (py.min() + py.max())
-        small = (px.max() - px.min()) < 0.6 * (x1 - x0 + 1) or (py.max() - py.min()) < 0.6 * (
-            y1 - y0 + 1
+        span_x, span_y = px.max() - px.min(), py.max() - py.min()
+        small = max(span_x, span_y) + 1 <= item_max and (
+            span_x < 0.6 * (x1 - x0 + 1) or span_y < 0.6 * (y1 - y0 + 1)
         )
         if x0 < cx < x1 and y0 < cy < y1 and small:
             # The item's own bottom layer rests in the support's top layer
@@ -540,7 +544,7 @@ def find_objects(
         mask = components[slices] == k
         if mask.sum() < params.min_object_voxels:
             continue
-        for stacked in _split_stacked(mask):
+        for stacked in _split_stacked(mask, round(ITEM_MAX / voxel)):
             for part in _split_side_by_side(stacked, voxel, params.split_jump):
                 labelled, n_pieces = ndimage.label(part, structure=np.ones((3, 3, 3)))
                 for piece in range(1, n_pieces + 1):
@@ -556,9 +560,9 @@ def find_objects(
         members = np.flatnonzero(part_of == p)
         if len(members) < 2 * MIN_OBJECT_SAMPLES:
             continue
-        for piece in _split_fine_gaps(pts[members])[1:]:
+        for fine in _split_fine_gaps(pts[members])[1:]:
             n_parts += 1
-            part_of[members[piece]] = n_parts
+            part_of[members[fine]] = n_parts
     boxes: list[_Box] = []
     shapes: list[str] = []
     manhattan: list[float] = []
