@@ -57,6 +57,12 @@ FACE_SNAP_MIN_SAMPLES = 10
 #: under it, looks for a support top within this distance beside it, m.
 FLOATING = 0.15
 NEAR_SUPPORT = 0.3
+#: A support's samples within this of its top, on cells of this size over
+#: the object's footprint grown by this ring, must cover this fraction, m.
+CARRY_BAND = 0.05
+CARRY_CELL = 0.1
+CARRY_RING = 0.1
+CARRY_FRACTION = 0.35
 #: Depth given to an object seen only from the front with no wall behind, m.
 DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
@@ -382,7 +388,27 @@ def _wall_behind(
     return best
 
 
-def _complete(boxes: list[_Box], room: RoomBounds, params: Parameters) -> None:
+def _carries(support: _Box, box: _Box, points: NDArray[np.float64]) -> bool:
+    """Whether ``support``'s top is really under ``box``: its samples at its top
+    height cover enough of ``box``'s footprint and a ring around it (the
+    footprint itself is hidden under what stands there). Chairs' seats
+    half under a table top do not carry it; the table carries the cup.
+    """
+    own = points[support.index]
+    top = own[:, 2] >= support.hi[2] - CARRY_BAND
+    lo = box.lo[:2] - CARRY_RING
+    hi = box.hi[:2] + CARRY_RING
+    n = np.maximum(1, np.ceil((hi - lo) / CARRY_CELL)).astype(np.int64)
+    xy = own[top, :2]
+    inside = np.all((xy >= lo) & (xy < hi), axis=1)
+    cells = np.floor((xy[inside] - lo) / CARRY_CELL).astype(np.int64)
+    covered = len(np.unique(cells[:, 0] * n[1] + cells[:, 1])) if len(cells) else 0
+    return covered >= CARRY_FRACTION * n[0] * n[1]
+
+
+def _complete(
+    boxes: list[_Box], room: RoomBounds, params: Parameters, points: NDArray[np.float64]
+) -> None:
     """Thesis 5.2: gravity and walls complete what the sensor did not see."""
     order = sorted(range(len(boxes)), key=lambda i: boxes[i].lo[2])
     for rank, i in enumerate(order):
@@ -399,6 +425,7 @@ def _complete(boxes: list[_Box], room: RoomBounds, params: Parameters) -> None:
                 and other.hi[2] <= box.lo[2] + params.attach_distance
                 and other.hi[2] >= box.lo[2] - SUPPORT_GAP
                 and other.hi[2] > support_z
+                and _carries(other, box, points)
             ):
                 support_z, support = float(other.hi[2]), f"#{j}"
         if support == "floor" and box.lo[2] - room.floor_z > FLOATING:
@@ -599,7 +626,7 @@ def find_objects(
         shapes.append(shape)
         manhattan.append(fraction)
 
-    _complete(boxes, room, params)
+    _complete(boxes, room, params, points_aligned)
     for box in boxes:
         _clip_to_room(box, room)
     strength = [float(np.prod(b.hi - b.lo)) * m for b, m in zip(boxes, manhattan, strict=True)]
