@@ -225,7 +225,10 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bo
         small = max(span_x, span_y) + 1 <= item_max and (
             span_x < 0.6 * (x1 - x0 + 1) or span_y < 0.6 * (y1 - y0 + 1)
         )
-        if x0 < cx < x1 and y0 < cy < y1 and small:
+        # Something flush with two or more sides of the support's outline
+        # is the upper part of a taller neighbour, not an item on it.
+        flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
+        if x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1:
             # The item's own bottom layer rests in the support's top layer
             # plus one: take its columns down to just above the support.
             columns = piece.any(axis=2)
@@ -644,8 +647,26 @@ def find_objects(
             continue  # a tall, thin, free-standing surface: a wall fragment
         kept.append(i)
     rename = {f"#{i}": f"object_{k}" for k, i in enumerate(kept)}
+
+    def resolve(support: str | None) -> str | None:
+        # A dropped support hands its object down to what it stood on.
+        seen: set[str] = set()
+        while support is not None and support.startswith("#") and support not in rename:
+            if support in seen:
+                return None
+            seen.add(support)
+            support = boxes[int(support[1:])].supported_by
+        return rename.get(support, support) if support else None
+
     for k, i in enumerate(kept):
         box = boxes[i]
+        supported = resolve(box.supported_by)
+        if supported != rename.get(box.supported_by or "", box.supported_by):
+            # Its support was dropped: it now stands on what that stood on.
+            if supported is None or supported == "floor":
+                box.lo[2] = room.floor_z
+            else:
+                box.lo[2] = boxes[kept[int(supported.split("_")[1])]].hi[2]
         members = box.index
         band = tolerance + 2.0 * float(np.median(sigma[members]))
         observed = _faces_observed(points_aligned[members], box.lo, box.hi, band, voxel)
@@ -657,7 +678,6 @@ def find_objects(
             confidence = min(confidence, 0.4)
         if box.guessed:
             confidence *= 0.5
-        supported = box.supported_by
         cuboids.append(
             Cuboid(
                 id=f"object_{k}",
@@ -669,7 +689,7 @@ def find_objects(
                 attached_to=box.attached_to,
                 faces_observed=tuple(observed),
                 faces_inferred=tuple(inferred),
-                supported_by=rename.get(supported, supported) if supported else None,
+                supported_by=supported,
                 shape=shapes[i],  # type: ignore[arg-type]
             )
         )
