@@ -68,6 +68,8 @@ DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
 #: frame's edge, a wall's fringe), not an object, m.
 SLIVER = 0.08
+#: An item's columns go on below the support in less than this fraction.
+ITEM_CONTINUES = 0.2
 #: What stands on a support is at most this wide, m.
 ITEM_MAX = 0.8
 #: Least samples of an object.
@@ -228,7 +230,15 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bo
         # Something flush with two or more sides of the support's outline
         # is the upper part of a taller neighbour, not an item on it.
         flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
-        if x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1:
+        # An item ends at the support; the upper part of a taller neighbour
+        # goes on below it in the same columns (its front and sides).
+        own_columns = piece.any(axis=2)
+        below = mask[:, :, max(0, best - 3) : best].all(axis=2) & (best >= 1)
+        continues = float((below & own_columns).sum()) / max(1, int(own_columns.sum()))
+        if (
+            x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1
+            and continues < ITEM_CONTINUES
+        ):
             # The item's own bottom layer rests in the support's top layer
             # plus one: take its columns down to just above the support.
             columns = piece.any(axis=2)

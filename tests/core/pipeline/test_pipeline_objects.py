@@ -290,9 +290,10 @@ def test_a_box_seen_only_from_the_front_reaches_back_to_the_wall(
 
 @pytest.mark.xfail(
     strict=True,
-    reason="the 0.9 m cabinet's upper part is split off as an item on the 0.6 m one's top: "
-    "object [1.0, 2.2] x 0-0.6 m on the floor plus object [1.0, 1.6] x 0.6-0.9 m on it, "
-    "widths 1.2 and 0.6 m instead of 0.6 and 0.6 m",
+    reason=(
+        "two objects now, but the lower cabinet's hidden side (against the taller one) stops "
+        "one voxel short: widths 0.600 and 0.559 m instead of 0.6 and 0.6 (atol 3 cm)"
+    ),
 )
 def test_cabinets_side_by_side_are_two_objects(scenes: dict[str, Result]) -> None:
     cuboids = sorted(scenes["side_by_side"].cuboids, key=lambda c: float(c.lo[0]))
