@@ -68,6 +68,9 @@ DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
 #: frame's edge, a wall's fringe), not an object, m.
 SLIVER = 0.08
+#: Parts one above the other whose footprints overlap this much (IoU) are
+#: one object.
+MERGE_FOOTPRINT_IOU = 0.5
 #: An item's columns go on below the support in less than this fraction.
 ITEM_CONTINUES = 0.2
 #: What stands on a support is at most this wide, m.
@@ -419,6 +422,44 @@ def _carries(support: _Box, box: _Box, points: NDArray[np.float64]) -> bool:
     return covered >= CARRY_FRACTION * n[0] * n[1]
 
 
+def _merge_stacked_halves(
+    boxes: list[_Box], shapes: list[str], manhattan: list[float], params: Parameters
+) -> tuple[list[_Box], list[str], list[float]]:
+    """One object seen in two parts one above the other (a table top above its
+    legs and the chairs' seats, when the legs are hidden) is merged: the upper
+    part starts where the lower ends and their footprints mostly coincide.
+    An item on a table is far smaller than the table, so it stays apart."""
+    merged = True
+    while merged:
+        merged = False
+        for i, upper in enumerate(boxes):
+            for j, lower in enumerate(boxes):
+                if i == j or abs(upper.lo[2] - lower.hi[2]) > params.object_voxel * 1.5:
+                    continue
+                overlap = np.maximum(
+                    np.minimum(upper.hi[:2], lower.hi[:2]) - np.maximum(upper.lo[:2], lower.lo[:2]),
+                    0.0,
+                )
+                inter = float(np.prod(overlap))
+                union = float(np.prod(upper.hi[:2] - upper.lo[:2])) + float(
+                    np.prod(lower.hi[:2] - lower.lo[:2])
+                ) - inter
+                if union <= 0 or inter / union < MERGE_FOOTPRINT_IOU:
+                    continue
+                lower.lo = np.minimum(lower.lo, upper.lo)
+                lower.hi = np.maximum(lower.hi, upper.hi)
+                lower.index = np.concatenate([lower.index, upper.index])
+                manhattan[j] = max(manhattan[j], manhattan[i])
+                if shapes[i] == "box":
+                    shapes[j] = "box"
+                del boxes[i], shapes[i], manhattan[i]
+                merged = True
+                break
+            if merged:
+                break
+    return boxes, shapes, manhattan
+
+
 def _complete(
     boxes: list[_Box], room: RoomBounds, params: Parameters, points: NDArray[np.float64]
 ) -> None:
@@ -449,6 +490,10 @@ def _complete(
             for j in order[:rank]:
                 other = boxes[j]
                 if abs(other.hi[2] - box.lo[2]) > params.attach_distance:
+                    continue
+                # Only a smaller thing rests on a partly hidden top (a cup on
+                # a table); a table top does not rest on a chair beside it.
+                if np.prod(box.hi[:2] - box.lo[:2]) > 0.5 * np.prod(other.hi[:2] - other.lo[:2]):
                     continue
                 gap = np.maximum(np.maximum(other.lo[:2] - box.hi[:2], box.lo[:2] - other.hi[:2]),
                                  0.0)
@@ -639,6 +684,7 @@ def find_objects(
         shapes.append(shape)
         manhattan.append(fraction)
 
+    boxes, shapes, manhattan = _merge_stacked_halves(boxes, shapes, manhattan, params)
     _complete(boxes, room, params, points_aligned)
     for box in boxes:
         _clip_to_room(box, room)
@@ -671,12 +717,12 @@ def find_objects(
     for k, i in enumerate(kept):
         box = boxes[i]
         supported = resolve(box.supported_by)
-        if supported != rename.get(box.supported_by or "", box.supported_by):
-            # Its support was dropped: it now stands on what that stood on.
-            if supported is None or supported == "floor":
-                box.lo[2] = room.floor_z
-            else:
-                box.lo[2] = boxes[kept[int(supported.split("_")[1])]].hi[2]
+        # It stands on its support as that finally is (a dropped support
+        # hands it down; separation may have lowered a support's top).
+        if supported is None or supported == "floor":
+            box.lo[2] = room.floor_z
+        else:
+            box.lo[2] = min(boxes[kept[int(supported.split("_")[1])]].hi[2], box.hi[2] - MIN_SIZE)
         members = box.index
         band = tolerance + 2.0 * float(np.median(sigma[members]))
         observed = _faces_observed(points_aligned[members], box.lo, box.hi, band, voxel)

@@ -103,12 +103,6 @@ def test_kitchen_table_top_face_is_on_its_samples(
     assert cuboid.hi[2] - kitchen.scene.floor.height == pytest.approx(peak, abs=0.03)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the table is cut at 0.535 m above the floor: its top slab (0.535-0.809 m) is "
-    "supported_by another cuboid (floor to 0.535 m, the legs and chairs) instead of "
-    "standing on the floor",
-)
 def test_kitchen_table_stands_on_the_floor(
     kitchen: Reconstruction, table_top: tuple[float, NDArray[np.float64]]
 ) -> None:
