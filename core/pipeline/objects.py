@@ -51,7 +51,7 @@ SMALL_OBJECT_CONFIDENCE = 0.6
 #: A face snaps to the samples within this far outside / inside its density
 #: edge whose normals face along its axis, when there are this many, m.
 FACE_SNAP_OUT = 0.03
-FACE_SNAP_IN = 0.06
+FACE_SNAP_IN = 0.1
 FACE_SNAP_MIN_SAMPLES = 10
 #: An object's bottom this far above the floor, m, with no support found
 #: under it, looks for a support top within this distance beside it, m.

@@ -89,11 +89,6 @@ def test_kitchen_table_top_is_one_object(
     assert share >= 0.8
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the cuboid holding 95 % of the table-top samples (peak 0.735 m above the floor) "
-    "has its top at 0.809 m: 7.4 cm above the table top",
-)
 def test_kitchen_table_top_face_is_on_its_samples(
     kitchen: Reconstruction, table_top: tuple[float, NDArray[np.float64]]
 ) -> None:
