@@ -628,12 +628,8 @@ def build_footprint(
     labelled, count = ndimage.label(inside)
     if count == 0:
         raise ReconstructionFailed("no part of the floor plan is covered by floor evidence")
-    sizes = ndimage.sum_labels(
-        np.ones_like(labelled, dtype=np.float64), labelled, index=np.arange(1, count + 1)
-    )
     areas = np.diff(xs)[:, None] * np.diff(ys)[None, :]
     cell_area = ndimage.sum_labels(areas, labelled, index=np.arange(1, count + 1))
-    del sizes
     keep = int(np.argmax(cell_area)) + 1
     inside = ndimage.binary_fill_holes(labelled == keep)
     polygon = trace_cells(xs, ys, inside)
