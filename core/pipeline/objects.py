@@ -63,6 +63,11 @@ CARRY_BAND = 0.05
 CARRY_CELL = 0.1
 CARRY_RING = 0.1
 CARRY_FRACTION = 0.35
+#: Rays traced for the free space of a depth frame; a slab of a box's growth
+#: that is more than this fraction seen-free stops it.
+FREE_SPACE_RAYS = 20_000
+CARVE_FREE_FRACTION = 0.1
+CARVE_MAX_RAY_COS = 0.6
 #: Depth given to an object seen only from the front with no wall behind, m.
 DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
@@ -547,6 +552,89 @@ def _is_back(box: _Box, axis: int, side: int, room: RoomBounds) -> bool:
     return bool((center - room.viewpoint[axis]) * side > 0)
 
 
+def _free_space(
+    points: NDArray[np.float64], viewpoint: NDArray[np.float64], voxel: float,
+    origin: NDArray[np.float64], dims: NDArray[np.int64],
+) -> NDArray[np.bool_]:
+    """Voxels the sensor saw through: every ray from the camera to a sample
+    crossed free space up to (nearly) the sample (thesis 5.3's voxels)."""
+    stride = max(1, len(points) // FREE_SPACE_RAYS)
+    targets = points[::stride]
+    lengths = np.linalg.norm(targets - viewpoint, axis=1)
+    steps = int(np.ceil(float(lengths.max()) / voxel))
+    free = np.zeros(tuple(dims), dtype=bool)
+    fractions = (np.arange(steps) + 0.5) / steps
+    for chunk in np.array_split(fractions, max(1, steps // 16)):
+        # Stop a voxel and a half short of each surface.
+        along = viewpoint + chunk[:, None, None] * (targets - viewpoint)[None, :, :]
+        short = chunk[:, None] * lengths[None, :] < lengths[None, :] - 1.5 * voxel
+        cells = np.floor((along[short] - origin) / voxel).astype(np.int64)
+        ok = np.all((cells >= 0) & (cells < dims), axis=1)
+        free[cells[ok, 0], cells[ok, 1], cells[ok, 2]] = True
+    return free
+
+
+def _carve_into_unseen(
+    boxes: list[_Box], points: NDArray[np.float64], room: RoomBounds, params: Parameters
+) -> None:
+    """A box partly hidden behind something nearer goes on into space the
+    camera did not see: its unobserved side faces move outward, a voxel at a
+    time, until they meet space the camera saw through (free voxels) or
+    ``max_attach_depth``. An occluder's silhouette is not the box's face."""
+    if not boxes:
+        return
+    voxel = params.object_voxel
+    viewpoint = np.asarray(room.viewpoint, dtype=np.float64)
+    valid = np.isfinite(points).all(axis=1)
+    pts = points[valid]
+    lo_all = np.minimum(pts.min(axis=0), viewpoint) - voxel
+    hi_all = np.maximum(pts.max(axis=0), viewpoint) + voxel
+    dims = np.ceil((hi_all - lo_all) / voxel).astype(np.int64) + 1
+    if int(np.prod(dims)) > 30_000_000:
+        return
+    free = _free_space(pts, viewpoint, voxel, lo_all, dims)
+    tolerance = params.plane_tolerance
+    max_steps = int(params.max_attach_depth / voxel)
+    for box in boxes:
+        observed = set(_faces_observed(points[box.index], box.lo, box.hi, tolerance, voxel))
+        ray = 0.5 * (box.lo + box.hi) - viewpoint
+        ray[2] = 0.0
+        ray /= max(float(np.linalg.norm(ray)), 1e-9)
+        for axis in (0, 1):
+            other = 1 - axis
+            for side in (-1, 1):
+                face = f"{'xyz'[axis]}{'+' if side > 0 else '-'}"
+                if face in observed or face in box.inferred:
+                    continue
+                # Only the sides, across the line of sight, can be cut by a
+                # nearer object's silhouette; the back is always unseen.
+                if abs(ray[axis]) > CARVE_MAX_RAY_COS:
+                    continue
+                lo_c = np.floor((box.lo - lo_all) / voxel).astype(np.int64)
+                hi_c = np.ceil((box.hi - lo_all) / voxel).astype(np.int64)
+                lo_c = np.clip(lo_c, 0, dims - 1)
+                hi_c = np.clip(hi_c, 1, dims)
+                moved = 0
+                for step in range(1, max_steps + 1):
+                    layer = (hi_c[axis] - 1 + step) if side > 0 else (lo_c[axis] - step)
+                    if not 0 <= layer < dims[axis]:
+                        break
+                    index: list[slice | int] = [slice(None)] * 3
+                    index[axis] = layer
+                    index[other] = slice(lo_c[other], hi_c[other])
+                    index[2] = slice(lo_c[2], hi_c[2])
+                    slab = free[tuple(index)]
+                    if slab.size == 0 or slab.mean() > CARVE_FREE_FRACTION:
+                        break
+                    moved = step
+                if moved:
+                    if side > 0:
+                        box.hi[axis] += moved * voxel
+                    else:
+                        box.lo[axis] -= moved * voxel
+                    box.inferred.add(face)
+
+
 def _clip_to_room(box: _Box, room: RoomBounds) -> None:
     """No object cuts into floor, ceiling or a wall: clip it on the room's side."""
     box.lo[2] = max(box.lo[2], room.floor_z)
@@ -686,6 +774,8 @@ def find_objects(
 
     boxes, shapes, manhattan = _merge_stacked_halves(boxes, shapes, manhattan, params)
     _complete(boxes, room, params, points_aligned)
+    if room.viewpoint is not None:
+        _carve_into_unseen(boxes, points_aligned, room, params)
     for box in boxes:
         _clip_to_room(box, room)
     strength = [float(np.prod(b.hi - b.lo)) * m for b, m in zip(boxes, manhattan, strict=True)]
