@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from core.params import Parameters
 from core.scene import FACE_NAMES, Cuboid, Wall
@@ -68,6 +69,8 @@ CARRY_FRACTION = 0.35
 FREE_SPACE_RAYS = 20_000
 CARVE_FREE_FRACTION = 0.1
 CARVE_MAX_RAY_COS = 0.6
+#: A nearer sample within this angle of a line of sight hides what is behind, deg.
+OCCLUDER_ANGLE_DEG = 2.0
 #: Depth given to an object seen only from the front with no wall behind, m.
 DEFAULT_DEPTH = 0.5
 #: A box thinner than this in both horizontal directions is a sliver (a door
@@ -80,6 +83,10 @@ MERGE_FOOTPRINT_IOU = 0.5
 ITEM_CONTINUES = 0.2
 #: What stands on a support is at most this wide, m.
 ITEM_MAX = 0.8
+#: Below this confidence a group of samples is clutter, not an object (a
+#: round one below the second).
+MIN_OBJECT_CONFIDENCE = 0.1
+MIN_ROUND_CONFIDENCE = 0.2
 #: Least samples of an object.
 MIN_OBJECT_SAMPLES = 30
 #: Things under this size across are also split at fine gaps between their
@@ -575,11 +582,16 @@ def _free_space(
 
 
 def _carve_into_unseen(
-    boxes: list[_Box], points: NDArray[np.float64], room: RoomBounds, params: Parameters
+    boxes: list[_Box],
+    points: NDArray[np.float64],
+    room: RoomBounds,
+    params: Parameters,
+    at_border: NDArray[np.bool_] | None,
 ) -> None:
     """A box partly hidden behind something nearer goes on into space the
     camera did not see: its unobserved side faces move outward, a voxel at a
-    time, until they meet space the camera saw through (free voxels) or
+    time, while the space there is hidden behind a nearer sample and not
+    seen through (free voxels), at most doubling the box and at most
     ``max_attach_depth``. An occluder's silhouette is not the box's face."""
     if not boxes:
         return
@@ -593,10 +605,35 @@ def _carve_into_unseen(
     if int(np.prod(dims)) > 30_000_000:
         return
     free = _free_space(pts, viewpoint, voxel, lo_all, dims)
+    # Directions of the samples from the camera, to ask what lies nearer
+    # along a line of sight.
+    stride = max(1, len(pts) // FREE_SPACE_RAYS)
+    sub = pts[::stride]
+    owner = np.full(len(points), -1, dtype=np.int64)
+    for k, b in enumerate(boxes):
+        owner[b.index] = k
+    sub_owner = owner[valid][::stride]
+    offsets = sub - viewpoint
+    ranges = np.linalg.norm(offsets, axis=1)
+    sight = cKDTree(offsets / ranges[:, None])
+    chord = 2.0 * np.sin(np.radians(OCCLUDER_ANGLE_DEG) / 2.0)
+
+    def hidden(point: NDArray[np.float64], own: int) -> bool:
+        """Whether something else nearer stands on the line of sight to ``point``."""
+        ray = point - viewpoint
+        distance = float(np.linalg.norm(ray))
+        near = np.asarray(sight.query_ball_point(ray / distance, chord), dtype=np.int64)
+        if len(near) == 0:
+            return False
+        others = near[sub_owner[near] != own]
+        return bool(np.any(ranges[others] < distance - 2.0 * voxel))
+
     tolerance = params.plane_tolerance
     max_steps = int(params.max_attach_depth / voxel)
-    for box in boxes:
+    for number, box in enumerate(boxes):
         observed = set(_faces_observed(points[box.index], box.lo, box.hi, tolerance, voxel))
+        # A box the border of the view cuts goes on outside the view.
+        cut_by_view = at_border is not None and bool(at_border[box.index].any())
         ray = 0.5 * (box.lo + box.hi) - viewpoint
         ray[2] = 0.0
         ray /= max(float(np.linalg.norm(ray)), 1e-9)
@@ -615,7 +652,9 @@ def _carve_into_unseen(
                 lo_c = np.clip(lo_c, 0, dims - 1)
                 hi_c = np.clip(hi_c, 1, dims)
                 moved = 0
-                for step in range(1, max_steps + 1):
+                # At most double what was seen: the hidden part is a guess.
+                limit = min(max_steps, round((box.hi[axis] - box.lo[axis]) / voxel))
+                for step in range(1, limit + 1):
                     layer = (hi_c[axis] - 1 + step) if side > 0 else (lo_c[axis] - step)
                     if not 0 <= layer < dims[axis]:
                         break
@@ -626,6 +665,14 @@ def _carve_into_unseen(
                     slab = free[tuple(index)]
                     if slab.size == 0 or slab.mean() > CARVE_FREE_FRACTION:
                         break
+                    probes = []
+                    for t in (0.1, 0.5, 0.9):
+                        for h in (0.1, 0.5, 0.9):
+                            probe = box.lo + np.array([t, t, h]) * (box.hi - box.lo)
+                            probe[axis] = lo_all[axis] + (layer + 0.5) * voxel
+                            probes.append(probe)
+                    if not cut_by_view and not any(hidden(probe, number) for probe in probes):
+                        break  # not seen, but not hidden either: no evidence
                     moved = step
                 if moved:
                     if side > 0:
@@ -677,6 +724,7 @@ def find_objects(
     candidate: NDArray[np.bool_],
     room: RoomBounds,
     params: Parameters,
+    at_border: NDArray[np.bool_] | None = None,
 ) -> tuple[tuple[Cuboid, ...], NDArray[np.int32]]:
     """Objects among the candidate samples, as completed cuboids (thesis chapter 5).
 
@@ -687,6 +735,7 @@ def find_objects(
     sigma : (K,) float64, m: each sample's expected noise
     candidate : (K,) bool: samples that are not structure nor outliers
     room : RoomBounds
+    at_border : (K,) bool, optional: samples at the edge of a depth frame's view
 
     Returns
     -------
@@ -775,7 +824,7 @@ def find_objects(
     boxes, shapes, manhattan = _merge_stacked_halves(boxes, shapes, manhattan, params)
     _complete(boxes, room, params, points_aligned)
     if room.viewpoint is not None:
-        _carve_into_unseen(boxes, points_aligned, room, params)
+        _carve_into_unseen(boxes, points_aligned, room, params, at_border)
     for box in boxes:
         _clip_to_room(box, room)
     strength = [float(np.prod(b.hi - b.lo)) * m for b, m in zip(boxes, manhattan, strict=True)]
@@ -784,6 +833,19 @@ def find_objects(
     cuboids: list[Cuboid] = []
     kept: list[int] = []
     tolerance = params.plane_tolerance
+
+    def faces_and_confidence(i: int) -> tuple[list[str], float]:
+        box = boxes[i]
+        band = tolerance + 2.0 * float(np.median(sigma[box.index]))
+        seen = _faces_observed(points_aligned[box.index], box.lo, box.hi, band, voxel)
+        seen = [f for f in seen if f not in box.inferred]
+        confidence = manhattan[i] * (0.5 + 0.5 * min(1.0, len(seen) / 3.0))
+        if shapes[i] == "round":
+            confidence = min(confidence, 0.4)
+        if box.guessed:
+            confidence *= 0.5
+        return seen, float(np.clip(confidence, 0.0, 1.0))
+
     for i, box in enumerate(boxes):
         size = box.hi - box.lo
         if np.any(size < MIN_SIZE):
@@ -791,6 +853,9 @@ def find_objects(
         thin = min(size[0], size[1]) < 2 * voxel
         if thin and size[2] >= params.wall_min_height and box.attached_to is None:
             continue  # a tall, thin, free-standing surface: a wall fragment
+        floor_confidence = MIN_ROUND_CONFIDENCE if shapes[i] == "round" else MIN_OBJECT_CONFIDENCE
+        if faces_and_confidence(i)[1] < floor_confidence:
+            continue  # too little of a box in it: clutter
         kept.append(i)
     rename = {f"#{i}": f"object_{k}" for k, i in enumerate(kept)}
 
@@ -813,17 +878,8 @@ def find_objects(
             box.lo[2] = room.floor_z
         else:
             box.lo[2] = min(boxes[kept[int(supported.split("_")[1])]].hi[2], box.hi[2] - MIN_SIZE)
-        members = box.index
-        band = tolerance + 2.0 * float(np.median(sigma[members]))
-        observed = _faces_observed(points_aligned[members], box.lo, box.hi, band, voxel)
-        observed = [f for f in observed if f not in box.inferred]
+        observed, confidence = faces_and_confidence(i)
         inferred = [f for f in FACE_NAMES if f not in observed]
-        fraction_seen = len(observed) / 6.0
-        confidence = manhattan[i] * (0.5 + 0.5 * min(1.0, fraction_seen * 2.0))
-        if shapes[i] == "round":
-            confidence = min(confidence, 0.4)
-        if box.guessed:
-            confidence *= 0.5
         cuboids.append(
             Cuboid(
                 id=f"object_{k}",
@@ -831,7 +887,7 @@ def find_objects(
                 size=tuple(float(v) for v in box.hi - box.lo),  # type: ignore[arg-type]
                 label="object",
                 observed_faces=len(observed),
-                confidence=round(float(np.clip(confidence, 0.0, 1.0)), 4),
+                confidence=round(confidence, 4),
                 attached_to=box.attached_to,
                 faces_observed=tuple(observed),
                 faces_inferred=tuple(inferred),

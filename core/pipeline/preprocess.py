@@ -63,6 +63,8 @@ class Samples:
     at_border : (M,) bool
         The sample lies at the edge of the sensor's view (depth maps: within
         two strides of the image border); a surface there may go on unseen.
+    full_at_border : (K,) bool
+        The same for every valid sample.
     n_input : int
         Samples in the input (H*W or N).
     step : float
@@ -80,6 +82,7 @@ class Samples:
     full_sigma: NDArray[np.float64]
     sigma: NDArray[np.float64]
     at_border: NDArray[np.bool_]
+    full_at_border: NDArray[np.bool_]
     n_input: int
     step: float
 
@@ -231,6 +234,7 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
         full_sigma=axial_noise(full_points[:, 2], params),
         sigma=axial_noise(z, params),
         at_border=border[take],
+        full_at_border=border.reshape(-1)[flat_full],
         n_input=int(depth.size),
         step=float(step),
     )
@@ -339,6 +343,7 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
         full_sigma=np.zeros(len(full_points)),
         sigma=np.zeros(len(cell_points)),
         at_border=np.zeros(len(cell_points), dtype=bool),
+        full_at_border=np.zeros(len(full_points), dtype=bool),
         n_input=cloud.n_samples,
         step=float(cell_size),
     )

@@ -385,7 +385,8 @@ def _objects(
         in_span = (t >= wall.start) & (t <= wall.end)
         clear &= ~(in_span & (np.abs(aligned[:, wall.axis_index] - wall.offset) <= band))
     cuboids, inside = find_objects(
-        aligned, normals, samples.full_sigma, (labels == LABEL_CLUTTER) & clear, room, params
+        aligned, normals, samples.full_sigma, (labels == LABEL_CLUTTER) & clear, room, params,
+        at_border=samples.full_at_border,
     )
     first = 1 + (ceiling is not None) + len(walls)
     claim = (inside >= 0) & (labels == LABEL_CLUTTER)
