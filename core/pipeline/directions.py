@@ -70,7 +70,9 @@ def azimuth_zenith(
 def seam_free_chart(normals: NDArray[np.float64]) -> NDArray[np.float64]:
     """A rotation whose pole and azimuth seam avoid the clusters of ``normals``."""
     candidates = fibonacci_sphere(600)
-    density = axial_density(candidates, normals, np.ones(len(normals)), kappa=20.0)
+    # Where the clusters are does not need every normal: an even subset will do.
+    subset = normals[:: max(1, len(normals) // 4000)]
+    density = axial_density(candidates, subset, np.ones(len(subset)), kappa=20.0)
     pole = candidates[int(np.argmin(density))]
     helper = np.array([1.0, 0.0, 0.0]) if abs(pole[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(pole, helper)

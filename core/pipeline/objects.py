@@ -66,7 +66,7 @@ CARRY_RING = 0.1
 CARRY_FRACTION = 0.35
 #: Rays traced for the free space of a depth frame; a slab of a box's growth
 #: that is more than this fraction seen-free stops it.
-FREE_SPACE_RAYS = 20_000
+FREE_SPACE_RAYS = 8_000
 CARVE_FREE_FRACTION = 0.1
 CARVE_MAX_RAY_COS = 0.6
 #: A nearer sample within this angle of a line of sight hides what is behind, deg.
