@@ -22,6 +22,11 @@ KAPPA_MODES = 70.0
 N_SEARCH_DIRECTIONS = 3000
 
 
+def watson_kernel(dots: NDArray[np.float64], kappa: float) -> NDArray[np.float64]:
+    """Axial (Watson) kernel of cosines ``dots``: ``exp(kappa (dots^2 - 1))``, 1 on the axis."""
+    return np.exp(kappa * (dots * dots - 1.0))
+
+
 def closest_rotation(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
     """The proper rotation nearest to ``matrix`` in the Frobenius norm (SVD)."""
     u, _, vt = np.linalg.svd(matrix)
@@ -102,7 +107,7 @@ def axial_density(
     out = np.empty(len(directions))
     for start in range(0, len(directions), chunk):
         dots = directions[start : start + chunk] @ normals.T
-        out[start : start + chunk] = np.exp(kappa * (dots * dots - 1.0)) @ weights
+        out[start : start + chunk] = watson_kernel(dots, kappa) @ weights
     return out
 
 
@@ -126,7 +131,7 @@ def axial_mean_shift(
     modes = start.copy()
     for _ in range(iterations):
         dots = modes @ normals.T  # (K, M)
-        kernel = np.exp(kappa * (dots * dots - 1.0)) * weights
+        kernel = watson_kernel(dots, kappa) * weights
         shifted = (kernel * np.sign(dots)) @ normals
         norm = np.linalg.norm(shifted, axis=1, keepdims=True)
         new = np.where(norm > 0, shifted / np.maximum(norm, 1e-300), modes)
@@ -165,7 +170,7 @@ def direction_modes(
     k_smooth = 40
     _, nb = tree.query(candidates, k=k_smooth)
     cos = np.einsum("jc,jkc->jk", candidates, np.vstack([candidates, -candidates])[nb])
-    kernel = np.exp(kappa * (cos * cos - 1.0))
+    kernel = watson_kernel(cos, kappa)
     density = (hist[nb % n_dir] * kernel).sum(axis=1)
     nb_density = density[nb[:, 1:9] % n_dir]
     is_max = (density >= nb_density.max(axis=1)) & (density > 0)
@@ -276,7 +281,7 @@ def kmeans_em_directions(
     for _ in range(iterations):
         dots = normals @ means.T  # (M, 3)
         likelihood = np.empty((len(normals), 4))
-        likelihood[:, :3] = norm_const * np.exp(kappa * (dots * dots - 1.0))
+        likelihood[:, :3] = norm_const * watson_kernel(dots, kappa)
         likelihood[:, 3] = background
         likelihood *= mixing
         resp = likelihood / np.maximum(likelihood.sum(axis=1, keepdims=True), 1e-300)

@@ -405,14 +405,13 @@ def with_up(aligned_from_input: NDArray[np.float64], decision: UpDecision) -> ND
 
 
 def canonical_horizontal(
-    aligned_from_input: NDArray[np.float64], kind: str
+    aligned_from_input: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """Fix the remaining choice among the four rotations about up.
 
-    Depth frames: aligned x is the horizontal axis closest to the camera's
-    x (right), so that the camera looks roughly along +y. Clouds: aligned x is
-    the horizontal axis closest to the input's x. Deterministic for the same
-    input.
+    Aligned x is the horizontal axis closest to the input's x (for a depth
+    frame the camera's x, right, so the camera looks roughly along +y).
+    Deterministic for the same input.
     """
     up = aligned_from_input[2]
     reference = np.array([1.0, 0.0, 0.0])

@@ -168,7 +168,7 @@ def estimate_frame(
         kind=samples.kind, gravity=gravity, min_support=params.min_plane_area,
         normals=samples.normals_input if samples.kind == "depth" else None,
     )
-    r = canonical_horizontal(with_up(r, up), samples.kind)
+    r = canonical_horizontal(with_up(r, up))
     for _ in range(2):
         planes = _planes(r, samples, params, tolerance)
         r = refine_with_planes(

@@ -69,7 +69,6 @@ class WallLine:
     offset: float
     inward: int
     span: tuple[float, float]
-    z_range: tuple[float, float]
     tolerance: float
     segments: tuple[tuple[float, float], ...] = ()  # observed stretches along it, m
 
@@ -79,12 +78,6 @@ class WallLine:
         for a, b in self.segments or (self.span,):
             hit |= (along >= a) & (along <= b)
         return hit
-
-
-@dataclass(frozen=True, slots=True)
-class HorizontalPlane:
-    height: float
-    tolerance: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -369,8 +362,7 @@ def find_walls(
                           plane.offset, beyond, plane.support)
                 continue
             candidates.append(
-                WallLine(axis, plane.offset, inward, (float(t_lo), float(t_hi)),
-                         (float(z_lo), float(z_hi)), plane.tolerance,
+                WallLine(axis, plane.offset, inward, (float(t_lo), float(t_hi)), plane.tolerance,
                          _segments(aligned[sel, other]))
             )
             candidate_along.append(aligned[sel, other])
