@@ -43,3 +43,9 @@ class ReconstructionFailed(ReconError):
     """The input is valid but no room structure could be found in it."""
 
     code: ClassVar[str] = "reconstruction_failed"
+
+
+class SolidFailed(ReconError):
+    """A solid could not be built closed and watertight (a broken file is never written)."""
+
+    code: ClassVar[str] = "solid_failed"

@@ -1,21 +1,40 @@
-"""The exporter protocol and its options (STYLE.md section 3).
+"""The exporter protocol, its options and what every mesh exporter shares (STYLE.md section 3).
 
-An exporter is pure: a reconstruction in, bytes out. It opens no file and no
-socket, and the same input gives the same bytes (no timestamps, stable order),
-so golden tests can hold. The caller (CLI, service) owns the I/O.
+An exporter is pure: a reconstruction and its solids in, bytes out. It opens
+no file and no socket, and the same input gives the same bytes (no
+timestamps, stable order), so golden tests can hold. The caller (CLI,
+service) owns the I/O; :func:`render` builds the solids an export needs.
+
+Mesh exporters go through :func:`export_items`: one :class:`ExportItem` per
+element the options include, in scene order, with its vertices already in the
+requested frame and the metadata every format carries (:func:`element_metadata`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal, Protocol, get_args
+from typing import Any, ClassVar, Literal, Protocol, get_args
+
+import numpy as np
+from numpy.typing import NDArray
 
 from core.errors import InvalidInput
-from core.scene import Reconstruction
+from core.scene import Ceiling, Cuboid, Floor, Reconstruction, Wall
+from core.solids import Solid, Solids, build_solids
 
 Frame = Literal["input", "aligned"]
 Include = Literal["structure", "objects", "both"]
 Detail = Literal["cuboids", "mesh"]
+
+#: Display colour of each class (linear RGB in 0-1), shared by every mesh format.
+CLASS_COLORS: dict[str, tuple[float, float, float]] = {
+    "floor": (0.55, 0.45, 0.35),
+    "ceiling": (0.85, 0.85, 0.82),
+    "wall": (0.75, 0.75, 0.72),
+    "object": (0.20, 0.45, 0.80),
+}
+#: Colour of a class not in :data:`CLASS_COLORS` (a plugin's own label).
+OTHER_COLOR = (0.6, 0.6, 0.6)
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,12 +50,17 @@ class ExportOptions:
     include : "structure", "objects" or "both"
         Room structure (floor, ceiling, walls), objects, or both.
     detail : "cuboids" or "mesh"
-        Objects as their cuboids, or as completed meshes where available.
+        Objects as their cuboids, or as their detail meshes where they have one
+        (the cuboid otherwise).
+    mtl : bool
+        OBJ only: write the OBJ and its MTL in a zip (True, the default), or
+        the OBJ alone (False).
     """
 
     frame: Frame = "input"
     include: Include = "both"
     detail: Detail = "cuboids"
+    mtl: bool = True
 
     def __post_init__(self) -> None:
         for name, kind in (("frame", Frame), ("include", Include), ("detail", Detail)):
@@ -46,6 +70,8 @@ class ExportOptions:
                 raise InvalidInput(
                     f"export option {name} must be one of {', '.join(allowed)}, got {value!r}"
                 )
+        if not isinstance(self.mtl, bool):
+            raise InvalidInput(f"export option mtl must be true or false, got {self.mtl!r}")
 
 
 class Exporter(Protocol):
@@ -59,12 +85,160 @@ class Exporter(Protocol):
         MIME type of the bytes (``"model/gltf-binary"``).
     suffix : str
         File name suffix with its dot (``".glb"``).
+    uses_solids : bool, optional
+        False for formats that never look at the solids (``json``,
+        ``labels``), so :func:`render` does not build them. True when absent.
     """
 
     name: ClassVar[str]
     media_type: ClassVar[str]
     suffix: ClassVar[str]
 
-    def export(self, result: Reconstruction, options: ExportOptions) -> bytes:
+    def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
         """The exported file's bytes; deterministic for a given input."""
         ...
+
+
+def render(
+    exporter: Exporter,
+    result: Reconstruction,
+    options: ExportOptions,
+    solids: Solids | None = None,
+) -> bytes:
+    """``exporter``'s bytes for ``result``, building the solids it needs when not given.
+
+    Raises
+    ------
+    SolidFailed
+        When a solid cannot be built watertight (nothing is written then).
+    """
+    if solids is None:
+        if getattr(exporter, "uses_solids", True):
+            solids = build_solids(result, detail=options.detail == "mesh")
+        else:
+            solids = Solids((), ())
+    return exporter.export(result, solids, options)
+
+
+Element = Floor | Ceiling | Wall | Cuboid
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExportItem:
+    """One element to write.
+
+    Parameters
+    ----------
+    element : Floor, Ceiling, Wall or Cuboid
+    solid : Solid
+    vertices : (V, 3) float64, m, in the frame ``options.frame`` names
+    triangles : (F, 3) int32, counter-clockwise seen from outside
+    metadata : dict
+        :func:`element_metadata`: JSON-ready id, class, dimensions, confidence,
+        observed and inferred parts.
+    """
+
+    element: Element
+    solid: Solid
+    vertices: NDArray[np.float64]
+    triangles: NDArray[np.int32]
+    metadata: dict[str, Any]
+
+    @property
+    def id(self) -> str:
+        return self.solid.element_id
+
+    @property
+    def label(self) -> str:
+        return self.solid.label
+
+
+def _dimensions(solid: Solid) -> list[float]:
+    v = solid.mesh.vertices_aligned
+    return [round(float(d), 6) for d in v.max(axis=0) - v.min(axis=0)]
+
+
+def element_metadata(element: Element, solid: Solid) -> dict[str, Any]:
+    """What every format attaches to an element (glTF extras, USD customData, OBJ comments).
+
+    Keys: ``id``, ``class``, ``kind`` (slab, wall, cuboid or detail),
+    ``dimensions`` (aligned x, y, z extent of the solid, m), ``volume`` (m^3),
+    ``confidence`` (0-1: an object's cuboid confidence; for floor and walls
+    the fraction of their surface that was observed; for the ceiling 1 if it
+    was observed, else 0), ``observed`` (bool) and ``inferred`` (the faces
+    that were completed for an object, ``["all"]`` for an unobserved
+    structure element, else ``[]``). Objects also carry ``observed_faces``,
+    ``supported_by``, ``attached_to`` and ``shape``.
+    """
+    meta: dict[str, Any] = {
+        "id": solid.element_id,
+        "class": solid.label,
+        "kind": solid.kind,
+        "dimensions": _dimensions(solid),
+        "volume": round(solid.volume, 9),
+    }
+    if isinstance(element, Cuboid):
+        meta.update(
+            confidence=element.confidence,
+            observed=bool(element.observed_faces > 0),
+            observed_faces=list(element.faces_observed),
+            inferred=list(element.faces_inferred),
+            supported_by=element.supported_by,
+            attached_to=element.attached_to,
+            shape=element.shape,
+        )
+    elif isinstance(element, Ceiling):
+        meta.update(
+            confidence=1.0 if element.observed else 0.0,
+            observed=element.observed,
+            inferred=[] if element.observed else ["all"],
+        )
+    else:
+        fraction = element.observed_fraction
+        meta.update(
+            confidence=fraction, observed=fraction > 0, inferred=[] if fraction > 0 else ["all"]
+        )
+    return meta
+
+
+def export_items(
+    result: Reconstruction, solids: Solids, options: ExportOptions
+) -> tuple[ExportItem, ...]:
+    """The elements ``options`` include, in scene order, with their geometry in ``options.frame``."""
+    scene = result.scene
+    chosen: list[Solid] = []
+    if options.include in ("structure", "both"):
+        chosen.extend(solids.structure)
+    if options.include in ("objects", "both"):
+        chosen.extend(solids.objects(options.detail == "mesh"))
+    by_id = {e.id: e for e in scene.elements}
+    r = scene.frame.matrix
+    items = []
+    for solid in chosen:
+        element = by_id.get(solid.element_id)
+        if element is None:
+            raise InvalidInput(f"solid {solid.element_id!r} belongs to no element of the scene")
+        items.append(
+            ExportItem(
+                element, solid, solid.mesh.vertices(options.frame, r), solid.mesh.triangles,
+                element_metadata(element, solid),
+            )
+        )
+    return tuple(items)
+
+
+def scene_metadata(result: Reconstruction, solids: Solids, options: ExportOptions) -> dict[str, Any]:
+    """What a format attaches to its root: schema version, frame, rotation, thickness."""
+    scene = result.scene
+    return {
+        "generator": "manhattan-mesh",
+        "schema_version": scene.schema_version,
+        "units": "m",
+        "frame": options.frame,
+        "aligned_from_input": [list(row) for row in scene.frame.aligned_from_input],
+        "up": [float(v) for v in scene.frame.matrix[2]] if options.frame == "input"
+        else [0.0, 0.0, 1.0],
+        "wall_thickness": solids.thickness,
+        "include": options.include,
+        "detail": options.detail,
+    }

@@ -12,6 +12,7 @@ from typing import ClassVar
 
 from core.contract import scene_to_json
 from core.scene import Reconstruction
+from core.solids import Solids
 from exporters.base import ExportOptions
 
 
@@ -20,7 +21,8 @@ class JsonExporter:
 
     name: ClassVar[str] = "json"
     media_type: ClassVar[str] = "application/json"
+    uses_solids: ClassVar[bool] = False
     suffix: ClassVar[str] = ".json"
 
-    def export(self, result: Reconstruction, options: ExportOptions) -> bytes:
+    def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
         return scene_to_json(result.scene)

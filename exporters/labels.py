@@ -15,6 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from core.scene import Reconstruction
+from core.solids import Solids
 from exporters.base import ExportOptions
 
 
@@ -23,9 +24,10 @@ class LabelsExporter:
 
     name: ClassVar[str] = "labels"
     media_type: ClassVar[str] = "application/octet-stream"
+    uses_solids: ClassVar[bool] = False
     suffix: ClassVar[str] = ".npy"
 
-    def export(self, result: Reconstruction, options: ExportOptions) -> bytes:
+    def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
         labels = np.ascontiguousarray(result.labels, dtype=np.uint8)
         buffer = io.BytesIO()
         np.save(buffer, labels, allow_pickle=False)

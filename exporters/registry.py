@@ -39,8 +39,16 @@ ENTRY_POINT_GROUP = "manhattan_mesh.exporters"
 
 #: Built-in exporters: registry name -> ``"module:Class"``, imported lazily.
 BUILTIN_EXPORTERS: dict[str, str] = {
+    "glb": "exporters.gltf:GlbExporter",
+    "gltf": "exporters.gltf:GltfExporter",
     "json": "exporters.json:JsonExporter",
     "labels": "exporters.labels:LabelsExporter",
+    "labels_png": "exporters.labels:LabelsPngExporter",
+    "obj": "exporters.obj:ObjExporter",
+    "ply": "exporters.ply:PlyExporter",
+    "usda": "exporters.usd:UsdaExporter",
+    "usdc": "exporters.usd:UsdcExporter",
+    "usdz": "exporters.usd:UsdzExporter",
 }
 
 BUILTIN_ORIGIN = "builtin"

@@ -1,0 +1,398 @@
+"""Watertight solids of a reconstruction: the room shell and the objects (manifold3d).
+
+The room is a shell with no gaps and no overlaps, in the aligned frame
+(``p_aligned = R @ p_input``, metres):
+
+- the **floor slab** is the footprint extruded down by the thickness ``t``,
+  so its top face is the footprint at the floor height;
+- the **ceiling slab**, when there is a ceiling, is the footprint extruded up
+  by ``t`` from the ceiling height;
+- the **walls** share the ring between the footprint and the footprint grown
+  outward by ``t`` (a miter join, so the corners stay square); each wall takes
+  the part of the ring behind it, from ``floor - t`` to ``top + t``, and a
+  corner square belongs to the first wall (in scene order) that reaches it.
+  The inner face of every wall lies on its plane.
+
+Objects are their cuboids; with ``detail=True``, an object also gets a detail
+mesh: pymeshlab's alpha wrap (CGAL) of its observed samples together with
+samples laid on its inferred faces (thesis 5.3, :func:`complete_object`),
+intersected with the cuboid, so it never leaves it.
+
+Every solid is checked before it is returned: manifold3d's ``status()`` is
+``NoError``, every edge of the triangle mesh joins exactly two triangles in
+opposite directions (watertight and consistently oriented), and the enclosed
+volume is the one expected. Any failure raises :class:`SolidFailed`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import manifold3d as m3
+import numpy as np
+from numpy.typing import NDArray
+
+from core.errors import InvalidInput, SolidFailed
+from core.scene import LABEL_WALL, Cuboid, Reconstruction, Scene, Wall
+
+#: Default wall and slab thickness, m (issue 4).
+DEFAULT_THICKNESS = 0.1
+#: Height of walls above the floor when there is no ceiling and nothing to measure, m.
+DEFAULT_WALL_HEIGHT = 2.5
+#: Relative tolerance of a solid's volume against the expected one.
+VOLUME_RTOL = 1e-6
+#: Detail meshes: grid of the completion samples, alpha-wrap radius and offset, m.
+DETAIL_VOXEL = 0.02
+DETAIL_ALPHA = 0.04
+DETAIL_OFFSET = 0.005
+#: At most this many samples per object go into the alpha wrap (an even subset).
+DETAIL_MAX_SAMPLES = 40_000
+
+SolidKind = Literal["slab", "wall", "cuboid", "detail"]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TriangleMesh:
+    """A closed triangle mesh.
+
+    Parameters
+    ----------
+    vertices_aligned : (V, 3) float64, aligned frame, m
+    triangles : (F, 3) int32
+        Vertex indices, counter-clockwise seen from outside (normals out).
+    """
+
+    vertices_aligned: NDArray[np.float64]
+    triangles: NDArray[np.int32]
+
+    def __post_init__(self) -> None:
+        v = np.array(self.vertices_aligned, dtype=np.float64, copy=True)
+        f = np.array(self.triangles, dtype=np.int32, copy=True)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+            raise InvalidInput(
+                f"a mesh needs (V, 3) vertices and (F, 3) triangles, got {v.shape} and {f.shape}"
+            )
+        if len(f) and (f.min() < 0 or f.max() >= len(v)):
+            raise InvalidInput("triangle indices must refer to the mesh's vertices")
+        v.setflags(write=False)
+        f.setflags(write=False)
+        object.__setattr__(self, "vertices_aligned", v)
+        object.__setattr__(self, "triangles", f)
+
+    @property
+    def volume(self) -> float:
+        """Enclosed volume (divergence theorem), m^3; positive when the normals point out."""
+        a, b, c = (self.vertices_aligned[self.triangles[:, k]] for k in range(3))
+        return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+    def is_watertight(self) -> bool:
+        """Every directed edge appears once and its reverse once: closed and oriented."""
+        if not len(self.triangles):
+            return False
+        f = self.triangles.astype(np.int64)
+        directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        n = int(f.max()) + 1
+        keys = directed[:, 0] * n + directed[:, 1]
+        reverse = directed[:, 1] * n + directed[:, 0]
+        unique, counts = np.unique(keys, return_counts=True)
+        return bool((counts == 1).all() and np.isin(reverse, unique).all())
+
+    def vertices(
+        self, frame: Literal["input", "aligned"], aligned_from_input: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The vertices in the input frame (``R.T @ p_aligned``) or the aligned frame, m."""
+        if frame == "aligned":
+            return self.vertices_aligned
+        if frame == "input":
+            return self.vertices_aligned @ np.asarray(aligned_from_input, dtype=np.float64)
+        raise InvalidInput(f"frame must be 'input' or 'aligned', got {frame!r}")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Solid:
+    """The closed solid of one scene element.
+
+    ``element_id`` is the element's id in ``scene.json``; ``label`` its class
+    (``floor``, ``ceiling``, ``wall`` or ``object``).
+    """
+
+    element_id: str
+    label: str
+    kind: SolidKind
+    mesh: TriangleMesh
+    volume: float  # m^3, checked against the expected volume
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Solids:
+    """Every solid of a scene.
+
+    Parameters
+    ----------
+    structure : tuple of Solid
+        Floor, ceiling (if any) and walls, in scene order.
+    cuboids : tuple of Solid
+        One per object, in scene order.
+    details : tuple of Solid
+        Detail meshes of the objects that have one (``build_solids(detail=True)``).
+    thickness : float
+        Wall and slab thickness, m.
+    top : float
+        Aligned z of the walls' top (the ceiling height, or measured), m.
+    """
+
+    structure: tuple[Solid, ...]
+    cuboids: tuple[Solid, ...]
+    details: tuple[Solid, ...] = ()
+    thickness: float = DEFAULT_THICKNESS
+    top: float = 0.0
+
+    def objects(self, detail: bool) -> tuple[Solid, ...]:
+        """The object solids: the detail mesh where there is one and ``detail``, else the cuboid."""
+        if not detail:
+            return self.cuboids
+        by_id = {s.element_id: s for s in self.details}
+        return tuple(by_id.get(c.element_id, c) for c in self.cuboids)
+
+
+def _mesh_of(manifold: m3.Manifold) -> TriangleMesh:
+    mesh = manifold.to_mesh64()
+    vertices = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    return TriangleMesh(vertices, np.asarray(mesh.tri_verts, dtype=np.int64).astype(np.int32))
+
+
+def _checked(
+    element_id: str, label: str, kind: SolidKind, manifold: m3.Manifold,
+    expected_volume: float | tuple[float, float],
+) -> Solid:
+    """A :class:`Solid` from ``manifold``, or :class:`SolidFailed` saying what is wrong."""
+    status = manifold.status()
+    if status != m3.Error.NoError:
+        raise SolidFailed(f"solid of {element_id}: manifold3d status is {status.name}, not NoError")
+    if manifold.is_empty():
+        raise SolidFailed(f"solid of {element_id} is empty")
+    mesh = _mesh_of(manifold)
+    if not mesh.is_watertight():
+        raise SolidFailed(f"solid of {element_id} is not watertight (open or non-manifold edges)")
+    volume = mesh.volume
+    lo, hi = (
+        expected_volume if isinstance(expected_volume, tuple)
+        else (expected_volume, expected_volume)
+    )
+    tol = VOLUME_RTOL * max(hi, 1e-9) + 1e-12
+    if not lo - tol <= volume <= hi + tol:
+        want = f"{lo:.6g}" if lo == hi else f"{lo:.6g} to {hi:.6g}"
+        raise SolidFailed(
+            f"solid of {element_id} encloses {volume:.6g} m^3, expected {want} m^3"
+        )
+    return Solid(element_id, label, kind, mesh, volume)
+
+
+def _box(lo: NDArray[np.float64], hi: NDArray[np.float64]) -> m3.Manifold:
+    return m3.Manifold.cube(tuple(float(v) for v in hi - lo), False).translate(
+        tuple(float(v) for v in lo)
+    )
+
+
+def _prism(section: m3.CrossSection, z0: float, z1: float) -> m3.Manifold:
+    return section.extrude(z1 - z0).translate((0.0, 0.0, z0))
+
+
+def _rect(x0: float, y0: float, x1: float, y1: float) -> m3.CrossSection:
+    return m3.CrossSection.square((x1 - x0, y1 - y0), False).translate((x0, y0))
+
+
+def _outline(scene: Scene) -> m3.CrossSection:
+    if len(scene.footprint) < 4:
+        raise SolidFailed(
+            f"the scene has no footprint ({len(scene.footprint)} corners), so its floor, "
+            "ceiling and walls have no extent"
+        )
+    section = m3.CrossSection([np.asarray(scene.footprint, dtype=np.float64)])
+    if section.area() <= 0:
+        raise SolidFailed("the scene's footprint encloses no area")
+    return section
+
+
+def wall_top(result: Reconstruction) -> float:
+    """Aligned z of the walls' top edge, m.
+
+    The ceiling height when there is a ceiling; otherwise the highest wall
+    samples (99.5th percentile) or object top, at least 1 m above the floor;
+    :data:`DEFAULT_WALL_HEIGHT` above the floor when nothing was measured.
+    """
+    scene = result.scene
+    if scene.ceiling is not None:
+        return scene.ceiling.height
+    floor = scene.floor.height
+    tops = [c.hi[2] for c in scene.objects]
+    on_wall = result.labels.ravel() == LABEL_WALL
+    if on_wall.any():
+        points = result.points_input.reshape(-1, 3)[on_wall]
+        z = points @ scene.frame.matrix[2]
+        tops.append(float(np.percentile(z[np.isfinite(z)], 99.5)))
+    if not tops:
+        return floor + DEFAULT_WALL_HEIGHT
+    return max(max(tops), floor + 1.0)
+
+
+def _wall_band(wall: Wall, t: float) -> m3.CrossSection:
+    """The strip behind ``wall`` (outward by ``t``), reaching ``t`` past both ends."""
+    out = -wall.inward * t
+    a0, a1 = sorted((wall.offset, wall.offset + out))
+    b0, b1 = wall.start - t, wall.end + t
+    return _rect(a0, b0, a1, b1) if wall.axis == "x" else _rect(b0, a0, b1, a1)
+
+
+def structure_solids(scene: Scene, top: float, thickness: float) -> tuple[Solid, ...]:
+    """Floor slab, ceiling slab and wall solids, in scene order (see the module docstring)."""
+    t = float(thickness)
+    if not t > 0:
+        raise InvalidInput(f"wall thickness must be positive, got {thickness!r} m")
+    floor = scene.floor.height
+    if not top > floor:
+        raise SolidFailed(f"the walls' top ({top:.3f} m) must lie above the floor ({floor:.3f} m)")
+    outline = _outline(scene)
+    area = outline.area()
+    solids = [_checked("floor", "floor", "slab", _prism(outline, floor - t, floor), area * t)]
+    if scene.ceiling is not None:
+        solids.append(
+            _checked("ceiling", "ceiling", "slab", _prism(outline, top, top + t), area * t)
+        )
+    ring = outline.offset(t, m3.JoinType.Miter, 2.0) - outline
+    claimed = m3.CrossSection()
+    height = (top + t) - (floor - t)
+    for wall in scene.walls:
+        piece = (ring ^ _wall_band(wall, t)) - claimed
+        claimed = claimed + piece
+        piece_area = piece.area()
+        if piece_area <= 0:
+            raise SolidFailed(f"{wall.id} lies on no edge of the footprint, so it has no solid")
+        solids.append(
+            _checked(wall.id, "wall", "wall", _prism(piece, floor - t, top + t),
+                     piece_area * height)
+        )
+    return tuple(solids)
+
+
+def outline_gap(scene: Scene, thickness: float = DEFAULT_THICKNESS) -> float:
+    """Area of the ring behind the footprint that no wall solid covers, m^2.
+
+    Zero (to Clipper's precision) for every reconstructed scene, whose walls
+    are the footprint's edges; a hand-made scene may list fewer walls.
+    """
+    outline = _outline(scene)
+    ring = outline.offset(thickness, m3.JoinType.Miter, 2.0) - outline
+    claimed = m3.CrossSection()
+    for wall in scene.walls:
+        claimed = claimed + (ring ^ _wall_band(wall, thickness))
+    return max(0.0, ring.area() - claimed.area())
+
+
+def cuboid_solid(cuboid: Cuboid) -> Solid:
+    """The cuboid's box (aligned frame)."""
+    return _checked(
+        cuboid.id, cuboid.label, "cuboid", _box(cuboid.lo, cuboid.hi),
+        float(np.prod(cuboid.size)),
+    )
+
+
+def detail_solid(cuboid: Cuboid, points_aligned: NDArray[np.float64]) -> Solid | None:
+    """The object's detail mesh, or None when it has too few samples to wrap (< 20).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m
+        The object's observed samples.
+    """
+    from core.pipeline.objects import complete_object
+
+    points_aligned = points_aligned[np.isfinite(points_aligned).all(axis=1)]
+    if len(points_aligned) < 20:
+        return None
+    completed = complete_object(points_aligned, cuboid, DETAIL_VOXEL)
+    # One sample per centimetre cell, in input order: enough for a 4 cm wrap.
+    cells = np.floor((completed - cuboid.lo) / 0.01).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)
+    completed = completed[np.sort(first)]
+    if len(completed) > DETAIL_MAX_SAMPLES:
+        completed = completed[:: -(-len(completed) // DETAIL_MAX_SAMPLES)]
+    wrap = _alpha_wrap(completed)
+    box = _box(cuboid.lo, cuboid.hi)
+    clipped = wrap ^ box
+    return _checked(
+        cuboid.id, cuboid.label, "detail", clipped, (0.0, float(np.prod(cuboid.size)))
+    )
+
+
+#: A small equilateral triangle (unit circumradius) in the plane z = 0.
+_SPLAT = np.array([[1.0, 0.0, 0.0], [-0.5, 0.8660254, 0.0], [-0.5, -0.8660254, 0.0]])
+
+
+def _alpha_wrap(points_aligned: NDArray[np.float64]) -> m3.Manifold:
+    """pymeshlab's alpha wrap of the samples, as a manifold.
+
+    pymeshlab's binding of CGAL's alpha wrap crashes on a mesh without faces,
+    so each sample is given as a tiny triangle (4 mm), well inside the wrap's
+    offset.
+    """
+    import pymeshlab
+
+    vertices = (points_aligned[:, None, :] + 0.004 * _SPLAT[None]).reshape(-1, 3)
+    faces = np.arange(len(vertices), dtype=np.int32).reshape(-1, 3)
+    meshes = pymeshlab.MeshSet()
+    meshes.add_mesh(pymeshlab.Mesh(vertex_matrix=vertices, face_matrix=faces))
+    meshes.generate_alpha_wrap(
+        alpha=pymeshlab.PureValue(DETAIL_ALPHA), offset=pymeshlab.PureValue(DETAIL_OFFSET)
+    )
+    wrapped = meshes.current_mesh()
+    mesh = m3.Mesh64(
+        vert_properties=np.ascontiguousarray(wrapped.vertex_matrix(), dtype=np.float64),
+        tri_verts=np.ascontiguousarray(wrapped.face_matrix(), dtype=np.uint64),
+    )
+    manifold = m3.Manifold(mesh)
+    if manifold.status() != m3.Error.NoError:
+        raise SolidFailed(f"the alpha wrap is not a manifold: {manifold.status().name}")
+    return manifold
+
+
+def build_solids(
+    result: Reconstruction, *, thickness: float = DEFAULT_THICKNESS, detail: bool = False
+) -> Solids:
+    """Every solid of ``result``: the room shell, the cuboids and (``detail``) detail meshes.
+
+    Raises
+    ------
+    SolidFailed
+        When a solid cannot be built closed, watertight and of the expected volume.
+    """
+    scene = result.scene
+    top = wall_top(result)
+    structure = structure_solids(scene, top, thickness)
+    cuboids = tuple(cuboid_solid(c) for c in scene.objects)
+    details: list[Solid] = []
+    if detail and scene.objects:
+        points_aligned = result.points_input.reshape(-1, 3) @ scene.frame.matrix.T
+        index = result.element_index.ravel()
+        first_object = len(scene.elements) - len(scene.objects)
+        for k, cuboid in enumerate(scene.objects):
+            solid = detail_solid(cuboid, points_aligned[index == first_object + k])
+            if solid is not None:
+                details.append(solid)
+    return Solids(structure, cuboids, tuple(details), float(thickness), float(top))
+
+
+__all__ = [
+    "DEFAULT_THICKNESS",
+    "Solid",
+    "SolidKind",
+    "Solids",
+    "TriangleMesh",
+    "build_solids",
+    "cuboid_solid",
+    "detail_solid",
+    "outline_gap",
+    "structure_solids",
+    "wall_top",
+]

@@ -1,0 +1,94 @@
+"""Reconstructions from the pipeline and their solids, shared by the exporter tests."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from core.pipeline import reconstruct
+from core.scene import Reconstruction
+from core.solids import Solids, TriangleMesh, build_solids
+from core.synthetic import make_room, render_depth, sample_cloud
+from exporters.base import ExportOptions, export_items
+from tests.exporters.rereaders import Reread
+
+#: Geometry read back must lie within this of the solids, m (issue 4: 1 mm).
+GEOMETRY_TOL = 1e-3
+
+
+@pytest.fixture(scope="session")
+def room_result() -> Reconstruction:
+    """A furnished L-shaped room from a 60k-point cloud: ceiling, 6 walls, a dozen objects."""
+    cloud, _ = sample_cloud(make_room("l_shaped", 3), 3, n_points=60_000)
+    return reconstruct(cloud)
+
+
+@pytest.fixture(scope="session")
+def frame_result() -> Reconstruction:
+    """A Kinect-like depth frame of a furnished room: no ceiling in view, 4 objects."""
+    frame, _ = render_depth(make_room("rectangular", 2), 2)
+    return reconstruct(frame)
+
+
+@pytest.fixture(scope="session")
+def room_solids(room_result: Reconstruction) -> Solids:
+    return build_solids(room_result, detail=True)
+
+
+@pytest.fixture(scope="session")
+def frame_solids(frame_result: Reconstruction) -> Solids:
+    return build_solids(frame_result, detail=True)
+
+
+@pytest.fixture(params=["room", "frame"])
+def pipeline_case(
+    request: pytest.FixtureRequest,
+    room_result: Reconstruction,
+    room_solids: Solids,
+    frame_result: Reconstruction,
+    frame_solids: Solids,
+) -> tuple[Reconstruction, Solids]:
+    """Once a whole-room cloud, once a depth frame, each with its solids (details included)."""
+    if request.param == "room":
+        return room_result, room_solids
+    return frame_result, frame_solids
+
+
+def welded(vertices: np.ndarray, triangles: np.ndarray, tol: float = 1e-6) -> TriangleMesh:
+    """The mesh with vertices closer than ``tol`` merged (formats that split vertices)."""
+    keys = np.round(np.asarray(vertices) / tol).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    faces = inverse.reshape(-1)[np.asarray(triangles, dtype=np.int64)]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    return TriangleMesh(np.asarray(vertices)[first], faces[keep])
+
+
+def check_reread(
+    reread: dict[str, Reread],
+    result: Reconstruction,
+    solids: Solids,
+    options: ExportOptions,
+) -> None:
+    """The elements read back are the ones exported: same ids, classes, geometry, closed."""
+    items = export_items(result, solids, options)
+    assert list(reread) == [item.id for item in items], "elements or their order differ"
+    for item in items:
+        got = reread[item.id]
+        assert got.label == item.label, f"{item.id}: class {got.label!r} != {item.label!r}"
+        mesh = welded(got.vertices, got.triangles)
+        assert mesh.is_watertight(), f"{item.id} is not watertight after reading back"
+        expected = TriangleMesh(item.vertices, item.triangles)
+        assert mesh.volume == pytest.approx(expected.volume, rel=1e-3, abs=1e-6)
+        # Every vertex read back is on an exported vertex, and every exported one is read back.
+        there, _ = cKDTree(item.vertices).query(mesh.vertices_aligned)
+        back, _ = cKDTree(mesh.vertices_aligned).query(item.vertices)
+        assert there.max() <= GEOMETRY_TOL and back.max() <= GEOMETRY_TOL, item.id
+
+
+@pytest.fixture
+def reread_checker() -> Callable[[dict[str, Reread], Reconstruction, Solids, ExportOptions], None]:
+    """:func:`check_reread`, for test modules (conftest functions are not importable)."""
+    return check_reread

@@ -1,0 +1,54 @@
+"""Re-readers of every built-in export format, one module per format.
+
+Each module has ``reread(data, result, solids, options)``: it parses the bytes
+with an independent library (trimesh for OBJ and glTF, usd-core for USD,
+plyfile for PLY, Pillow for PNG, NumPy for NPY, jsonschema for JSON), checks
+what only that format carries, and returns the mesh elements it found as
+``{element_id: Reread}`` (empty for formats without meshes). The generic
+round-trip test (``test_roundtrip.py``) compares those with the solids.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.scene import Reconstruction
+from core.solids import Solids
+from exporters.base import ExportOptions
+
+
+@dataclass(frozen=True)
+class Reread:
+    """One element as read back: its class and its mesh, in the export's frame."""
+
+    label: str
+    vertices: NDArray[np.float64]  # (V, 3), m, frame as options.frame
+    triangles: NDArray[np.int64]  # (F, 3)
+
+
+RereadFn = Callable[[bytes, Reconstruction, Solids, ExportOptions], dict[str, Reread]]
+
+#: Built-in exporter name -> module of tests/exporters/rereaders.
+MODULES: dict[str, str] = {
+    "glb": "gltf",
+    "gltf": "gltf",
+    "json": "json_",
+    "labels": "labels",
+    "labels_png": "labels",
+    "obj": "obj",
+    "ply": "ply",
+    "usda": "usd",
+    "usdc": "usd",
+    "usdz": "usd",
+}
+
+
+def rereader(name: str) -> RereadFn:
+    """The re-reader of built-in format ``name``."""
+    module = importlib.import_module(f"{__name__}.{MODULES[name]}")
+    return module.reread  # type: ignore[no-any-return]

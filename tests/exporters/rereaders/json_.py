@@ -1,0 +1,20 @@
+"""scene.json: schema-valid, and the same scene."""
+
+from __future__ import annotations
+
+import json
+
+from core.contract import scene_from_dict, validate_scene_dict
+from core.scene import Reconstruction
+from core.solids import Solids
+from exporters.base import ExportOptions
+from tests.exporters.rereaders import Reread
+
+
+def reread(
+    data: bytes, result: Reconstruction, solids: Solids, options: ExportOptions
+) -> dict[str, Reread]:
+    document = json.loads(data.decode("utf-8"))
+    validate_scene_dict(document)
+    assert scene_from_dict(document) == result.scene
+    return {}
