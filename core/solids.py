@@ -312,6 +312,16 @@ def detail_solid(cuboid: Cuboid, points_aligned: NDArray[np.float64]) -> Solid |
     if len(points_aligned) < 20:
         return None
     completed = complete_object(points_aligned, cuboid, DETAIL_VOXEL)
+    synthetic = completed[len(points_aligned):]
+    if cuboid.faces_observed or cuboid.faces_inferred:
+        # Fill only the faces that were inferred: an observed face's shape
+        # (a round side, a recess) is what the detail mesh is for.
+        on_inferred = np.zeros(len(synthetic), dtype=bool)
+        for face in cuboid.faces_inferred:
+            axis, side = "xyz".index(face[0]), face[1]
+            plane = cuboid.hi[axis] if side == "+" else cuboid.lo[axis]
+            on_inferred |= synthetic[:, axis] == plane
+        completed = np.vstack([points_aligned, synthetic[on_inferred]])
     # One sample per centimetre cell, in input order: enough for a 4 cm wrap.
     cells = np.floor((completed - cuboid.lo) / 0.01).astype(np.int64)
     _, first = np.unique(cells, axis=0, return_index=True)

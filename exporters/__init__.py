@@ -1,19 +1,23 @@
-"""Output formats: a registry of pure exporters (a reconstruction in, bytes out).
+"""Output formats: a registry of pure exporters (a reconstruction and its solids in, bytes out).
 
 Built-ins and third-party plugins (entry-point group
 ``manhattan_mesh.exporters``) are looked up by name through
-:func:`exporters.registry.get_exporter`. This package imports the core, never
-the service (a test holds it to that).
+:func:`exporters.registry.get_exporter`; :func:`render` writes one, building
+the solids it needs. This package imports the core, never the service (a test
+holds it to that).
 """
 
-from exporters.base import Exporter, ExportOptions
+from exporters.base import Exporter, ExportOptions, file_name, media_type, render
 from exporters.registry import ExporterInfo, get_exporter, list_exporters, refresh
 
 __all__ = [
     "ExportOptions",
     "Exporter",
     "ExporterInfo",
+    "file_name",
     "get_exporter",
     "list_exporters",
+    "media_type",
     "refresh",
+    "render",
 ]

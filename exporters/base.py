@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from core.errors import InvalidInput
 from core.scene import Ceiling, Cuboid, Floor, Reconstruction, Wall
-from core.solids import Solid, Solids, build_solids
+from core.solids import DEFAULT_THICKNESS, Solid, Solids, build_solids
 
 Frame = Literal["input", "aligned"]
 Include = Literal["structure", "objects", "both"]
@@ -33,6 +33,9 @@ CLASS_COLORS: dict[str, tuple[float, float, float]] = {
     "wall": (0.75, 0.75, 0.72),
     "object": (0.20, 0.45, 0.80),
 }
+#: Bounds of ``ExportOptions.wall_thickness``, m.
+MIN_THICKNESS = 0.01
+MAX_THICKNESS = 1.0
 #: Colour of a class not in :data:`CLASS_COLORS` (a plugin's own label).
 OTHER_COLOR = (0.6, 0.6, 0.6)
 
@@ -55,12 +58,16 @@ class ExportOptions:
     mtl : bool
         OBJ only: write the OBJ and its MTL in a zip (True, the default), or
         the OBJ alone (False).
+    wall_thickness : float
+        Thickness of the wall solids and of the floor and ceiling slabs, m
+        (0.01-1, default 0.1); they lie outside the room's interior.
     """
 
     frame: Frame = "input"
     include: Include = "both"
     detail: Detail = "cuboids"
     mtl: bool = True
+    wall_thickness: float = DEFAULT_THICKNESS
 
     def __post_init__(self) -> None:
         for name, kind in (("frame", Frame), ("include", Include), ("detail", Detail)):
@@ -72,6 +79,15 @@ class ExportOptions:
                 )
         if not isinstance(self.mtl, bool):
             raise InvalidInput(f"export option mtl must be true or false, got {self.mtl!r}")
+        thickness = self.wall_thickness
+        if (
+            isinstance(thickness, bool) or not isinstance(thickness, int | float)
+            or not MIN_THICKNESS <= thickness <= MAX_THICKNESS
+        ):
+            raise InvalidInput(
+                f"export option wall_thickness must be a number of metres in "
+                f"{MIN_THICKNESS}-{MAX_THICKNESS}, got {thickness!r}"
+            )
 
 
 class Exporter(Protocol):
@@ -88,6 +104,13 @@ class Exporter(Protocol):
     uses_solids : bool, optional
         False for formats that never look at the solids (``json``,
         ``labels``), so :func:`render` does not build them. True when absent.
+    stem : str, optional
+        Stem of the file name callers save it under (``"labels"`` ->
+        ``labels.npy``); ``"scene"`` when absent.
+
+    An exporter whose media type or suffix depends on the options (OBJ alone,
+    or zipped with its MTL) also has ``media_type_for(options)`` and
+    ``suffix_for(options)``; :func:`media_type` and :func:`file_name` ask it.
     """
 
     name: ClassVar[str]
@@ -97,6 +120,20 @@ class Exporter(Protocol):
     def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
         """The exported file's bytes; deterministic for a given input."""
         ...
+
+
+def media_type(exporter: Exporter, options: ExportOptions) -> str:
+    """The media type of ``exporter``'s bytes under ``options``."""
+    pick = getattr(exporter, "media_type_for", None)
+    return str(pick(options)) if callable(pick) else exporter.media_type
+
+
+def file_name(exporter: Exporter, options: ExportOptions | None = None) -> str:
+    """The file name an export is saved under: ``scene.glb``, ``labels.npy``, ``scene.obj.zip``."""
+    pick = getattr(exporter, "suffix_for", None)
+    options = options if options is not None else ExportOptions()
+    suffix = str(pick(options)) if callable(pick) else exporter.suffix
+    return f"{getattr(exporter, 'stem', 'scene')}{suffix}"
 
 
 def render(
@@ -114,7 +151,9 @@ def render(
     """
     if solids is None:
         if getattr(exporter, "uses_solids", True):
-            solids = build_solids(result, detail=options.detail == "mesh")
+            solids = build_solids(
+                result, thickness=options.wall_thickness, detail=options.detail == "mesh"
+            )
         else:
             solids = Solids((), ())
     return exporter.export(result, solids, options)

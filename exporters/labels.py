@@ -1,22 +1,48 @@
-"""Per-sample labels as a NumPy ``.npy`` file (contract, "Labels").
+"""Per-sample labels: ``labels.npy`` (contract, "Labels"), and a PNG for depth maps.
 
-Format: NPY version 1.0 (https://numpy.org/doc/stable/reference/generated/numpy.lib.format.html),
-no pickles. One ``uint8`` label code (0-6, ``core.scene.LABEL_NAMES``) per
-input sample, in input order: shape ``(N,)`` for a point cloud, ``(H, W)`` for
-a depth map. Labels belong to the input samples, so no frame conversion
-applies and ``ExportOptions`` does not change the bytes.
+``labels``: NPY version 1.0
+(https://numpy.org/doc/stable/reference/generated/numpy.lib.format.html), no
+pickles. One ``uint8`` label code (0-6, ``core.scene.LABEL_NAMES``) per input
+sample, in input order: shape ``(N,)`` for a point cloud, ``(H, W)`` for a
+depth map.
+
+``labels_png``: the ``(H, W)`` codes of a depth map as an 8-bit palette PNG
+(https://www.w3.org/TR/png-3/): each pixel's value *is* its code, and the
+palette gives every class a colour, so the file reads back as codes
+(``numpy.asarray(Image.open(f))``) and views as a picture. Its ``tEXt``
+chunk ``manhattan-mesh:legend`` holds the legend as JSON: the code names and
+the element ids by index (:meth:`Reconstruction.legend`).
+
+Labels belong to the input samples, so no frame conversion applies and
+``ExportOptions`` do not change the bytes.
 """
 
 from __future__ import annotations
 
 import io
+import json
 from typing import ClassVar
 
 import numpy as np
+from PIL import Image, PngImagePlugin
 
-from core.scene import Reconstruction
+from core.errors import InvalidInput
+from core.scene import LABEL_NAMES, Reconstruction
 from core.solids import Solids
 from exporters.base import ExportOptions
+
+#: Palette colour of each label code, 8-bit sRGB (unused black, outliers magenta).
+LABEL_COLORS: dict[int, tuple[int, int, int]] = {
+    0: (0, 0, 0),
+    1: (140, 115, 90),
+    2: (220, 220, 210),
+    3: (190, 190, 185),
+    4: (50, 115, 205),
+    5: (240, 170, 40),
+    6: (230, 0, 200),
+}
+#: Key of the PNG text chunk holding the legend.
+LEGEND_KEY = "manhattan-mesh:legend"
 
 
 class LabelsExporter:
@@ -24,11 +50,43 @@ class LabelsExporter:
 
     name: ClassVar[str] = "labels"
     media_type: ClassVar[str] = "application/octet-stream"
-    uses_solids: ClassVar[bool] = False
     suffix: ClassVar[str] = ".npy"
+    stem: ClassVar[str] = "labels"
+    uses_solids: ClassVar[bool] = False
 
     def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
         labels = np.ascontiguousarray(result.labels, dtype=np.uint8)
         buffer = io.BytesIO()
         np.save(buffer, labels, allow_pickle=False)
+        return buffer.getvalue()
+
+
+class LabelsPngExporter:
+    """``labels.png``: a depth map's label codes as a palette PNG with its legend."""
+
+    name: ClassVar[str] = "labels_png"
+    media_type: ClassVar[str] = "image/png"
+    suffix: ClassVar[str] = ".png"
+    stem: ClassVar[str] = "labels"
+    uses_solids: ClassVar[bool] = False
+
+    def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
+        labels = np.ascontiguousarray(result.labels, dtype=np.uint8)
+        if labels.ndim != 2:
+            raise InvalidInput(
+                f"labels_png needs the (H, W) labels of a depth map, got shape {labels.shape} "
+                "(a point cloud); export 'labels' (.npy) or 'ply' instead"
+            )
+        height, width = labels.shape
+        image = Image.frombytes("P", (width, height), labels.tobytes())
+        palette = [0] * 768
+        for code, rgb in LABEL_COLORS.items():
+            palette[3 * code : 3 * code + 3] = rgb
+        image.putpalette(palette)
+        info = PngImagePlugin.PngInfo()
+        legend = result.legend()
+        legend["colors"] = {str(k): list(v) for k, v in LABEL_COLORS.items() if k in LABEL_NAMES}
+        info.add_text(LEGEND_KEY, json.dumps(legend, sort_keys=True))
+        buffer = io.BytesIO()
+        image.save(buffer, format="PNG", pnginfo=info, optimize=False, compress_level=6)
         return buffer.getvalue()

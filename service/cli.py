@@ -20,6 +20,7 @@ import argparse
 import logging
 import math
 import sys
+import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -33,7 +34,7 @@ from core.errors import InvalidInput, ReconError
 from core.inputs import DepthFrame, PointCloud
 from core.params import Parameters
 from core.scene import Reconstruction
-from exporters.base import Exporter, ExportOptions
+from exporters.base import Exporter, ExportOptions, file_name, render
 from exporters.registry import ExporterPluginWarning, get_exporter, list_exporters
 
 PROG = "manhattan-mesh"
@@ -128,14 +129,21 @@ def check_out(out: Path) -> Path:
     return out
 
 
-def output_name(exporter: Exporter) -> str:
+def output_name(exporter: Exporter, options: ExportOptions | None = None) -> str:
     """The file an export is written to inside ``--out``.
 
-    ``<name><suffix>`` (``labels.npy``), or ``scene<suffix>`` when the suffix is
-    the format's own name (``scene.json``; mesh formats likewise, ``scene.glb``).
+    The exporter's own file name (:func:`exporters.base.file_name`):
+    ``scene.json``, ``scene.glb``, ``scene.obj.zip``, ``labels.npy``, ``points.ply``.
     """
-    stem = "scene" if exporter.suffix.lstrip(".").lower() == exporter.name else exporter.name
-    return f"{stem}{exporter.suffix}"
+    return file_name(exporter, options)
+
+
+def export_options(args: argparse.Namespace) -> ExportOptions:
+    """``--frame``, ``--include``, ``--detail``, ``--no-mtl`` and ``--wall-thickness``."""
+    return ExportOptions(
+        frame=args.frame, include=args.include, detail=args.detail, mtl=not args.no_mtl,
+        wall_thickness=args.wall_thickness,
+    )
 
 
 # --- logging to stderr ------------------------------------------------------------------
@@ -195,6 +203,7 @@ def _reconstruct_and_write(
     exporters: Sequence[Exporter],
     params: Parameters,
     gravity: tuple[float, float, float] | None,
+    options: ExportOptions,
 ) -> Reconstruction:
     pipeline = _import_core("core.pipeline")
     logger.info("reconstructing %s (%d samples)", data.source, data.n_samples)
@@ -213,10 +222,16 @@ def _reconstruct_and_write(
         logger.warning("%s", warning)
 
     out.mkdir(parents=True, exist_ok=True)
-    options = ExportOptions()
+    solids = None
+    if any(getattr(e, "uses_solids", True) for e in exporters):
+        started = time.perf_counter()
+        solids = _import_core("core.solids").build_solids(
+            result, thickness=options.wall_thickness, detail=options.detail == "mesh"
+        )
+        logger.info("  %-16s %9.1f ms", "solids", 1000 * (time.perf_counter() - started))
     for exporter in exporters:
-        path = out / output_name(exporter)
-        data_bytes = exporter.export(result, options)
+        path = out / output_name(exporter, options)
+        data_bytes = render(exporter, result, options, solids)
         path.write_bytes(data_bytes)
         logger.info("wrote %s (%d bytes)", path, len(data_bytes))
     return result
@@ -225,6 +240,7 @@ def _reconstruct_and_write(
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
     # Everything that can be checked without reading the input is checked first.
     exporters = parse_formats(args.format)
+    options = export_options(args)
     intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics is not None else None
     camera = get_camera_preset(args.camera).name if args.camera is not None else None
     gravity = parse_vector3(args.gravity, "--gravity") if args.gravity is not None else None
@@ -245,12 +261,13 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         depth_scale=args.depth_scale,
         depth_encoding=args.depth_encoding,
     )
-    _reconstruct_and_write(data, out, exporters, params, gravity)
+    _reconstruct_and_write(data, out, exporters, params, gravity, options)
     return 0
 
 
 def _cmd_sample(args: argparse.Namespace) -> int:
     exporters = parse_formats(args.format)
+    options = export_options(args)
     params = parse_params(args.param)
     out = check_out(args.out)
     synthetic = _import_core("core.synthetic")
@@ -262,7 +279,7 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     cloud, _truth = synthetic.sample_cloud(room, rng=SAMPLE_SEED, n_points=SAMPLE_POINTS)
     if not isinstance(cloud, PointCloud):
         cloud = PointCloud(cloud, source=f"sample:{SAMPLE_ROOM}")
-    _reconstruct_and_write(cloud, out, exporters, params, None)
+    _reconstruct_and_write(cloud, out, exporters, params, None, options)
     return 0
 
 
@@ -340,6 +357,27 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         "--format", action="append", default=[], metavar="NAME",
         help="also export NAME (repeatable or comma-separated), e.g. labels -> "
         "DIR/labels.npy; 'manhattan-mesh formats' lists them with their file names",
+    )
+    parser.add_argument(
+        "--frame", choices=("input", "aligned"), default="input",
+        help="frame of exported geometry: the input's own (default; overlays the input) "
+        "or the Manhattan frame (z up)",
+    )
+    parser.add_argument(
+        "--include", choices=("structure", "objects", "both"), default="both",
+        help="export the room structure, the objects, or both (default)",
+    )
+    parser.add_argument(
+        "--detail", choices=("cuboids", "mesh"), default="cuboids",
+        help="objects as their cuboids (default) or as detail meshes clipped to them",
+    )
+    parser.add_argument(
+        "--no-mtl", action="store_true",
+        help="obj: write scene.obj alone instead of scene.obj.zip with its MTL",
+    )
+    parser.add_argument(
+        "--wall-thickness", type=float, default=0.1, metavar="M",
+        help="thickness of wall solids and floor/ceiling slabs, m (default 0.1)",
     )
     parser.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE",

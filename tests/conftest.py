@@ -6,6 +6,9 @@ scenes round-trip through ``scene.json`` exactly.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -27,6 +30,12 @@ from core.scene import (
     Scene,
     Wall,
 )
+
+#: A third-party exporter "installed" for every test: tests/plugins holds its
+#: module and a dist-info with its entry point, found by importlib.metadata.
+PLUGINS = Path(__file__).parent / "plugins"
+if str(PLUGINS) not in sys.path:
+    sys.path.insert(0, str(PLUGINS))
 
 #: Camera frame (x right, y down, z forward) to a z-up aligned frame: rows are
 #: the aligned axes in camera coordinates; row 2, up, is camera -y.

@@ -144,9 +144,9 @@ def test_unknown_format_lists_the_available_ones_before_reading(
     cloud = tmp_path / "room.xyz"
     cloud.write_text("0 0 0\n")
     out = tmp_path / "out"
-    argv = ["reconstruct", str(cloud), "--out", str(out), "--format", "labels,stl"]
+    argv = ["reconstruct", str(cloud), "--out", str(out), "--format", "labels,step"]
     status, _, err = _run(argv, capsys)
-    _assert_one_line_error(status, err, "unknown export format 'stl'", "json", "labels")
+    _assert_one_line_error(status, err, "unknown export format 'step'", "json", "glb", "usdz")
     assert not out.exists(), "nothing may be written when an option is wrong"
 
 
@@ -332,3 +332,72 @@ def test_every_parameter_can_be_set() -> None:
     defaults = Parameters()
     pairs = [f"{name}={getattr(defaults, name)}" for name in Parameters.names()]
     assert parse_params(pairs) == defaults
+
+
+# --- mesh exports (issue 4) ---------------------------------------------------------------
+
+
+def test_formats_lists_every_exporter_with_its_file(capsys: pytest.CaptureFixture[str]) -> None:
+    from exporters.registry import list_exporters
+
+    status, out, _ = _run(["formats"], capsys)
+    assert status == 0
+    exports = out.split("Input formats")[0]
+    rows = {line.split()[0]: line.split() for line in exports.splitlines() if line.strip()}
+    for info in list_exporters():
+        assert rows[info.name][1:4] == [info.media_type, info.suffix, rows[info.name][3]]
+        assert info.origin.split()[0] in rows[info.name]
+    assert rows["glb"][3] == "scene.glb" and rows["usdz"][3] == "scene.usdz"
+    assert rows["obj"][3] == "scene.obj.zip" and rows["labels_png"][3] == "labels.png"
+    assert rows["stl"][4:] == ["plugin", "(mm-stl-plugin", "0.1)"]
+
+
+def test_reconstruct_writes_the_requested_mesh_formats(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import zipfile
+
+    import trimesh
+
+    cloud = _box_room_cloud(tmp_path / "room.xyz", n_per_face=3000)
+    out = tmp_path / "out"
+    argv = ["reconstruct", str(cloud), "--out", str(out), "-q", "--format", "glb",
+            "--format", "usdz,obj", "--format", "ply"]
+    status, _, err = _run(argv, capsys)
+    assert status == 0, err
+    written = sorted(p.name for p in out.iterdir())
+    assert written == ["points.ply", "scene.glb", "scene.json", "scene.obj.zip", "scene.usdz"]
+    assert zipfile.ZipFile(out / "scene.obj.zip").namelist() == ["scene.obj", "scene.mtl"]
+    glb = trimesh.load(out / "scene.glb", force="scene")
+    names = {glb.graph[n][1] for n in glb.graph.nodes_geometry}
+    document = json.loads((out / "scene.json").read_text())
+    ids = ["floor", "ceiling", *(w["id"] for w in document["walls"])]
+    assert set(ids) <= names
+
+
+def test_export_options_from_the_command_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cloud = _box_room_cloud(tmp_path / "room.xyz", n_per_face=3000)
+    out = tmp_path / "out"
+    argv = ["reconstruct", str(cloud), "--out", str(out), "-q", "--format", "obj", "--no-mtl",
+            "--frame", "aligned", "--include", "structure", "--wall-thickness", "0.2"]
+    status, _, err = _run(argv, capsys)
+    assert status == 0, err
+    text = (out / "scene.obj").read_text()
+    assert "mtllib" not in text and "frame aligned" in text
+    groups = [line.split()[1] for line in text.splitlines() if line.startswith("o ")]
+    assert groups[:2] == ["floor", "ceiling"] and all(g.startswith("wall_") for g in groups[2:])
+    document = json.loads((out / "scene.json").read_text())
+    floor_z = document["floor"]["height"]
+    z = [float(line.split()[3]) for line in text.split("o ceiling")[0].splitlines()
+         if line.startswith("v ")]
+    assert min(z) == pytest.approx(floor_z - 0.2, abs=1e-5)
+    assert max(z) == pytest.approx(floor_z, abs=1e-5)
+
+
+def test_bad_wall_thickness_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cloud = _box_room_cloud(tmp_path / "room.xyz", n_per_face=500)
+    status, _, err = _run(["reconstruct", str(cloud), "--out", str(tmp_path / "o"),
+                           "--wall-thickness", "5"], capsys)
+    _assert_one_line_error(status, err, "wall_thickness", "0.01-1.0", "5.0")

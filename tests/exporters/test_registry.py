@@ -7,8 +7,6 @@ re-reader in ``REREADERS``.
 
 from __future__ import annotations
 
-import io
-import json
 import logging
 import subprocess
 import sys
@@ -17,45 +15,16 @@ from collections.abc import Callable, Iterator
 from importlib.metadata import EntryPoint
 from typing import ClassVar
 
-import numpy as np
 import pytest
 
-from core.contract import scene_from_dict, validate_scene_dict
 from core.errors import InvalidInput, UnknownExporter
 from core.scene import Reconstruction
+from core.solids import Solids
 from exporters import registry
-from exporters.base import ExportOptions
+from exporters.base import ExportOptions, file_name, media_type
 from exporters.registry import ENTRY_POINT_GROUP, ExporterPluginWarning
 
-
-def _reread_json(data: bytes, result: Reconstruction) -> None:
-    document = json.loads(data.decode("utf-8"))
-    validate_scene_dict(document)
-    assert scene_from_dict(document) == result.scene
-
-
-def _reread_npy(data: bytes, result: Reconstruction) -> None:
-    labels = np.load(io.BytesIO(data), allow_pickle=False)
-    assert labels.dtype == np.uint8
-    assert labels.shape == result.labels.shape
-    np.testing.assert_array_equal(labels, result.labels)
-
-
-#: How to read each format back, by suffix: parse the bytes, compare with the input.
-REREADERS: dict[str, Callable[[bytes, Reconstruction], None]] = {
-    ".json": _reread_json,
-    ".npy": _reread_npy,
-}
-
 NAMES = registry.available_names()
-
-OPTIONS = [
-    ExportOptions(),
-    ExportOptions(frame="aligned"),
-    ExportOptions(include="structure"),
-    ExportOptions(include="objects", detail="mesh"),
-]
-
 
 @pytest.fixture(autouse=True)
 def _fresh_registry() -> Iterator[None]:
@@ -67,12 +36,42 @@ def _fresh_registry() -> Iterator[None]:
 # --- the contract of every registered exporter ----------------------------------------
 
 
+#: What each built-in says of itself (issue 4).
+BUILTIN_TYPES = {
+    "glb": ("model/gltf-binary", ".glb"),
+    "gltf": ("model/gltf+json", ".gltf"),
+    "json": ("application/json", ".json"),
+    "labels": ("application/octet-stream", ".npy"),
+    "labels_png": ("image/png", ".png"),
+    "obj": ("application/zip", ".obj.zip"),
+    "ply": ("application/x-ply", ".ply"),
+    "usda": ("model/vnd.usda", ".usda"),
+    "usdc": ("model/vnd.usd", ".usdc"),
+    "usdz": ("model/vnd.usdz+zip", ".usdz"),
+}
+
+
 def test_builtins_are_registered() -> None:
     infos = {info.name: info for info in registry.list_exporters()}
-    assert {"json", "labels"} <= set(infos)
-    assert infos["json"].origin == infos["labels"].origin == "builtin"
-    assert infos["labels"].suffix == ".npy"
-    assert infos["json"].media_type == "application/json"
+    assert set(BUILTIN_TYPES) == set(registry.BUILTIN_EXPORTERS) <= set(infos)
+    for name, types_ in BUILTIN_TYPES.items():
+        assert (infos[name].media_type, infos[name].suffix) == types_, name
+        assert infos[name].origin == "builtin"
+
+
+def test_installed_plugin_is_found_through_its_entry_point() -> None:
+    """tests/plugins' dist-info is a real distribution: no monkeypatching here."""
+    infos = {info.name: info for info in registry.list_exporters()}
+    assert infos["stl"].origin == "plugin (mm-stl-plugin 0.1)"
+    assert (infos["stl"].media_type, infos["stl"].suffix) == ("model/stl", ".stl")
+
+
+def test_obj_without_mtl_is_a_plain_obj() -> None:
+    obj = registry.get_exporter("obj")
+    assert file_name(obj, ExportOptions(mtl=False)) == "scene.obj"
+    assert media_type(obj, ExportOptions(mtl=False)) == "model/obj"
+    assert file_name(obj) == "scene.obj.zip"
+    assert file_name(registry.get_exporter("labels_png")) == "labels.png"
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -83,43 +82,26 @@ def test_exporter_describes_itself(name: str) -> None:
     assert "/" in exporter.media_type
 
 
-@pytest.mark.parametrize("options", OPTIONS, ids=repr)
-@pytest.mark.parametrize("name", NAMES)
-def test_exporter_contract(
-    name: str, options: ExportOptions, reconstruction: Reconstruction
-) -> None:
-    exporter = registry.get_exporter(name)
-    data = exporter.export(reconstruction, options)
-    assert isinstance(data, bytes) and data, "an export must be non-empty bytes"
-    assert exporter.export(reconstruction, options) == data, "bytes must be deterministic"
-    assert registry.get_exporter(name).export(reconstruction, options) == data
-    reread = REREADERS.get(exporter.suffix)
-    assert reread is not None, f"add a re-reader for {exporter.suffix} to REREADERS"
-    reread(data, reconstruction)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_export_does_not_change_the_input(name: str, reconstruction: Reconstruction) -> None:
-    labels = reconstruction.labels.copy()
-    registry.get_exporter(name).export(reconstruction, ExportOptions())
-    np.testing.assert_array_equal(reconstruction.labels, labels)
-
-
 # --- options and look-up --------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
-    ("field", "value"), [("frame", "camera"), ("include", "all"), ("detail", "voxels")]
+    ("field", "value"),
+    [("frame", "camera"), ("include", "all"), ("detail", "voxels"), ("mtl", "no"),
+     ("wall_thickness", 0.0), ("wall_thickness", 2.0), ("wall_thickness", "0.1")],
 )
-def test_export_options_are_validated(field: str, value: str) -> None:
-    with pytest.raises(InvalidInput, match=f"export option {field} must be one of"):
+def test_export_options_are_validated(field: str, value: object) -> None:
+    with pytest.raises(InvalidInput, match=f"export option {field} must be"):
         ExportOptions(**{field: value})  # type: ignore[arg-type]
 
 
 def test_unknown_exporter_lists_the_available_ones() -> None:
-    expected = "unknown export format 'stl'; available: json, labels"
+    expected = (
+        "unknown export format 'step'; available: glb, gltf, json, labels, labels_png, obj, "
+        "ply, stl, usda, usdc, usdz"
+    )
     with pytest.raises(UnknownExporter, match=expected):
-        registry.get_exporter("stl")
+        registry.get_exporter("step")
 
 
 def test_lookup_ignores_case() -> None:
@@ -139,20 +121,22 @@ def test_builtins_are_imported_lazily() -> None:
 # --- plugins through entry points -----------------------------------------------------
 
 
-class PlyExporter:
-    name: ClassVar[str] = "ply"
-    media_type: ClassVar[str] = "application/x-ply"
-    suffix: ClassVar[str] = ".ply"
+class StlExporter:
+    name: ClassVar[str] = "stl"
+    media_type: ClassVar[str] = "model/stl"
+    suffix: ClassVar[str] = ".stl"
 
-    def export(self, result: Reconstruction, options: ExportOptions) -> bytes:
-        return b"ply\nformat ascii 1.0\nend_header\n"
+    def export(
+        self, result: Reconstruction, solids: Solids, options: ExportOptions
+    ) -> bytes:
+        return b"solid scene\nendsolid scene\n"
 
 
-class ClashingJsonExporter(PlyExporter):
+class ClashingJsonExporter(StlExporter):
     name: ClassVar[str] = "json"
 
 
-class MisnamedExporter(PlyExporter):
+class MisnamedExporter(StlExporter):
     name: ClassVar[str] = "something_else"
 
 
@@ -160,7 +144,9 @@ class NoMediaType:
     name: ClassVar[str] = "nomedia"
     suffix: ClassVar[str] = ".bin"
 
-    def export(self, result: Reconstruction, options: ExportOptions) -> bytes:
+    def export(
+        self, result: Reconstruction, solids: Solids, options: ExportOptions
+    ) -> bytes:
         return b"x"
 
 
@@ -168,7 +154,7 @@ class NoMediaType:
 def plugins(monkeypatch: pytest.MonkeyPatch) -> Callable[..., None]:
     """Install fake entry points: ``plugins(name="module_attr", ...)``."""
     module = types.ModuleType("fake_manhattan_plugin")
-    for cls in (PlyExporter, ClashingJsonExporter, MisnamedExporter, NoMediaType):
+    for cls in (StlExporter, ClashingJsonExporter, MisnamedExporter, NoMediaType):
         setattr(module, cls.__name__, cls)
     monkeypatch.setitem(sys.modules, module.__name__, module)
 
@@ -181,12 +167,12 @@ def plugins(monkeypatch: pytest.MonkeyPatch) -> Callable[..., None]:
 
 
 def test_plugin_is_registered(plugins: Callable[..., None]) -> None:
-    plugins(("ply", "fake_manhattan_plugin:PlyExporter"))
-    assert registry.available_names() == ("json", "labels", "ply")
-    info = {i.name: i for i in registry.list_exporters()}["ply"]
-    assert info.origin == "plugin (fake_manhattan_plugin:PlyExporter)"
-    assert (info.media_type, info.suffix) == ("application/x-ply", ".ply")
-    assert isinstance(registry.get_exporter("ply"), PlyExporter)
+    plugins(("stl", "fake_manhattan_plugin:StlExporter"))
+    assert registry.available_names() == tuple(sorted([*registry.BUILTIN_EXPORTERS, "stl"]))
+    info = {i.name: i for i in registry.list_exporters()}["stl"]
+    assert info.origin == "plugin (fake_manhattan_plugin:StlExporter)"
+    assert (info.media_type, info.suffix) == ("model/stl", ".stl")
+    assert isinstance(registry.get_exporter("stl"), StlExporter)
 
 
 @pytest.mark.parametrize(
@@ -205,12 +191,12 @@ def test_broken_plugin_is_logged_and_skipped(
     value: str,
     why: str,
 ) -> None:
-    plugins((name, value), ("ply", "fake_manhattan_plugin:PlyExporter"))
+    plugins((name, value), ("stl", "fake_manhattan_plugin:StlExporter"))
     with caplog.at_level(logging.WARNING, logger="exporters.registry"):
         with pytest.warns(ExporterPluginWarning, match=why):
             names = registry.available_names()
     assert name not in names
-    assert {"json", "labels", "ply"} <= set(names), "the others must still work"
+    assert {"json", "labels", "stl"} <= set(names), "the others must still work"
     assert any(why in record.getMessage() for record in caplog.records)
     with pytest.raises(UnknownExporter):
         registry.get_exporter(name)
@@ -226,11 +212,11 @@ def test_clash_keeps_the_builtin(plugins: Callable[..., None]) -> None:
 
 def test_duplicate_plugins_keep_the_first(plugins: Callable[..., None]) -> None:
     plugins(
-        ("ply", "fake_manhattan_plugin:PlyExporter"),
-        ("ply", "fake_manhattan_plugin:ZzzLater"),
+        ("stl", "fake_manhattan_plugin:StlExporter"),
+        ("stl", "fake_manhattan_plugin:ZzzLater"),
     )
     with pytest.warns(ExporterPluginWarning, match="keeping the first"):
-        assert isinstance(registry.get_exporter("ply"), PlyExporter)
+        assert isinstance(registry.get_exporter("stl"), StlExporter)
 
 
 def test_discovery_is_cached_until_refresh(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -248,3 +234,21 @@ def test_discovery_is_cached_until_refresh(monkeypatch: pytest.MonkeyPatch) -> N
     registry.refresh()
     registry.list_exporters()
     assert len(calls) == 2
+
+
+def test_installed_plugin_writes_through_the_registry() -> None:
+    """The plugin of tests/plugins exports a real scene: binary STL that trimesh reads."""
+    import io
+
+    import trimesh
+
+    from exporters.base import render
+    from tests.conftest import make_point_reconstruction
+
+    result = make_point_reconstruction()
+    data = render(registry.get_exporter("stl"), result, ExportOptions(include="structure"))
+    mesh = trimesh.load(io.BytesIO(data), file_type="stl")
+    scene = result.scene
+    assert len(mesh.faces) > 12 * (1 + len(scene.walls))
+    bounds = mesh.bounds
+    assert bounds[0][2] == pytest.approx(scene.floor.height - 0.1, abs=1e-5)

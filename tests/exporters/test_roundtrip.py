@@ -15,6 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from core.errors import InvalidInput
 from core.scene import LABEL_FLOOR, Reconstruction
 from core.solids import Solids
 from exporters import registry
@@ -42,10 +43,13 @@ def _fresh_registry() -> Iterator[None]:
 
 def _export(
     name: str, result: Reconstruction, solids: Solids | None, options: ExportOptions
-) -> bytes:
+) -> bytes | None:
     exporter = registry.get_exporter(name)
     if name == "labels_png" and result.labels.ndim != 2:
-        pytest.skip("labels_png is for depth maps")
+        # A point cloud has no image: a clear error, never a made-up picture.
+        with pytest.raises(InvalidInput, match=r"labels_png needs the \(H, W\) labels"):
+            render(exporter, result, options, solids)
+        return None
     return render(exporter, result, options, solids)
 
 
@@ -60,10 +64,12 @@ def test_round_trip(
 ) -> None:
     result, solids = pipeline_case
     data = _export(name, result, solids, options)
+    if data is None:
+        return
     assert isinstance(data, bytes) and data, "an export must be non-empty bytes"
     assert _export(name, result, solids, options) == data, "bytes must be deterministic"
     if name not in MODULES:
-        pytest.skip(f"{name} is a plugin; the project has no re-reader for it")
+        return  # a plugin: the project has no re-reader for its format
     found = rereader(name)(data, result, solids, options)
     if found:
         check_reread(found, result, solids, options)
@@ -73,7 +79,7 @@ def test_round_trip(
 def test_hand_built_scenes_export(name: str, reconstruction: Reconstruction) -> None:
     """The small hand-made results of tests/conftest.py (a depth map and a cloud) export too."""
     data = _export(name, reconstruction, None, ExportOptions())
-    assert data
+    assert data is None or data
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from core.contract import scene_from_dict, validate_scene_dict
+from core.contract import scene_from_dict, scene_to_json, validate_scene_dict
 from core.scene import Reconstruction
 from core.solids import Solids
 from exporters.base import ExportOptions
@@ -16,5 +16,8 @@ def reread(
 ) -> dict[str, Reread]:
     document = json.loads(data.decode("utf-8"))
     validate_scene_dict(document)
-    assert scene_from_dict(document) == result.scene
+    scene = scene_from_dict(document)
+    assert [e.id for e in scene.elements] == [e.id for e in result.scene.elements]
+    # At the contract's precision the document is a fixed point of read and write.
+    assert scene_to_json(scene) == data
     return {}

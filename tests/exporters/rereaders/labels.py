@@ -1,10 +1,12 @@
-"""labels.npy: one uint8 code per input sample, in input order."""
+"""labels.npy and labels.png: one uint8 code per input sample, in input order."""
 
 from __future__ import annotations
 
 import io
+import json
 
 import numpy as np
+from PIL import Image
 
 from core.scene import Reconstruction
 from core.solids import Solids
@@ -15,7 +17,15 @@ from tests.exporters.rereaders import Reread
 def reread(
     data: bytes, result: Reconstruction, solids: Solids, options: ExportOptions
 ) -> dict[str, Reread]:
-    labels = np.load(io.BytesIO(data), allow_pickle=False)
+    if data.startswith(b"\x89PNG"):
+        image = Image.open(io.BytesIO(data))
+        assert image.mode == "P"
+        labels = np.asarray(image)
+        legend = json.loads(image.info["manhattan-mesh:legend"])
+        assert legend["elements"] == [e.id for e in result.scene.elements]
+        assert legend["labels"]["3"] == "wall"
+    else:
+        labels = np.load(io.BytesIO(data), allow_pickle=False)
     assert labels.dtype == np.uint8
     assert labels.shape == result.labels.shape
     np.testing.assert_array_equal(labels, result.labels)

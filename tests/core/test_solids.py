@@ -1,0 +1,228 @@
+"""Watertight solids (core.solids): the room shell without gaps or overlaps, cuboids, details."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import manifold3d as m3
+import numpy as np
+import pytest
+
+from core.errors import SolidFailed
+from core.scene import LABEL_WALL, Cuboid, Reconstruction, Scene, Wall
+from core.solids import (
+    Solid,
+    TriangleMesh,
+    build_solids,
+    cuboid_solid,
+    detail_solid,
+    outline_gap,
+    structure_solids,
+    wall_top,
+)
+from tests.conftest import make_l_shaped_scene, make_open_top_scene, make_rectangle_scene
+
+T = 0.1
+
+
+def _manifold(solid: Solid) -> m3.Manifold:
+    mesh = m3.Mesh64(
+        vert_properties=np.array(solid.mesh.vertices_aligned, order="C"),
+        tri_verts=np.array(solid.mesh.triangles, dtype=np.uint64, order="C"),
+    )
+    return m3.Manifold(mesh)
+
+
+def _area(footprint: tuple[tuple[float, float], ...]) -> float:
+    p = np.asarray(footprint)
+    return float(0.5 * (p[:, 0] @ np.roll(p[:, 1], -1) - p[:, 1] @ np.roll(p[:, 0], -1)))
+
+
+@pytest.mark.parametrize("make", [make_rectangle_scene, make_l_shaped_scene])
+def test_room_shell_has_no_gaps_and_no_overlaps(make) -> None:  # type: ignore[no-untyped-def]
+    scene: Scene = make()
+    assert scene.ceiling is not None
+    top, floor = scene.ceiling.height, scene.floor.height
+    solids = structure_solids(scene, top, T)
+    assert [s.element_id for s in solids] == [e.id for e in scene.elements[: len(solids)]]
+    # The shell is the footprint grown by T, from floor - T to top + T, minus the room.
+    outline = m3.CrossSection([np.asarray(scene.footprint)])
+    grown = outline.offset(T, m3.JoinType.Miter, 2.0)
+    shell = grown.extrude(top - floor + 2 * T).translate((0, 0, floor - T)) - outline.extrude(
+        top - floor
+    ).translate((0, 0, floor))
+    parts = [_manifold(s) for s in solids]
+    union = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
+    # (Clipper offsets at about 1e-8 m: volumes agree to 1e-6.)
+    assert sum(p.volume() for p in parts) == pytest.approx(union.volume(), rel=1e-6)  # disjoint
+    assert union.volume() == pytest.approx(shell.volume(), rel=1e-6)
+    assert (shell - union).volume() == pytest.approx(0.0, abs=1e-6)  # no gaps
+    assert outline_gap(scene, T) == pytest.approx(0.0, abs=1e-9)
+    for solid in solids:
+        assert solid.mesh.is_watertight()
+        assert _manifold(solid).status() == m3.Error.NoError
+
+
+def test_floor_and_ceiling_slabs() -> None:
+    scene = make_l_shaped_scene()
+    solids = {s.element_id: s for s in structure_solids(scene, 2.6, T)}
+    area = _area(scene.footprint)
+    for name, z0, z1 in (("floor", -T, 0.0), ("ceiling", 2.6, 2.6 + T)):
+        v = solids[name].mesh.vertices_aligned
+        assert solids[name].volume == pytest.approx(area * T, rel=1e-9)
+        assert (v[:, 2].min(), v[:, 2].max()) == pytest.approx((z0, z1), abs=1e-12)
+        # The slab's outline is the footprint: no part reaches under the walls.
+        assert v[:, 0].min() == pytest.approx(0.0) and v[:, 0].max() == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("make", [make_rectangle_scene, make_l_shaped_scene])
+def test_each_wall_lies_behind_its_plane(make) -> None:  # type: ignore[no-untyped-def]
+    scene: Scene = make()
+    top = 2.5
+    walls = {s.element_id: s for s in structure_solids(scene, top, T) if s.kind == "wall"}
+    for wall in scene.walls:
+        v = walls[wall.id].mesh.vertices_aligned
+        across = v[:, wall.axis_index] - wall.offset
+        outward = -wall.inward
+        # (Clipper offsets at 1e-8 m precision.)
+        assert (across * outward).min() == pytest.approx(0.0, abs=1e-7), "inner face on the plane"
+        assert (across * outward).max() == pytest.approx(T, abs=1e-7), "thickness outside"
+        along = v[:, 1 - wall.axis_index]
+        # At an inner corner the square behind both walls belongs to the first one.
+        assert along.min() <= wall.start + T + 1e-7 and along.max() >= wall.end - T - 1e-7
+        assert along.min() >= wall.start - T - 1e-7 and along.max() <= wall.end + T + 1e-7
+        z = v[:, 2]
+        assert (z.min(), z.max()) == pytest.approx((scene.floor.height - T, top + T))
+
+
+def test_thicker_walls() -> None:
+    scene = make_rectangle_scene()
+    thin = sum(s.volume for s in structure_solids(scene, 1.43, 0.1) if s.kind == "wall")
+    thick = sum(s.volume for s in structure_solids(scene, 1.43, 0.3) if s.kind == "wall")
+    assert thick > 3 * thin
+
+
+def test_missing_walls_leave_a_measured_gap_not_an_error() -> None:
+    scene = make_open_top_scene()  # two of the four walls
+    solids = structure_solids(scene, 1.0, T)
+    assert [s.element_id for s in solids] == ["floor", "wall_0", "wall_1"]
+    assert outline_gap(scene, T) > 0.5
+
+
+def test_a_wall_off_the_footprint_is_an_error() -> None:
+    scene = make_rectangle_scene()
+    stray = Wall("wall_9", "x", 10.0, -1, 0.0, 1.0, 0.5)
+    scene = dataclasses.replace(scene, walls=(*scene.walls, stray))
+    with pytest.raises(SolidFailed, match="wall_9 lies on no edge of the footprint"):
+        structure_solids(scene, 1.43, T)
+
+
+def test_no_footprint_is_an_error() -> None:
+    scene = dataclasses.replace(make_rectangle_scene(), footprint=(), walls=())
+    with pytest.raises(SolidFailed, match="no footprint"):
+        structure_solids(scene, 1.43, T)
+
+
+def test_walls_must_rise_above_the_floor() -> None:
+    with pytest.raises(SolidFailed, match="must lie above the floor"):
+        structure_solids(make_rectangle_scene(), -2.0, T)
+
+
+def test_cuboid_solid() -> None:
+    cuboid = Cuboid("object_0", (0.4, 1.1, -0.83), (0.6, 0.5, 0.76))
+    solid = cuboid_solid(cuboid)
+    v = solid.mesh.vertices_aligned
+    np.testing.assert_allclose(v.min(axis=0), cuboid.lo, atol=1e-12)
+    np.testing.assert_allclose(v.max(axis=0), cuboid.hi, atol=1e-12)
+    assert solid.volume == pytest.approx(0.6 * 0.5 * 0.76, rel=1e-12)
+    assert solid.mesh.is_watertight() and solid.mesh.volume > 0
+
+
+def test_watertight_check_catches_holes_and_flips() -> None:
+    mesh = cuboid_solid(Cuboid("object_0", (0, 0, 0), (1, 1, 1))).mesh
+    assert mesh.is_watertight()
+    holed = TriangleMesh(mesh.vertices_aligned, mesh.triangles[1:])
+    assert not holed.is_watertight()
+    flipped = mesh.triangles.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert not TriangleMesh(mesh.vertices_aligned, flipped).is_watertight()
+    inside_out = TriangleMesh(mesh.vertices_aligned, mesh.triangles[:, ::-1])
+    assert inside_out.is_watertight() and inside_out.volume == pytest.approx(-1.0)
+
+
+def _cylinder_samples(radius: float, height: float, n: int = 6000) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(0, height, n)
+    side = np.c_[radius * np.cos(a), radius * np.sin(a), z]
+    r = radius * np.sqrt(rng.uniform(0, 1, n // 4))
+    b = rng.uniform(0, 2 * np.pi, n // 4)
+    cap = np.c_[r * np.cos(b), r * np.sin(b), np.full(n // 4, height)]
+    return np.vstack([side, cap])
+
+
+def test_detail_mesh_of_a_round_object_is_round_and_inside_its_cuboid() -> None:
+    radius, height = 0.4, 0.7
+    points = _cylinder_samples(radius, height)
+    cuboid = Cuboid("object_0", (0.0, 0.0, height / 2), (2 * radius, 2 * radius, height),
+                    shape="round", faces_observed=("x-", "x+", "y-", "y+", "z+"),
+                    observed_faces=5, faces_inferred=("z-",), confidence=0.4)
+    solid = detail_solid(cuboid, points)
+    assert solid is not None and solid.kind == "detail"
+    v = solid.mesh.vertices_aligned
+    assert (v >= cuboid.lo - 1e-9).all() and (v <= cuboid.hi + 1e-9).all()
+    assert solid.mesh.is_watertight()
+    # A cylinder fills pi/4 of its box; the wrap sits within a few cm of the surface.
+    ratio = solid.volume / float(np.prod(cuboid.size))
+    assert 0.72 < ratio < 0.9, ratio
+    # Above its inferred (square) bottom, its cross-section is a disc: no box corners.
+    middle = v[(v[:, 2] > 0.1) & (v[:, 2] < height - 0.1)]
+    assert len(middle) > 50
+    assert np.linalg.norm(middle[:, :2], axis=1).max() < radius + 0.03
+
+
+def test_detail_needs_samples() -> None:
+    cuboid = Cuboid("object_0", (0, 0, 0.5), (1, 1, 1))
+    assert detail_solid(cuboid, np.zeros((5, 3))) is None
+
+
+def test_build_solids_on_a_pipeline_result(room_case: Reconstruction) -> None:
+    solids = build_solids(room_case, detail=True)
+    scene = room_case.scene
+    assert [s.element_id for s in solids.structure] == [
+        e.id for e in scene.elements[: 1 + (scene.ceiling is not None) + len(scene.walls)]
+    ]
+    assert [s.element_id for s in solids.cuboids] == [c.id for c in scene.objects]
+    assert outline_gap(scene) == pytest.approx(0.0, abs=1e-9)
+    assert {s.element_id for s in solids.details} <= {c.id for c in scene.objects}
+    assert len(solids.details) >= len(scene.objects) - 1
+    for solid in solids.structure + solids.cuboids + solids.details:
+        assert solid.mesh.is_watertight(), solid.element_id
+    again = build_solids(room_case, detail=True)
+    for a, b in zip(solids.structure + solids.details, again.structure + again.details,
+                    strict=True):
+        np.testing.assert_array_equal(a.mesh.vertices_aligned, b.mesh.vertices_aligned)
+        np.testing.assert_array_equal(a.mesh.triangles, b.mesh.triangles)
+
+
+def test_wall_top_without_a_ceiling_is_measured(room_case: Reconstruction) -> None:
+    scene = room_case.scene
+    assert scene.ceiling is not None
+    open_top = Reconstruction(
+        dataclasses.replace(scene, ceiling=None), room_case.labels, room_case.element_index,
+        room_case.points_input,
+    )
+    z = room_case.points_input.reshape(-1, 3)[room_case.labels.ravel() == LABEL_WALL]
+    z = z @ scene.frame.matrix[2]
+    top = wall_top(open_top)
+    assert top == pytest.approx(float(np.percentile(z, 99.5)), abs=1e-9)
+    assert abs(top - scene.ceiling.height) < 0.05
+
+
+@pytest.fixture(scope="module")
+def room_case() -> Reconstruction:
+    from core.pipeline import reconstruct
+    from core.synthetic import make_room, sample_cloud
+
+    cloud, _ = sample_cloud(make_room("rectangular", 4), 4, n_points=40_000)
+    return reconstruct(cloud)
