@@ -243,7 +243,7 @@ def element_metadata(element: Element, solid: Solid) -> dict[str, Any]:
 def export_items(
     result: Reconstruction, solids: Solids, options: ExportOptions
 ) -> tuple[ExportItem, ...]:
-    """The elements ``options`` include, in scene order, with their geometry in ``options.frame``."""
+    """The elements ``options`` include, in scene order, geometry in ``options.frame``."""
     scene = result.scene
     chosen: list[Solid] = []
     if options.include in ("structure", "both"):
@@ -266,7 +266,9 @@ def export_items(
     return tuple(items)
 
 
-def scene_metadata(result: Reconstruction, solids: Solids, options: ExportOptions) -> dict[str, Any]:
+def scene_metadata(
+    result: Reconstruction, solids: Solids, options: ExportOptions
+) -> dict[str, Any]:
     """What a format attaches to its root: schema version, frame, rotation, thickness."""
     scene = result.scene
     return {

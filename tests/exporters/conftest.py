@@ -62,7 +62,8 @@ def welded(vertices: np.ndarray, triangles: np.ndarray, tol: float = 1e-6) -> Tr
     keys = np.round(np.asarray(vertices) / tol).astype(np.int64)
     _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
     faces = inverse.reshape(-1)[np.asarray(triangles, dtype=np.int64)]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    a, b, c = faces.T
+    keep = (a != b) & (b != c) & (a != c)
     return TriangleMesh(np.asarray(vertices)[first], faces[keep])
 
 

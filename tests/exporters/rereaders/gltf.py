@@ -1,0 +1,101 @@
+"""glTF 2.0 (``.glb`` and ``.gltf``): geometry through trimesh, names and extras through pygltflib.
+
+trimesh keeps the node names but not the nodes' ``extras``, so the JSON
+document is read with pygltflib for the structure (one root node with the
+Y-up rotation, element nodes named by their ids) and trimesh gives each
+element's triangles. The root's Y-up rotation is undone with the node's
+transform relative to the root, which gives back the coordinates of the
+frame ``options.frame`` names.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import numpy as np
+import pygltflib
+import trimesh
+from numpy.typing import NDArray
+
+from core.scene import Reconstruction
+from core.solids import Solids
+from exporters.base import ExportOptions
+from tests.exporters.rereaders import Reread
+
+#: The root node every export has, and its rotation: Z-up to glTF's Y-up,
+#: (x, y, z) -> (x, z, -y), as an (x, y, z, w) quaternion and as a matrix.
+ROOT_NAME = "manhattan_mesh"
+Y_UP_QUATERNION = (-0.70710678, 0.0, 0.0, 0.70710678)
+Y_UP_FROM_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def is_glb(data: bytes) -> bool:
+    """A GLB starts with the magic ``b"glTF"`` (spec 4, "Binary glTF Layout"); a .gltf is JSON."""
+    return data[:4] == b"glTF"
+
+
+def load_document(data: bytes) -> pygltflib.GLTF2:
+    """The glTF JSON document of a ``.glb`` or ``.gltf`` file."""
+    if is_glb(data):
+        return pygltflib.GLTF2.load_from_bytes(data)
+    return pygltflib.GLTF2.from_json(data.decode("utf-8"))
+
+
+def load_scene(data: bytes) -> trimesh.Scene:
+    """The file as a trimesh scene (world coordinates are glTF's, Y up)."""
+    file_type = "glb" if is_glb(data) else "gltf"
+    scene = trimesh.load(io.BytesIO(data), file_type=file_type, force="scene")
+    assert isinstance(scene, trimesh.Scene)
+    return scene
+
+
+def root_and_elements(document: pygltflib.GLTF2) -> tuple[pygltflib.Node, list[pygltflib.Node]]:
+    """The root node and its children (the elements, in order), checked."""
+    assert document.asset.version == "2.0"
+    assert document.scene == 0 and len(document.scenes) == 1
+    roots = document.scenes[0].nodes
+    assert roots is not None and len(roots) == 1, f"expected one root node, got {roots}"
+    root = document.nodes[roots[0]]
+    assert root.name == ROOT_NAME
+    assert root.rotation is not None
+    np.testing.assert_allclose(root.rotation, Y_UP_QUATERNION, atol=1e-8)
+    assert root.translation is None and root.scale is None and root.matrix is None
+    assert root.mesh is None
+    children = list(root.children or [])
+    assert sorted(children + roots) == list(range(len(document.nodes))), "stray nodes"
+    elements = [document.nodes[k] for k in children]
+    for node in elements:
+        extras: dict[str, Any] = node.extras or {}
+        assert node.name == extras.get("id"), f"node {node.name!r}: extras id {extras.get('id')!r}"
+        assert not node.children, f"element node {node.name} has children"
+        assert node.rotation is None and node.translation is None and node.matrix is None
+    return root, elements
+
+
+def element_geometry(
+    scene: trimesh.Scene, name: str
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Vertices (m, in the root's frame: ours) and triangles of the node ``name``."""
+    root_world, _ = scene.graph.get(ROOT_NAME)
+    np.testing.assert_allclose(root_world[:3, :3], Y_UP_FROM_Z_UP, atol=1e-7)
+    np.testing.assert_allclose(root_world[:3, 3], 0.0, atol=1e-12)
+    node_world, geometry_name = scene.graph.get(name)
+    mesh = scene.geometry[geometry_name]
+    root_from_node = np.linalg.inv(root_world) @ node_world
+    vertices = trimesh.transform_points(np.asarray(mesh.vertices, dtype=np.float64), root_from_node)
+    return vertices, np.asarray(mesh.faces, dtype=np.int64)
+
+
+def reread(
+    data: bytes, result: Reconstruction, solids: Solids, options: ExportOptions
+) -> dict[str, Reread]:
+    document = load_document(data)
+    _, elements = root_and_elements(document)
+    scene = load_scene(data)
+    found: dict[str, Reread] = {}
+    for node in elements:
+        assert node.name is not None
+        vertices, triangles = element_geometry(scene, node.name)
+        found[node.name] = Reread(node.extras["class"], vertices, triangles)
+    return found

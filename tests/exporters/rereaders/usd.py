@@ -1,0 +1,89 @@
+"""usda, usdc and usdz, opened with usd-core: Z up, metres, a default prim, one Mesh per element.
+
+The flavour is sniffed from the bytes (a usdz is a zip, ``PK\\x03\\x04``; a
+usdc starts with ``PXR-USDC``; a usda with ``#usda``) and the bytes are opened
+from a file of that suffix, so usd-core picks its own reader. Each element's
+class is read from its ``UsdSemantics.LabelsAPI`` (taxonomy ``"class"``) and
+must agree with the Isaac Sim ``semantic:Semantics:params:*`` attributes;
+``customData["id"]`` must be the prim name.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pxr import Usd, UsdGeom, UsdSemantics
+
+from core.scene import Reconstruction
+from core.solids import Solids
+from exporters.base import ExportOptions
+from tests.exporters.rereaders import Reread
+
+#: Leading bytes of each flavour, and the file suffix usd-core needs to read it.
+MAGIC = ((b"PK\x03\x04", ".usdz"), (b"PXR-USDC", ".usdc"), (b"#usda", ".usda"))
+#: The taxonomy and the Isaac Sim attributes the exporter writes.
+TAXONOMY = "class"
+SEMANTIC_TYPE = "semantic:Semantics:params:semanticType"
+SEMANTIC_DATA = "semantic:Semantics:params:semanticData"
+
+
+def sniff_suffix(data: bytes) -> str:
+    """The file suffix of the USD flavour ``data`` is in (AssertionError if none)."""
+    for magic, suffix in MAGIC:
+        if data.startswith(magic):
+            return suffix
+    raise AssertionError(f"not a USD file: starts with {data[:16]!r}")
+
+
+def _mesh(prim: Usd.Prim) -> Reread:
+    """The element read back: class from the LabelsAPI, world-space points, triangles."""
+    name = prim.GetName()
+    mesh = UsdGeom.Mesh(prim)
+    assert prim.HasAPI(UsdSemantics.LabelsAPI, TAXONOMY), f"{name}: no LabelsAPI:{TAXONOMY}"
+    labels = list(UsdSemantics.LabelsAPI(prim, TAXONOMY).GetLabelsAttr().Get())
+    assert len(labels) == 1, f"{name}: labels {labels}, expected one class"
+    label = str(labels[0])
+    assert prim.GetAttribute(SEMANTIC_TYPE).Get() == TAXONOMY, name
+    assert prim.GetAttribute(SEMANTIC_DATA).Get() == label, f"{name}: semanticData != {label!r}"
+    assert prim.GetCustomDataByKey("id") == name, f"{name}: customData id differs"
+    assert mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.rightHanded, name
+
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
+    assert len(counts) and (counts == 3).all(), f"{name}: not every face is a triangle"
+    assert len(indices) == 3 * len(counts), name
+    points_local = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64)
+    # USD row vectors: p_world = p_local @ M[:3, :3] + M[3, :3].
+    world = np.asarray(mesh.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), np.float64)
+    vertices = points_local @ world[:3, :3] + world[3, :3]
+    return Reread(label, vertices, indices.reshape(-1, 3))
+
+
+def read_stage(path: Path) -> dict[str, Reread]:
+    """Check the stage at ``path`` and return its element meshes, in traversal order."""
+    stage = Usd.Stage.Open(str(path))
+    assert stage is not None, f"usd-core cannot open {path.name}"
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    root = stage.GetDefaultPrim()
+    assert root.IsValid(), "no default prim"
+    found: dict[str, Reread] = {}
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        assert prim.GetPath().HasPrefix(root.GetPath()), f"{prim.GetPath()} is outside {root}"
+        assert prim.GetName() not in found, f"two meshes are named {prim.GetName()!r}"
+        found[prim.GetName()] = _mesh(prim)
+    return found
+
+
+def reread(
+    data: bytes, result: Reconstruction, solids: Solids, options: ExportOptions
+) -> dict[str, Reread]:
+    suffix = sniff_suffix(data)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"room{suffix}"
+        path.write_bytes(data)
+        return read_stage(path)

@@ -1,0 +1,439 @@
+"""The USD exporters (issue 4): valid stages, labelled prims, one geometry in three flavours.
+
+The generic round trip (``test_roundtrip.py``) already holds ids, order,
+classes and geometry to the solids; here are what only USD carries: zero
+errors from usd-core's own validators (``UsdValidation``, the usdz package
+validators on the package file), the stage metadata, the prims' customData,
+semantics and materials, deterministic bytes, and the usdz zip layout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+import tempfile
+import time
+import zipfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdGeom, UsdSemantics, UsdShade, UsdValidation
+
+from core.errors import InvalidInput
+from core.scene import Cuboid, Floor, Reconstruction, Wall
+from core.solids import Solids
+from exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
+from exporters.usd import (
+    ISAAC_SEMANTIC_DATA,
+    ISAAC_SEMANTIC_TYPE,
+    UsdaExporter,
+    UsdcExporter,
+    UsdzExporter,
+    build_stage,
+)
+from tests.exporters.rereaders.usd import read_stage, reread, sniff_suffix
+
+EXPORTERS = {e.name: e for e in (UsdaExporter(), UsdcExporter(), UsdzExporter())}
+FORMATS = tuple(EXPORTERS)
+
+OPTIONS = [
+    ExportOptions(),
+    ExportOptions(frame="aligned"),
+    ExportOptions(include="objects"),
+    ExportOptions(detail="mesh"),
+]
+
+#: Validators that only apply to a stage opened from a .usdz file.
+PACKAGE_VALIDATORS = {
+    "usdUtilsValidators:UsdzPackageValidator",
+    "usdUtilsValidators:RootPackageValidator",
+}
+#: usdz: the offset of every file's data in the zip is a multiple of this (usdz spec).
+USDZ_ALIGNMENT = 64
+
+
+@pytest.fixture(scope="module")
+def validators() -> list[UsdValidation.Validator]:
+    """Every validator usd-core registers (core, UsdGeom, UsdShade, usdz, physics, ...)."""
+    found = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    names = {v.GetMetadata().name for v in found}
+    # If loading silently found nothing, every stage would "validate".
+    assert PACKAGE_VALIDATORS | {
+        "usdGeomValidators:StageMetadataChecker",
+        "usdValidation:StageMetadataChecker",
+        "usdShadeValidators:MaterialBindingApiAppliedValidator",
+        "usdShadeValidators:ShaderSdrCompliance",
+    } <= names
+    return list(found)
+
+
+def _problems(
+    stage: Usd.Stage, validators: list[UsdValidation.Validator]
+) -> tuple[list[str], list[str]]:
+    """Messages of the validators' errors and of their warnings on ``stage``."""
+    found = UsdValidation.ValidationContext(validators).Validate(stage)
+    errors, warned = [], []
+    for e in found:
+        text = f"{e.GetName()}: {e.GetMessage()}"
+        if e.GetType() == UsdValidation.ValidationErrorType.Error:
+            errors.append(text)
+        elif e.GetType() == UsdValidation.ValidationErrorType.Warn:
+            warned.append(text)
+    return errors, warned
+
+
+def _export(name: str, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
+    return EXPORTERS[name].export(result, solids, options)
+
+
+@pytest.fixture
+def open_exported(tmp_path: Path) -> Iterator[Callable[[bytes], Usd.Stage]]:
+    """``open_exported(data)``: the stage of ``data``, opened from a file of its suffix."""
+    stages: list[Usd.Stage] = []
+
+    def open_(data: bytes) -> Usd.Stage:
+        path = tmp_path / f"room_{len(stages)}{sniff_suffix(data)}"
+        path.write_bytes(data)
+        stage = Usd.Stage.Open(str(path))
+        assert stage is not None
+        stages.append(stage)
+        return stage
+
+    yield open_
+    stages.clear()
+
+
+def _without_objects(result: Reconstruction, solids: Solids) -> tuple[Reconstruction, Solids]:
+    """The same room with no objects at all (scene and solids)."""
+    scene = dataclasses.replace(result.scene, objects=())
+    index = np.where(result.element_index >= len(scene.elements), -1, result.element_index)
+    empty = Reconstruction(scene, result.labels, index, result.points_input)
+    return empty, dataclasses.replace(solids, cuboids=(), details=())
+
+
+# --- validity --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("options", OPTIONS, ids=repr)
+@pytest.mark.parametrize("name", FORMATS)
+def test_usd_validators_find_no_errors(
+    name: str,
+    options: ExportOptions,
+    pipeline_case: tuple[Reconstruction, Solids],
+    validators: list[UsdValidation.Validator],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    result, solids = pipeline_case
+    stage = open_exported(_export(name, result, solids, options))
+    errors, warned = _problems(stage, validators)
+    assert not errors, "\n".join(errors)
+    assert not warned, "\n".join(warned)
+
+
+def test_package_validators_catch_a_misaligned_usdz(
+    frame_result: Reconstruction,
+    frame_solids: Solids,
+    validators: list[UsdValidation.Validator],
+    tmp_path: Path,
+) -> None:
+    """The usdz validators do run on a stage opened from a package: a misaligned one fails."""
+    path = tmp_path / "misaligned.usdz"
+    # Python's zipfile pads nothing: the data starts at byte 30 + len("room.usdc") = 39.
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as archive:
+        archive.writestr("room.usdc", _export("usdc", frame_result, frame_solids, ExportOptions()))
+    stage = Usd.Stage.Open(str(path))
+    errors, _ = _problems(stage, validators)
+    assert any("ByteMisalignment" in text and "offset 39" in text for text in errors), errors
+
+
+def test_validators_catch_a_broken_stage(
+    pipeline_case: tuple[Reconstruction, Solids], validators: list[UsdValidation.Validator]
+) -> None:
+    """The harness can fail: a binding without its API schema, and no up axis, are errors."""
+    result, solids = pipeline_case
+    stage = build_stage(result, solids, ExportOptions())
+    floor = stage.GetPrimAtPath("/Room/Structure/floor")
+    floor.RemoveAPI(UsdShade.MaterialBindingAPI)
+    stage.GetRootLayer().ClearDefaultPrim()
+    stage.GetRootLayer().pseudoRoot.ClearInfo("upAxis")
+    errors, _ = _problems(stage, validators)
+    text = "\n".join(errors)
+    assert "MaterialBindingApiAppliedValidator" in text or "MaterialBindingAPI" in text, text
+    assert "upAxis" in text and "defaultPrim" in text, text
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_empty_selection_is_a_valid_stage(
+    name: str,
+    pipeline_case: tuple[Reconstruction, Solids],
+    validators: list[UsdValidation.Validator],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    """include="objects" on a scene without objects: just the default prim, still valid."""
+    result, solids = _without_objects(*pipeline_case)
+    options = ExportOptions(include="objects")
+    assert export_items(result, solids, options) == ()
+    data = _export(name, result, solids, options)
+    assert reread(data, result, solids, options) == {}
+    stage = open_exported(data)
+    errors, _ = _problems(stage, validators)
+    assert not errors, "\n".join(errors)
+    assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/Room")
+    assert [p.GetName() for p in stage.Traverse()] == ["Room"]
+    assert stage.GetDefaultPrim().GetCustomDataByKey("include") == "objects"
+
+
+# --- stage and prims -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("frame", ["input", "aligned"])
+@pytest.mark.parametrize("name", FORMATS)
+def test_stage_metadata(
+    name: str, frame: str, pipeline_case: tuple[Reconstruction, Solids],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    result, solids = pipeline_case
+    options = ExportOptions(frame=frame)  # type: ignore[arg-type]
+    stage = open_exported(_export(name, result, solids, options))
+    layer = stage.GetRootLayer()
+    assert layer.pseudoRoot.GetInfo("upAxis") == "Z"
+    assert layer.pseudoRoot.GetInfo("metersPerUnit") == 1.0
+    assert layer.defaultPrim == "Room"
+    root = stage.GetDefaultPrim()
+    assert root.IsA(UsdGeom.Xform) and Usd.ModelAPI(root).GetKind() == "component"
+    assert not UsdGeom.Xformable(root).GetOrderedXformOps(), "the geometry needs no transform"
+
+    meta = root.GetCustomData()
+    expected = scene_metadata(result, solids, options)
+    for key in ("generator", "schema_version", "units", "frame", "include", "detail"):
+        assert meta[key] == expected[key], key
+    assert meta["frame"] == frame
+    assert meta["wall_thickness"] == pytest.approx(solids.thickness, abs=1e-12)
+    rotation = np.array(meta["aligned_from_input"], dtype=np.float64)  # Gf.Matrix3d, row by row
+    np.testing.assert_allclose(rotation, result.scene.frame.matrix, atol=1e-12)
+    up = result.scene.frame.up_input if frame == "input" else np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(np.array(meta["up"]), up, atol=1e-12)
+
+
+def test_three_flavours_carry_one_geometry(pipeline_case: tuple[Reconstruction, Solids]) -> None:
+    """usda, usdc and usdz read back bit for bit alike: ids, order, classes, points, triangles."""
+    result, solids = pipeline_case
+    options = ExportOptions(detail="mesh")
+    found = {
+        n: reread(_export(n, result, solids, options), result, solids, options) for n in FORMATS
+    }
+    ids = [item.id for item in export_items(result, solids, options)]
+    for name, elements in found.items():
+        assert list(elements) == ids, name
+    for element_id in ids:
+        a = found["usda"][element_id]
+        for name in ("usdc", "usdz"):
+            b = found[name][element_id]
+            assert b.label == a.label, (name, element_id)
+            np.testing.assert_array_equal(b.vertices, a.vertices, err_msg=f"{name} {element_id}")
+            np.testing.assert_array_equal(b.triangles, a.triangles, err_msg=f"{name} {element_id}")
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_custom_data_carries_the_metadata(
+    name: str, pipeline_case: tuple[Reconstruction, Solids],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    result, solids = pipeline_case
+    options = ExportOptions()
+    stage = open_exported(_export(name, result, solids, options))
+    items = export_items(result, solids, options)
+    n_cuboids = n_omitted = 0
+    for item in items:
+        group = "Objects" if isinstance(item.element, Cuboid) else "Structure"
+        prim = stage.GetPrimAtPath(f"/Room/{group}/{item.id}")
+        assert prim.IsA(UsdGeom.Mesh), item.id
+        data = prim.GetCustomData()
+        assert data["id"] == item.id and data["class"] == item.label
+        assert data["kind"] == item.solid.kind
+        assert data["confidence"] == pytest.approx(item.metadata["confidence"], abs=1e-12)
+        assert data["observed"] is item.metadata["observed"]
+        assert list(data["inferred"]) == item.metadata["inferred"]
+        assert data["volume"] == pytest.approx(item.solid.volume, rel=1e-6)
+        # USD has no null: keys whose value is None are left out, the others are kept.
+        for key, value in item.metadata.items():
+            assert (key in data) == (value is not None), (item.id, key)
+            n_omitted += value is None
+        element = item.element
+        if isinstance(element, Cuboid):
+            n_cuboids += 1
+            np.testing.assert_allclose(list(data["dimensions"]), element.size, atol=1e-6)
+            assert data["confidence"] == pytest.approx(element.confidence, abs=1e-12)
+            assert list(data["observed_faces"]) == list(element.faces_observed)
+            assert list(data["inferred"]) == list(element.faces_inferred)
+            assert data["observed"] is (element.observed_faces > 0)
+            assert data.get("attached_to") == element.attached_to
+            assert data.get("supported_by") == element.supported_by
+        elif isinstance(element, Floor | Wall):
+            assert data["confidence"] == pytest.approx(element.observed_fraction, abs=1e-12)
+    assert n_cuboids == len(result.scene.objects) > 0
+    assert any(len(c.faces_observed) for c in result.scene.objects), "a vacuous face check"
+    assert n_omitted > 0, "no None in the metadata, so leaving None out went untested"
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_meshes_are_oriented_closed_polygon_meshes(
+    name: str, pipeline_case: tuple[Reconstruction, Solids],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    """Triangles right-handed and outward, no subdivision, single-sided, extent and normals."""
+    result, solids = pipeline_case
+    options = ExportOptions(frame="aligned")
+    stage = open_exported(_export(name, result, solids, options))
+    for item in export_items(result, solids, options):
+        group = "Objects" if isinstance(item.element, Cuboid) else "Structure"
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/Room/{group}/{item.id}"))
+        assert mesh.GetSubdivisionSchemeAttr().Get() == UsdGeom.Tokens.none
+        assert mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.rightHanded
+        assert mesh.GetDoubleSidedAttr().Get() is False
+        points = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64)
+        np.testing.assert_allclose(points, item.vertices, atol=1e-6)  # float32 at room scale
+        extent = np.asarray(mesh.GetExtentAttr().Get(), dtype=np.float64)
+        np.testing.assert_array_equal(extent, [points.min(axis=0), points.max(axis=0)])
+        normals = np.asarray(mesh.GetNormalsAttr().Get(), dtype=np.float64)
+        assert mesh.GetNormalsInterpolation() == UsdGeom.Tokens.uniform
+        assert normals.shape == (len(item.triangles), 3)
+        np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+        if isinstance(item.element, Cuboid) and item.solid.kind == "cuboid":
+            # A box is convex: every face's normal points away from its centre.
+            centroids = points[item.triangles].mean(axis=1)
+            away = np.einsum("ij,ij->i", normals, centroids - np.asarray(item.element.center))
+            assert (away > 0).all(), item.id
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_semantics_both_ways(
+    name: str, pipeline_case: tuple[Reconstruction, Solids],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    """UsdSemantics.LabelsAPI:class, and Isaac Sim's SemanticsAPI:Semantics string attributes."""
+    result, solids = pipeline_case
+    stage = open_exported(_export(name, result, solids, ExportOptions()))
+    meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) == len(export_items(result, solids, ExportOptions()))
+    for prim in meshes:
+        label = prim.GetCustomDataByKey("class")
+        assert UsdSemantics.LabelsAPI(prim, "class").GetLabelsAttr().Get() == [label]
+        assert "SemanticsLabelsAPI:class" in prim.GetAppliedSchemas()
+        assert "SemanticsAPI:Semantics" in prim.GetPrimTypeInfo().GetAppliedAPISchemas()
+        for attr_name, value in ((ISAAC_SEMANTIC_TYPE, "class"), (ISAAC_SEMANTIC_DATA, label)):
+            attr = prim.GetAttribute(attr_name)
+            assert attr.GetTypeName() == Sdf.ValueTypeNames.String, attr_name
+            assert not attr.IsCustom(), f"{attr_name} is a schema attribute in Isaac Sim"
+            assert attr.Get() == value
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_one_material_per_class_bound(
+    name: str, pipeline_case: tuple[Reconstruction, Solids],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    result, solids = pipeline_case
+    options = ExportOptions()
+    stage = open_exported(_export(name, result, solids, options))
+    items = export_items(result, solids, options)
+    classes = sorted({item.label for item in items})
+    looks = stage.GetPrimAtPath("/Room/Looks")
+    materials = [p for p in looks.GetChildren() if p.IsA(UsdShade.Material)]
+    assert sorted(p.GetName() for p in materials) == classes
+    for prim in materials:
+        shader = UsdShade.Material(prim).ComputeSurfaceSource()[0]
+        assert shader.GetIdAttr().Get() == "UsdPreviewSurface"
+        color = shader.GetInput("diffuseColor").Get()
+        np.testing.assert_allclose(list(color), CLASS_COLORS[prim.GetName()], atol=1e-6)
+    for item in items:
+        group = "Objects" if isinstance(item.element, Cuboid) else "Structure"
+        prim = stage.GetPrimAtPath(f"/Room/{group}/{item.id}")
+        assert prim.HasAPI(UsdShade.MaterialBindingAPI), item.id
+        bound, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+        assert bound.GetPath() == Sdf.Path(f"/Room/Looks/{item.label}"), item.id
+
+
+def test_an_id_that_is_no_prim_name_is_refused(
+    pipeline_case: tuple[Reconstruction, Solids],
+) -> None:
+    result, solids = pipeline_case
+    bad = "object 0"
+    scene = result.scene
+    objects = (dataclasses.replace(scene.objects[0], id=bad), *scene.objects[1:])
+    renamed = Reconstruction(
+        dataclasses.replace(scene, objects=objects),
+        result.labels, result.element_index, result.points_input,
+    )
+    cuboids = (dataclasses.replace(solids.cuboids[0], element_id=bad), *solids.cuboids[1:])
+    renamed_solids = dataclasses.replace(solids, cuboids=cuboids)
+    with pytest.raises(InvalidInput, match="valid USD prim name"):
+        UsdaExporter().export(renamed, renamed_solids, ExportOptions())
+
+
+# --- bytes -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_bytes_are_deterministic(
+    name: str,
+    pipeline_case: tuple[Reconstruction, Solids],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Same bytes from two temporary directories and two time zones; nothing left behind."""
+    result, solids = pipeline_case
+    options = ExportOptions(detail="mesh")
+    runs = []
+    try:
+        for directory, zone in (("a", "UTC"), ("b_longer_name", "Pacific/Kiritimati")):
+            where = tmp_path / directory
+            where.mkdir()
+            monkeypatch.setattr(tempfile, "tempdir", str(where))
+            monkeypatch.setenv("TZ", zone)
+            time.tzset()
+            runs.append(_export(name, result, solids, options))
+            assert not any(where.iterdir()), f"{name} left files in {where}"
+    finally:
+        monkeypatch.undo()
+        time.tzset()
+    assert runs[0] == runs[1]
+    assert str(tmp_path).encode() not in runs[0]
+    assert _export(name, result, solids, options) == runs[0]
+
+
+def test_flavours_start_with_their_magic(pipeline_case: tuple[Reconstruction, Solids]) -> None:
+    result, solids = pipeline_case
+    for name, suffix in (("usda", ".usda"), ("usdc", ".usdc"), ("usdz", ".usdz")):
+        data = _export(name, result, solids, ExportOptions())
+        assert sniff_suffix(data) == suffix == EXPORTERS[name].suffix
+    assert _export("usda", result, solids, ExportOptions()).startswith(b"#usda 1.0\n")
+
+
+def test_usdz_is_an_aligned_uncompressed_zip_led_by_a_usdc(
+    pipeline_case: tuple[Reconstruction, Solids], tmp_path: Path
+) -> None:
+    result, solids = pipeline_case
+    options = ExportOptions(detail="mesh")
+    data = _export("usdz", result, solids, options)
+    path = tmp_path / "room.usdz"
+    path.write_bytes(data)
+    with zipfile.ZipFile(path) as archive:
+        assert archive.testzip() is None
+        infos = archive.infolist()
+        stored = [archive.read(info) for info in infos]
+    assert infos[0].filename.endswith(".usdc") and stored[0].startswith(b"PXR-USDC")
+    assert stored[0] == _export("usdc", result, solids, options)
+    for info, content in zip(infos, stored, strict=True):
+        assert info.compress_type == zipfile.ZIP_STORED, info.filename
+        assert not info.flag_bits & 0x1, f"{info.filename} is encrypted"
+        assert info.date_time == (1980, 1, 1, 0, 0, 0), info.filename
+        # Local file header: 30 bytes, then the name and the extra field (padding), then data.
+        name_length, extra_length = struct.unpack_from("<HH", data, info.header_offset + 26)
+        start = info.header_offset + 30 + name_length + extra_length
+        assert start % USDZ_ALIGNMENT == 0, f"{info.filename} data at byte {start}"
+        assert data[start : start + info.file_size] == content
+    # And usd-core reads the package itself, the same elements as the usdc.
+    assert list(read_stage(path)) == [i.id for i in export_items(result, solids, options)]
