@@ -347,7 +347,13 @@ def _alpha_wrap(points_aligned: NDArray[np.float64]) -> m3.Manifold:
     so each sample is given as a tiny triangle (4 mm), well inside the wrap's
     offset.
     """
-    import pymeshlab
+    try:
+        import pymeshlab
+    except ImportError as exc:  # e.g. no libGL.so.1 on a minimal system
+        raise SolidFailed(
+            f"detail meshes need pymeshlab, which does not load here ({exc}); on Debian "
+            "install libgl1, or export the objects as cuboids (detail=cuboids)"
+        ) from exc
 
     vertices = (points_aligned[:, None, :] + 0.004 * _SPLAT[None]).reshape(-1, 3)
     faces = np.arange(len(vertices), dtype=np.int32).reshape(-1, 3)

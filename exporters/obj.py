@@ -76,9 +76,10 @@ def _obj(items: tuple[ExportItem, ...], header: dict[str, object], mtl: bool) ->
         if mtl:
             out.write(f"usemtl {item.label}\n")
         v = np.asarray(item.vertices, dtype=np.float64)
-        out.write("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in v.tolist()))
         f = np.asarray(item.triangles, dtype=np.int64) + base
-        out.write("".join(f"f {a} {b} {c}\n" for a, b, c in f.tolist()))
+        # One %-format over the whole array (formatted in C, as trimesh does).
+        out.write(("v %.6f %.6f %.6f\n" * len(v)) % tuple(v.ravel().tolist()))
+        out.write(("f %d %d %d\n" * len(f)) % tuple(f.ravel().tolist()))
         base += len(v)
     return out.getvalue()
 

@@ -226,3 +226,13 @@ def room_case() -> Reconstruction:
 
     cloud, _ = sample_cloud(make_room("rectangular", 4), 4, n_points=40_000)
     return reconstruct(cloud)
+
+
+def test_detail_without_pymeshlab_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pymeshlab", None)  # import fails like a missing libGL
+    points = _cylinder_samples(0.3, 0.5, 500)
+    cuboid = Cuboid("object_0", (0.0, 0.0, 0.25), (0.6, 0.6, 0.5))
+    with pytest.raises(SolidFailed, match="detail meshes need pymeshlab"):
+        detail_solid(cuboid, points)
