@@ -9,8 +9,9 @@ The room is a shell with no gaps and no overlaps, in the aligned frame
   by ``t`` from the ceiling height;
 - the **walls** share the ring between the footprint and the footprint grown
   outward by ``t`` (a miter join, so the corners stay square); each wall takes
-  the part of the ring behind it, from ``floor - t`` to ``top + t``, and a
-  corner square belongs to the first wall (in scene order) that reaches it.
+  the part of the ring behind it, from ``floor - t`` to ``top + t`` (to
+  ``top`` when there is no ceiling slab to meet), and a corner square
+  belongs to the first wall (in scene order) that reaches it.
   The inner face of every wall lies on its plane.
 
 Objects are their cuboids; with ``detail=True``, an object also gets a detail
@@ -262,7 +263,9 @@ def structure_solids(scene: Scene, top: float, thickness: float) -> tuple[Solid,
         )
     ring = outline.offset(t, m3.JoinType.Miter, 2.0) - outline
     claimed = m3.CrossSection()
-    height = (top + t) - (floor - t)
+    # Walls reach the ceiling slab's top; with no ceiling, they end at ``top``.
+    wall_hi = top + t if scene.ceiling is not None else top
+    height = wall_hi - (floor - t)
     for wall in scene.walls:
         piece = (ring ^ _wall_band(wall, t)) - claimed
         claimed = claimed + piece
@@ -270,7 +273,7 @@ def structure_solids(scene: Scene, top: float, thickness: float) -> tuple[Solid,
         if piece_area <= 0:
             raise SolidFailed(f"{wall.id} lies on no edge of the footprint, so it has no solid")
         solids.append(
-            _checked(wall.id, "wall", "wall", _prism(piece, floor - t, top + t),
+            _checked(wall.id, "wall", "wall", _prism(piece, floor - t, wall_hi),
                      piece_area * height)
         )
     return tuple(solids)

@@ -318,7 +318,8 @@ def test_aligned_rooms_stand_upright(pipeline_case: Case) -> None:
         world_y[item.id] = (vertices @ node_world[:3, :3].T + node_world[:3, 3])[:, 1]
     levels = np.unique(np.round(np.concatenate(list(world_y.values())) / 1e-4)) * 1e-4
     top = solids.top
-    expected = [floor - t, floor] + ([top] if result.scene.ceiling else []) + [top + t]
+    # With no ceiling slab to meet, the walls end at the top.
+    expected = [floor - t, floor] + ([top, top + t] if result.scene.ceiling else [top])
     np.testing.assert_allclose(levels, expected, atol=2e-4)
     assert world_y["floor"].max() == pytest.approx(floor, abs=FLOAT32_TOL)
     assert world_y["floor"].min() == pytest.approx(floor - t, abs=FLOAT32_TOL)
@@ -389,7 +390,8 @@ def test_structure_and_root_extras(pipeline_case: Case) -> None:
     options = ExportOptions(include="structure")
     document = document_of(export("gltf", result, solids, options))
     scene, t = result.scene, solids.thickness
-    height = solids.top - scene.floor.height + 2 * t
+    # Walls run from floor - t up to the ceiling slab's top, or to the top with no ceiling.
+    height = solids.top - scene.floor.height + (2 * t if scene.ceiling is not None else t)
     extras = {n["name"]: n["extras"] for n in element_nodes(document)}
     for wall in scene.walls:
         got = extras[wall.id]
