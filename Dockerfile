@@ -1,5 +1,6 @@
-# manhattan-mesh: the command line in a container.
+# manhattan-mesh: the HTTP service (default) or the command line, in a container.
 #   docker build -t manhattan-mesh .
+#   docker run --rm -p 8000:8000 -e MANHATTAN_MESH_API_KEYS=<a key of 16+ chars> manhattan-mesh
 #   docker run --rm --user "$(id -u):$(id -g)" -v "$PWD:/data" manhattan-mesh \
 #       reconstruct /data/scan.ply --out /data/out
 FROM python:3.11-slim
@@ -25,8 +26,16 @@ RUN pip install . && rm -rf /src/build
 
 USER manhattan
 WORKDIR /home/manhattan
+# Jobs (SQLite) and their files; mount a volume here to keep them across containers.
+ENV MANHATTAN_MESH_DATA_DIR=/home/manhattan/data \
+    MANHATTAN_MESH_HOST=0.0.0.0 \
+    MANHATTAN_MESH_PORT=8000
+VOLUME ["/home/manhattan/data"]
+EXPOSE 8000
+HEALTHCHECK --interval=30s --timeout=5s --start-period=20s \
+    CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4)"
 
 ENTRYPOINT ["manhattan-mesh"]
-# Issue 5 (the HTTP service) switches this to CMD ["serve"], with EXPOSE and a
-# HEALTHCHECK; until then the image runs the command line and shows its help.
-CMD ["--help"]
+# Without MANHATTAN_MESH_API_KEYS the service refuses 0.0.0.0 and binds to
+# 127.0.0.1 (unreachable from outside the container): set a key to serve.
+CMD ["serve"]

@@ -7,12 +7,16 @@ counts. The scene records the value it was built with.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
 from core.errors import InvalidInput
+
+_DOC_ENTRY = re.compile(r"^(?P<name>\w+) : (?P<type>.+)$")
 
 
 @dataclass(frozen=True, slots=True)
@@ -234,6 +238,30 @@ class Parameters:
                     ) from exc
             converted[name] = raw
         return cls(**converted)
+
+    @classmethod
+    def docs(cls) -> dict[str, str]:
+        """``name -> description`` from the numpydoc ``Attributes`` section above.
+
+        The README's table and the service's OpenAPI document are made from it.
+        """
+        doc = inspect.getdoc(cls) or ""
+        section = doc.split("Attributes\n----------\n", 1)[1]
+        entries: dict[str, list[str]] = {}
+        current = None
+        for line in section.splitlines():
+            match = _DOC_ENTRY.match(line)
+            if match:
+                current = match["name"]
+                entries[current] = []
+            elif current is not None and line.strip():
+                entries[current].append(line.strip())
+        return {name: " ".join(words) for name, words in entries.items()}
+
+    @classmethod
+    def types(cls) -> dict[str, type]:
+        """``name -> int or float`` of every parameter."""
+        return {f.name: int if f.type in ("int", int) else float for f in fields(cls)}
 
     def to_dict(self) -> dict[str, float | int]:
         """Plain mapping, as recorded in ``scene.json``."""

@@ -6,6 +6,7 @@ Subcommands::
     manhattan-mesh sample --out DIR                        the same, on a generated L-shaped room
     manhattan-mesh cameras                                 camera presets
     manhattan-mesh formats                                 input and export formats
+    manhattan-mesh serve [--host H] [--port P] [--workers N] [--data-dir D]   the HTTP service
 
 Every error raised on purpose (:class:`core.errors.ReconError`), every bad
 option and an unreadable or missing file end in one line,
@@ -23,7 +24,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import fields, is_dataclass
 from importlib import metadata
 from pathlib import Path
@@ -283,6 +284,37 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import os
+
+    import uvicorn
+
+    from service.observability import configure_logging
+    from service.settings import Settings, get_settings
+
+    overrides = {"host": args.host, "port": args.port, "workers": args.workers,
+                 "data_dir": args.data_dir}
+    for name, value in overrides.items():
+        if value is not None:
+            os.environ[f"MANHATTAN_MESH_{name.upper()}"] = str(value)
+    get_settings.cache_clear()
+    try:
+        settings = Settings()
+    except Exception as exc:  # pydantic's ValidationError: a bad setting
+        raise InvalidInput(f"invalid service settings: {exc}") from exc
+    configure_logging(args.log_level)
+    host = settings.host
+    if not settings.auth_required and host not in ("127.0.0.1", "localhost", "::1"):
+        logger.warning("no API keys configured (MANHATTAN_MESH_API_KEYS): binding to 127.0.0.1 "
+                       "instead of %s", host)
+        host = "127.0.0.1"
+    logger.info("manhattan-mesh %s on http://%s:%d (data in %s)", _version(), host,
+                settings.port, settings.data_dir)
+    uvicorn.run("service.app:create_app", factory=True, host=host, port=settings.port,
+                log_config=None, access_log=False, timeout_graceful_shutdown=10)
+    return 0
+
+
 def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A plain-text table; the last column is not padded."""
     cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
@@ -450,6 +482,20 @@ def build_parser() -> argparse.ArgumentParser:
     cameras.set_defaults(handler=_cmd_cameras)
     formats = commands.add_parser("formats", help="list the input and export formats")
     formats.set_defaults(handler=_cmd_formats)
+
+    serve = commands.add_parser(
+        "serve", help="run the HTTP service",
+        description="Run the HTTP service (FastAPI on uvicorn). Options win over the "
+        "MANHATTAN_MESH_* environment variables; without API keys it binds to 127.0.0.1.",
+    )
+    serve.add_argument("--host", help="address to bind (default 127.0.0.1)")
+    serve.add_argument("--port", type=int, help="port (default 8000; 0 picks a free one)")
+    serve.add_argument("--workers", type=int, help="reconstructions at once (default 2)")
+    serve.add_argument("--data-dir", type=Path, help="jobs' database and files "
+                       "(default ./manhattan-mesh-data)")
+    serve.add_argument("--log-level", default="info",
+                       choices=("debug", "info", "warning", "error"))
+    serve.set_defaults(handler=_cmd_serve)
     return parser
 
 
@@ -468,7 +514,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
 
     handler: Callable[[argparse.Namespace], int] = args.handler
-    with _logging_to_stderr(getattr(args, "quiet", False)):
+    # The service logs JSON lines of its own (service.observability).
+    logs = (nullcontext() if args.command == "serve"
+            else _logging_to_stderr(getattr(args, "quiet", False)))
+    with logs:
         try:
             return handler(args)
         except ReconError as exc:

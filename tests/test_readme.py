@@ -10,7 +10,6 @@ changing either, regenerate the README's tables with::
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import re
 import sys
 from pathlib import Path
@@ -24,23 +23,9 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 from core.camera import CAMERA_PRESETS  # noqa: E402
 from core.params import Parameters  # noqa: E402
 
-_ENTRY = re.compile(r"^(?P<name>\w+) : (?P<type>.+)$")
-
 
 def _docstring_entries() -> dict[str, str]:
-    """``name -> description`` from the numpydoc ``Attributes`` section of Parameters."""
-    doc = inspect.getdoc(Parameters) or ""
-    section = doc.split("Attributes\n----------\n", 1)[1]
-    entries: dict[str, list[str]] = {}
-    current = None
-    for line in section.splitlines():
-        match = _ENTRY.match(line)
-        if match:
-            current = match["name"]
-            entries[current] = []
-        elif current and line.strip():
-            entries[current].append(line.strip())
-    return {name: " ".join(words) for name, words in entries.items()}
+    return Parameters.docs()
 
 
 def _markdown(text: str) -> str:

@@ -1,0 +1,110 @@
+"""``create_app()``: the HTTP service, wired (STYLE.md section 5).
+
+Nothing happens at import time; uvicorn runs ``create_app`` with
+``--factory`` (``manhattan-mesh serve`` does). The app's lifespan opens the
+job store and starts the dispatcher; reconstruction and exports run in
+worker processes (``service.runner``), never on the event loop.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib import metadata
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from service import errors
+from service.observability import Metrics, request_middleware
+from service.openapi import build_openapi
+from service.routers import meta, reconstructions
+from service.runner import Dispatcher, job_limits
+from service.schemas import Problem
+from service.settings import Settings, get_settings
+from service.state import ServiceState
+from service.store import JobStore
+
+logger = logging.getLogger(__name__)
+
+DESCRIPTION = """\
+Upload a depth map or a point cloud of a room; get back its Manhattan frame,
+floor, walls, ceiling and objects (the scene contract, `scene.json`) and
+download them as watertight, labelled OBJ, glTF, USD or PLY.
+
+Every error is RFC 9457 `application/problem+json`. When the service has API
+keys, send one as `Authorization: Bearer <key>` or `X-API-Key: <key>`;
+each key sees only its own jobs.
+"""
+
+TAGS = [
+    {"name": "reconstructions", "description": "Jobs: upload, poll, download, delete."},
+    {"name": "formats", "description": "What can be uploaded and downloaded."},
+    {"name": "operations", "description": "Health, readiness and metrics (no key needed)."},
+]
+
+
+def _version() -> str:
+    try:
+        return metadata.version("manhattan-mesh")
+    except metadata.PackageNotFoundError:
+        return "0.0.0"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service as an ASGI app; ``settings`` default to the environment's."""
+    settings = settings if settings is not None else get_settings()
+    store = JobStore(settings.database_path, settings.data_dir)
+    metrics = Metrics()
+    dispatcher = Dispatcher(
+        store, settings.workers, settings.job_time_limit,
+        job_limits(settings.max_upload_bytes, settings.max_points, settings.max_pixels),
+        on_finish=metrics.job_finished,
+    )
+    state = ServiceState(settings, store, dispatcher, metrics)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store.initialise()
+        dispatcher.start()
+        logger.info("serving jobs from %s (%d workers, queue %d)", settings.data_dir,
+                    settings.workers, settings.queue_size)
+        if not settings.auth_required:
+            logger.warning("no API keys configured: every caller is anonymous; "
+                           "the service binds to 127.0.0.1 only")
+        try:
+            yield
+        finally:
+            dispatcher.stop()
+
+    app = FastAPI(
+        title="manhattan-mesh", version=_version(), description=DESCRIPTION,
+        openapi_tags=TAGS, lifespan=lifespan,
+        responses={},
+    )
+    app.state.service = state
+    errors.install(app)
+    app.middleware("http")(request_middleware(metrics))
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware, allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "DELETE", "OPTIONS"],
+            allow_headers=["Authorization", "X-API-Key", "Content-Type", "Prefer",
+                           "Idempotency-Key", "If-None-Match", "X-Request-ID"],
+            expose_headers=["Location", "ETag", "Content-Disposition", "X-Request-ID",
+                            "Retry-After", "Preference-Applied"],
+        )
+    app.include_router(reconstructions.router)
+    app.include_router(meta.router)
+
+    def openapi() -> dict[str, Any]:
+        document = build_openapi(app)
+        schemas = document["components"]["schemas"]
+        schemas.setdefault("Problem", Problem.model_json_schema(
+            ref_template="#/components/schemas/{model}"))
+        return document
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app

@@ -1,0 +1,89 @@
+"""The one place that knows both worlds: errors -> ``application/problem+json`` responses.
+
+The table is :data:`service.problems.STATUS_OF` (walked along the MRO);
+FastAPI's own errors (validation, 404 routes, 405) get the same shape.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from core.errors import ReconError
+from service.problems import PROBLEM_MEDIA_TYPE, problem, problem_of
+
+logger = logging.getLogger(__name__)
+
+
+class ApiProblem(Exception):
+    """Raise to answer with a problem document (and optional headers)."""
+
+    def __init__(self, status: int, code: str, title: str, detail: str,
+                 headers: dict[str, str] | None = None, **extra: Any) -> None:
+        super().__init__(detail)
+        self.document = problem(status, code, title, detail, **extra)
+        self.headers = headers or {}
+
+
+def problem_response(document: dict[str, Any], request: Request | None = None,
+                     headers: dict[str, str] | None = None) -> JSONResponse:
+    body = dict(document)
+    if request is not None:
+        body.setdefault("instance", request.url.path)
+    return JSONResponse(body, status_code=int(body["status"]), headers=headers,
+                        media_type=PROBLEM_MEDIA_TYPE)
+
+
+_HTTP_CODES = {
+    400: ("bad_request", "Bad request"),
+    401: ("unauthorized", "Unauthorized"),
+    404: ("not_found", "Not found"),
+    405: ("method_not_allowed", "Method not allowed"),
+    406: ("not_acceptable", "Not acceptable"),
+    413: ("input_too_large", "Input too large"),
+}
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers on ``app``."""
+
+    @app.exception_handler(ApiProblem)
+    async def _api_problem(request: Request, exc: ApiProblem) -> JSONResponse:
+        return problem_response(exc.document, request, exc.headers)
+
+    @app.exception_handler(ReconError)
+    async def _recon_error(request: Request, exc: ReconError) -> JSONResponse:
+        return problem_response(problem_of(exc), request)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [
+            {"loc": [str(p) for p in e.get("loc", ())], "msg": e.get("msg", ""),
+             "type": e.get("type", "")}
+            for e in exc.errors()
+        ]
+        detail = "; ".join(f"{'.'.join(e['loc'])}: {e['msg']}" for e in errors)
+        return problem_response(
+            problem(422, "invalid_request", "Invalid request", detail, errors=errors), request
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code, title = _HTTP_CODES.get(exc.status_code, ("http_error", "HTTP error"))
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        if exc.status_code == 404 and detail == "Not Found":
+            detail = f"there is no resource at {request.url.path}"
+        if exc.status_code == 405:
+            detail = f"{request.method} is not allowed on {request.url.path}"
+        return problem_response(problem(exc.status_code, code, title, detail), request,
+                                getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        logger.exception("unexpected error on %s %s", request.method, request.url.path)
+        return problem_response(problem_of(exc), request)

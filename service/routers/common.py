@@ -1,0 +1,41 @@
+"""What the routers share: the caller dependency and the problem responses."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+
+from service.auth import caller_of
+from service.problems import PROBLEM_MEDIA_TYPE
+from service.state import get_state
+
+_DESCRIPTIONS = {
+    401: "No API key, or an unknown one.",
+    404: "No such job (or another caller's), or no such export format.",
+    409: "The job has not succeeded (yet).",
+    413: "The upload exceeds a size limit (bytes, points or pixels).",
+    415: "The upload is in no format the readers know, or not multipart/form-data.",
+    422: "Invalid parameters or data.",
+    503: "The queue is full; retry after the Retry-After header's seconds.",
+    504: "The export took longer than its time limit.",
+}
+
+
+def PROBLEMS(statuses: Iterable[int]) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for these error statuses (problem+json bodies)."""
+    return {
+        status: {
+            "description": _DESCRIPTIONS[status],
+            "content": {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}},
+        }
+        for status in statuses
+    }
+
+
+def _caller(request: Request) -> str:
+    return caller_of(request, get_state(request).settings)
+
+
+Caller = Annotated[str, Depends(_caller)]

@@ -1,0 +1,110 @@
+"""Service settings: ``MANHATTAN_MESH_*`` environment variables (pydantic-settings).
+
+Read once per app through :func:`get_settings` (``Depends(get_settings)``);
+tests build their own :class:`Settings` and pass it to ``create_app``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+#: Prefix of a key given already hashed: ``sha256:<64 hex digits>``.
+HASHED_PREFIX = "sha256:"
+
+
+def hash_key(key: str) -> str:
+    """The stored form of an API key: its SHA-256, hex."""
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()
+
+
+def _split(value: object) -> object:
+    """A comma-separated environment value as a list (``"a,b"`` -> ``["a", "b"]``)."""
+    if isinstance(value, str):
+        return [part.strip() for part in value.split(",") if part.strip()]
+    return value
+
+
+class Settings(BaseSettings):
+    """How the service runs. Every field is ``MANHATTAN_MESH_<NAME>`` in the environment.
+
+    Sizes are bytes, points and pixels; times are seconds.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="MANHATTAN_MESH_", extra="ignore")
+
+    data_dir: Path = Field(
+        Path("manhattan-mesh-data"),
+        description="Where jobs live: jobs.sqlite3 and one folder of files per job.",
+    )
+    database: Path | None = Field(
+        None, description="The SQLite file of the jobs; default DATA_DIR/jobs.sqlite3."
+    )
+    workers: int = Field(2, ge=1, le=64, description="Reconstructions run at once (processes).")
+    queue_size: int = Field(
+        32, ge=1, description="Most jobs waiting to run; one more is refused with 503."
+    )
+    job_time_limit: float = Field(
+        300.0, gt=0, description="A job still running after this many seconds is failed."
+    )
+    export_time_limit: float = Field(
+        300.0, gt=0, description="An export still being written after this many seconds fails."
+    )
+    max_upload_bytes: int = Field(256 * 1024 * 1024, ge=1, description="Largest upload, bytes.")
+    max_points: int = Field(20_000_000, ge=1, description="Most points a point cloud may hold.")
+    max_pixels: int = Field(16_000_000, ge=1, description="Most pixels a depth map may hold.")
+    api_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="API keys, comma-separated; each plain or as sha256:<hex>. Stored hashed. "
+        "When empty the service needs no key and binds to 127.0.0.1 only.",
+    )
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Origins allowed by CORS, comma-separated."
+    )
+    host: str = Field("127.0.0.1", description="Address `manhattan-mesh serve` binds to.")
+    port: int = Field(8000, ge=0, le=65535, description="Port `manhattan-mesh serve` binds to.")
+    page_size: int = Field(50, ge=1, le=1000, description="Default page size of job lists.")
+    wait_max: float = Field(
+        60.0, ge=0, description="Longest `Prefer: wait=N` honoured, seconds."
+    )
+
+    @field_validator("api_keys", "cors_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        return _split(value)
+
+    @field_validator("api_keys")
+    @classmethod
+    def _hashed(cls, keys: list[str]) -> list[str]:
+        """Keep only hashes: a plain key is hashed at once, ``sha256:<hex>`` kept as is."""
+        hashed = []
+        for key in keys:
+            if key.startswith(HASHED_PREFIX):
+                digest = key[len(HASHED_PREFIX):].lower()
+                if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
+                    raise ValueError("a hashed API key must be sha256: and 64 hex digits")
+                hashed.append(digest)
+            else:
+                if len(key) < 16:
+                    raise ValueError("an API key must be at least 16 characters")
+                hashed.append(hash_key(key))
+        return hashed
+
+    @property
+    def database_path(self) -> Path:
+        return self.database if self.database is not None else self.data_dir / "jobs.sqlite3"
+
+    @property
+    def auth_required(self) -> bool:
+        return bool(self.api_keys)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The settings from the environment (cached; ``create_app`` may be given others)."""
+    return Settings()
