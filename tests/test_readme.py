@@ -58,7 +58,21 @@ def render_cameras() -> str:
     return "\n".join(rows)
 
 
-TABLES = {"parameters": render_parameters, "cameras": render_cameras}
+def render_settings() -> str:
+    from service.settings import Settings
+
+    rows = ["| variable | default | meaning |", "| --- | --- | --- |"]
+    for name, field in Settings.model_fields.items():
+        default = field.default_factory() if field.default_factory else field.default  # type: ignore[call-arg]
+        shown = ",".join(default) if isinstance(default, list) else default
+        rows.append(f"| `MANHATTAN_MESH_{name.upper()}` | `{shown}` | "
+                    f"{_markdown(field.description or '')} |")
+    return "\n".join(rows)
+
+
+TABLES = {
+    "parameters": render_parameters, "cameras": render_cameras, "settings": render_settings,
+}
 
 
 def _block(name: str) -> re.Pattern[str]:
@@ -89,7 +103,7 @@ def test_readme_quick_start_and_test_command() -> None:
     text = README.read_text(encoding="utf-8")
     quick = (
         "python3 -m venv .venv && .venv/bin/pip install -q -e . && "
-        ".venv/bin/manhattan-mesh sample --out out/sample"
+        ".venv/bin/manhattan-mesh serve"
     )
     test = (
         'python3 -m venv .venv && .venv/bin/pip install -q -e ".[test]" && '
