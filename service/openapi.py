@@ -5,7 +5,20 @@
   command line (``service.cli``) and described from ``core.params``.
 - ``Scene`` is the contract's JSON Schema (``core/schema/scene-v1.schema.json``),
   its ``$defs`` hoisted into components named ``Scene<Name>``, so the
-  document has one source of truth for the scene.
+  document has one source of truth for the scene. Each component's ``title``
+  is its component name (the contract's title moves to ``x-contract-title``):
+  client generators name classes after titles, so a generated client has
+  ``Scene`` and ``SceneWall``, not ``ManhattanMeshSceneVersion1`` and ``Wall``.
+- Every ``operationId`` is the Python name of its route (``create_reconstruction``,
+  ``get_export``), not FastAPI's path-derived default, so generated clients
+  have functions of those names.
+- A string enum with values that are not identifiers (the cuboid faces
+  ``x-``, ``x+``) carries ``x-enum-varnames`` (``X_MINUS``, ``X_PLUS``):
+  without them openapi-python-client names both members ``X`` and drops one.
+- A binary download lists ``application/octet-stream`` first among its
+  media types: a client generator takes the first media type it knows, and
+  ``model/gltf+json`` or ``application/json`` first makes it decode the bytes
+  as JSON.
 """
 
 from __future__ import annotations
@@ -24,6 +37,8 @@ from core.params import Parameters
 from core.readers import DEPTH_ENCODINGS, list_formats
 
 UPLOAD_SCHEMA = "ReconstructionUpload"
+#: The media type of any bytes: first in the content of a binary download.
+BINARY_MEDIA_TYPE = "application/octet-stream"
 
 
 def _camel(name: str) -> str:
@@ -53,6 +68,10 @@ def scene_components() -> dict[str, Any]:
 
     components = {names[name]: rewrite(body) for name, body in definitions.items()}
     components["Scene"] = rewrite(schema)
+    for name, body in components.items():
+        if "title" in body and body["title"] != name:
+            body["x-contract-title"] = body["title"]
+        body["title"] = name
     return components
 
 
@@ -102,6 +121,60 @@ def upload_schema() -> dict[str, Any]:
     }
 
 
+#: How a sign reads in an enum member's name.
+_SIGN_NAMES = {"+": "_plus", "-": "_minus"}
+
+
+def _enum_varname(value: str) -> str:
+    """A member name for an enum value: ``x+`` -> ``X_PLUS``, ``7scenes`` -> ``VALUE_7SCENES``."""
+    spelled = "".join(_SIGN_NAMES.get(c, c if c.isalnum() else "_") for c in value)
+    name = re.sub(r"_+", "_", spelled).strip("_").upper()
+    return name if name[:1].isalpha() else f"VALUE_{name}"
+
+
+def _name_enums(node: Any) -> None:
+    """Add ``x-enum-varnames`` to string enums whose values are not identifiers (in place)."""
+    if isinstance(node, dict):
+        values = node.get("enum")
+        if (isinstance(values, list) and values and all(isinstance(v, str) for v in values)
+                and not all(v.isidentifier() for v in values)
+                and "x-enum-varnames" not in node):
+            names = [_enum_varname(v) for v in values]
+            if len(set(names)) == len(names):
+                node["x-enum-varnames"] = names
+        for value in node.values():
+            _name_enums(value)
+    elif isinstance(node, list):
+        for value in node:
+            _name_enums(value)
+
+
+def _is_binary(media: dict[str, Any]) -> bool:
+    schema = media.get("schema", {})
+    return schema.get("type") == "string" and schema.get("format") == "binary"
+
+
+def _binary_first(content: dict[str, Any]) -> dict[str, Any]:
+    """``content`` of a download with ``application/octet-stream`` first (see the module doc)."""
+    if BINARY_MEDIA_TYPE not in content or not all(_is_binary(m) for m in content.values()):
+        return content
+    return {BINARY_MEDIA_TYPE: content[BINARY_MEDIA_TYPE],
+            **{k: v for k, v in content.items() if k != BINARY_MEDIA_TYPE}}
+
+
+def _route_name(operation_id: str, path: str, method: str) -> str:
+    """The route's Python name from FastAPI's default ``operationId``.
+
+    FastAPI's default is ``<name><path>_<method>`` with every non-word
+    character replaced by ``_`` (``fastapi.utils.generate_unique_id``); an id
+    of another shape is kept as it is.
+    """
+    suffix = re.sub(r"\W", "_", path) + f"_{method}"
+    if operation_id.endswith(suffix) and len(operation_id) > len(suffix):
+        return operation_id[: -len(suffix)]
+    return operation_id
+
+
 def build_openapi(app: FastAPI) -> dict[str, Any]:
     """The document served at /openapi.json (cached on the app)."""
     if app.openapi_schema:
@@ -117,15 +190,26 @@ def build_openapi(app: FastAPI) -> dict[str, Any]:
         "content": {"application/problem+json": {
             "schema": {"$ref": "#/components/schemas/Problem"}}},
     }
-    for operations in document.get("paths", {}).values():
-        for operation in operations.values():
+    for path, operations in document.get("paths", {}).items():
+        for method, operation in operations.items():
+            if "operationId" in operation:
+                operation["operationId"] = _route_name(operation["operationId"], path, method)
             responses = operation.get("responses", {})
             if "422" in responses:
                 responses["422"] = problem_422
+            for response in responses.values():
+                if "content" in response:
+                    response["content"] = _binary_first(response["content"])
+    ids = [op.get("operationId") for ops in document.get("paths", {}).values()
+           for op in ops.values()]
+    clashes = sorted({i for i in ids if i is not None and ids.count(i) > 1})
+    if clashes:
+        raise ValueError(f"two routes share a name, so their operationIds clash: {clashes}")
     for name in ("HTTPValidationError", "ValidationError"):
         components.pop(name, None)
     components.update(scene_components())
     components[UPLOAD_SCHEMA] = upload_schema()
+    _name_enums(components)
     schemes = document["components"].setdefault("securitySchemes", {})
     schemes["bearer"] = {"type": "http", "scheme": "bearer",
                          "description": "An API key as a bearer token."}

@@ -4,12 +4,18 @@ These functions run in a child process (``service.runner``), never in the
 server: a crash or a runaway input takes down only the child. Each one opens
 its own database connection and writes its results as files in the job's
 folder, replacing them atomically.
+
+A child is a fresh process of the forkserver, with no logging set up: each
+entry point first sends its log records, and Python's warnings, to stderr as
+the server's JSON lines (:func:`configure_child_logging`), so nothing a
+worker writes breaks the structured log.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import os
 import time
 from pathlib import Path
@@ -18,16 +24,33 @@ from typing import Any
 import numpy as np
 
 from core.contract import scene_from_dict, scene_to_json
+from core.errors import ReconError
 from core.readers import ReadLimits, read_input
 from core.scene import Reconstruction
+from service.observability import configure_logging
 from service.problems import problem_of
 from service.store import JobStore
 
 logger = logging.getLogger(__name__)
 
+#: Least level a worker logs: its warnings and errors (the server logs each job's life).
+CHILD_LOG_LEVEL = "warning"
+
 SCENE_FILE = "scene.json"
 RESULT_FILE = "result.npz"
 EXPORTS_DIR = "exports"
+
+
+def configure_child_logging() -> None:
+    """JSON log lines on stderr in a worker process, warnings included.
+
+    Called in the server's own process (a test calling a worker function),
+    it leaves that process's logging alone.
+    """
+    if multiprocessing.parent_process() is None:
+        return
+    configure_logging(CHILD_LOG_LEVEL)
+    logging.captureWarnings(True)
 
 
 def input_path(job_dir: Path) -> Path:
@@ -82,6 +105,7 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int]) -
     from core.params import Parameters
     from core.pipeline import reconstruct
 
+    configure_child_logging()
     store = JobStore(Path(database), Path(data_dir))
     record = store.get(job_id)
     if record is None:  # deleted meanwhile
@@ -109,7 +133,10 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int]) -
         timings["total_ms"] = round(1000 * (time.perf_counter() - started), 2)
         store.succeed(job_id, timings)
     except Exception as exc:  # every failure is reported on the job, never lost
-        logger.exception("job %s failed", job_id)
+        if isinstance(exc, ReconError):  # the input's fault, said in the job's problem
+            logger.warning("job %s failed: %s", job_id, exc)
+        else:
+            logger.exception("job %s failed", job_id)
         timings["total_ms"] = round(1000 * (time.perf_counter() - started), 2)
         store.fail(job_id, problem_of(exc), timings)
 
@@ -120,6 +147,7 @@ def run_export(job_dir: str, name: str, options: dict[str, Any], out_path: str) 
     from exporters.base import ExportOptions, render
     from exporters.registry import get_exporter
 
+    configure_child_logging()
     exporter = get_exporter(name)
     export_options = ExportOptions(**options)
     result = load_result(Path(job_dir))

@@ -16,6 +16,7 @@ import anyio
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from core.camera import Intrinsics, get_camera_preset
 from core.errors import InputTooLarge, InvalidInput
@@ -40,6 +41,8 @@ State = Annotated[ServiceState, Depends(get_state)]
 READ_FIELDS = ("input_format", "intrinsics", "camera", "depth_scale", "depth_encoding")
 #: Largest non-file form part, bytes (a params JSON, a number).
 MAX_FIELD_BYTES = 64 * 1024
+#: Most non-file form parts.
+MAX_FIELDS = 200
 _COPY_CHUNK = 1 << 20
 
 
@@ -68,7 +71,17 @@ def _vector3(text: str, what: str) -> list[float]:
         values = []
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise InvalidInput(f"{what} must be three numbers x,y,z, got {text!r}")
+    if math.hypot(*values) < 1e-9:
+        # Checked now, as the pipeline would: a 422 on upload, not a failed job later.
+        raise InvalidInput(f"{what} must be a non-zero vector (pointing up), got {text!r}")
     return values
+
+
+def _text(value: Any) -> str:
+    """A reading option as text; a JSON list (``[fx, fy, cx, cy]``) joined with commas."""
+    if isinstance(value, list):
+        return ",".join(str(v) for v in value)
+    return str(value)
 
 
 def parse_request(fields: dict[str, str]) -> dict[str, Any]:
@@ -92,13 +105,18 @@ def parse_request(fields: dict[str, str]) -> dict[str, Any]:
             read[name] = merged.pop(name)
         else:
             merged.pop(name, None)
+    # A JSON ``params`` part may hold any JSON value: the readers take text.
+    for name in ("input_format", "intrinsics", "camera", "depth_encoding"):
+        if name in read:
+            read[name] = _text(read[name])
     if "intrinsics" in read:
-        read["intrinsics"] = str(read["intrinsics"])
         Intrinsics.parse(read["intrinsics"])  # checked now: a 422, not a failed job
     if "camera" in read:
-        read["camera"] = get_camera_preset(str(read["camera"])).name
+        read["camera"] = get_camera_preset(read["camera"]).name
     if "depth_scale" in read:
         try:
+            if isinstance(read["depth_scale"], bool):
+                raise TypeError("a boolean is not a depth scale")
             scale = float(read["depth_scale"])
         except (TypeError, ValueError) as exc:
             raise InvalidInput(
@@ -142,6 +160,21 @@ def _save_upload(upload: UploadFile, target: Path, max_bytes: int) -> tuple[int,
     if size == 0:
         raise InvalidInput("the uploaded file is empty; expected a depth map or a point cloud")
     return size, digest.hexdigest()
+
+
+def _multipart_problem(message: str) -> ApiProblem:
+    """A multipart body Starlette cannot parse, as the problem it is (413, 422 or 400)."""
+    if "exceeded maximum size" in message:
+        return ApiProblem(413, "input_too_large", "Input too large",
+                          f"a form field may hold at most {MAX_FIELD_BYTES} bytes (only the "
+                          f"'file' part may be larger), got a larger one: {message}")
+    if message.startswith(("Too many files", "Too many fields")):
+        return ApiProblem(422, "invalid_input", "Invalid input",
+                          f"expected one file part named 'file' and at most {MAX_FIELDS} "
+                          f"fields, got more: {message}")
+    return ApiProblem(400, "bad_request", "Bad request",
+                      f"expected a multipart/form-data body, got one that cannot be parsed: "
+                      f"{message}")
 
 
 def _suffix(name: str) -> str:
@@ -204,7 +237,11 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
                          f"{counts['queued']} jobs are waiting (the limit is "
                          f"{settings.queue_size}); retry in about {retry} s",
                          headers={"Retry-After": str(retry)})
-    form = await request.form(max_files=1, max_fields=200, max_part_size=MAX_FIELD_BYTES)
+    try:
+        form = await request.form(max_files=1, max_fields=MAX_FIELDS,
+                                  max_part_size=MAX_FIELD_BYTES)
+    except StarletteHTTPException as exc:  # Starlette answers every multipart error 400
+        raise _multipart_problem(str(exc.detail)) from None
     try:
         upload = form.get("file")
         if not isinstance(upload, UploadFile):
@@ -392,13 +429,21 @@ def get_export(
                 hashlib.sha256(path.read_bytes()).hexdigest()[:32])
     etag = '"' + path.with_suffix(path.suffix + ".etag").read_text().strip() + '"'
     state.metrics.exports.labels(exporter.name, cache).inc()
-    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")]:
-        return Response(status_code=304, headers={"ETag": etag})
+    cache_control = "private, max-age=3600"
+    if if_none_match is not None and _etag_matches(etag, if_none_match):
+        # RFC 9110 15.4.5: a 304 carries the validators and caching fields of the 200.
+        return Response(status_code=304, headers={"ETag": etag, "Cache-Control": cache_control})
     return FileResponse(
         path, media_type=media_type(exporter, options),
-        headers={"ETag": etag, "Cache-Control": "private, max-age=3600",
+        headers={"ETag": etag, "Cache-Control": cache_control,
                  "Content-Disposition": f'attachment; filename="{download}"'},
     )
+
+
+def _etag_matches(etag: str, if_none_match: str) -> bool:
+    """RFC 9110 13.1.2: ``*``, or any listed tag equal by the weak comparison."""
+    tags = [t.strip() for t in if_none_match.split(",")]
+    return "*" in tags or etag in [t.removeprefix("W/") for t in tags]
 
 
 def _problem_args(document: dict[str, Any]) -> dict[str, Any]:
