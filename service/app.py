@@ -18,6 +18,7 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
 from service import errors
+from service.limits import BodyLimit
 from service.observability import Metrics, request_middleware
 from service.openapi import build_openapi
 from service.routers import meta, reconstructions
@@ -82,10 +83,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(
         title="manhattan-mesh", version=_version(), description=DESCRIPTION,
         openapi_tags=TAGS, lifespan=lifespan,
-        responses={},
     )
     app.state.service = state
     errors.install(app)
+    # Bodies past the upload limit (plus room for the form's other fields) are
+    # cut off as they arrive, before they are spooled to disk: a 413 problem.
+    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + 1024 * 1024)
     app.middleware("http")(request_middleware(metrics))
     if settings.cors_origins:
         app.add_middleware(
@@ -100,7 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(meta.router)
 
     def openapi() -> dict[str, Any]:
-        document = build_openapi(app)
+        document = build_openapi(app, settings.auth_required)
         schemas = document["components"]["schemas"]
         schemas.setdefault("Problem", Problem.model_json_schema(
             ref_template="#/components/schemas/{model}"))

@@ -25,7 +25,7 @@ from prometheus_client import (
     generate_latest,
 )
 from starlette.requests import Request
-from starlette.responses import Response
+from starlette.responses import JSONResponse, Response
 
 REQUEST_ID_HEADER = "X-Request-ID"
 _SANE_ID = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")
@@ -129,6 +129,13 @@ def request_middleware(metrics: Metrics) -> Callable[
         started = time.perf_counter()
         try:
             response = await call_next(request)
+        except Exception as exc:  # a bug: still a problem document, with the request's id
+            logging.getLogger(__name__).exception(
+                "unexpected error on %s %s", request.method, request.url.path)
+            from service.problems import PROBLEM_MEDIA_TYPE, problem_of
+
+            body = {**problem_of(exc), "instance": request.url.path}
+            response = JSONResponse(body, status_code=500, media_type=PROBLEM_MEDIA_TYPE)
         finally:
             request_id_var.reset(token)
         elapsed = time.perf_counter() - started

@@ -175,8 +175,29 @@ def _route_name(operation_id: str, path: str, method: str) -> str:
     return operation_id
 
 
-def build_openapi(app: FastAPI) -> dict[str, Any]:
-    """The document served at /openapi.json (cached on the app)."""
+def export_media_types() -> list[str]:
+    """Every media type an export can have: each registered exporter's, for every OBJ variant."""
+    from exporters.base import ExportOptions, media_type
+    from exporters.registry import get_exporter, list_exporters
+
+    found = [BINARY_MEDIA_TYPE]
+    for info in list_exporters():
+        exporter = get_exporter(info.name)
+        for options in (ExportOptions(), ExportOptions(mtl=False)):
+            found.append(media_type(exporter, options))
+    return list(dict.fromkeys(found))
+
+
+#: Operations anyone may call, with or without an API key.
+OPEN_OPERATIONS = ("healthz", "readyz", "metrics")
+
+
+def build_openapi(app: FastAPI, auth_required: bool = False) -> dict[str, Any]:
+    """The document served at /openapi.json (cached on the app).
+
+    With API keys configured, every operation but health, readiness and
+    metrics declares the bearer and X-API-Key schemes.
+    """
     if app.openapi_schema:
         return app.openapi_schema
     document = get_openapi(
@@ -197,6 +218,14 @@ def build_openapi(app: FastAPI) -> dict[str, Any]:
             responses = operation.get("responses", {})
             if "422" in responses:
                 responses["422"] = problem_422
+            if operation.get("operationId") == "get_export" and "200" in responses:
+                # The registry is the one list of formats: plugins' media types included.
+                responses["200"]["content"] = {
+                    t: {"schema": {"type": "string", "format": "binary"}}
+                    for t in export_media_types()
+                }
+            if auth_required and operation.get("operationId") not in OPEN_OPERATIONS:
+                operation["security"] = [{"bearer": []}, {"apiKey": []}]
             for response in responses.values():
                 if "content" in response:
                     response["content"] = _binary_first(response["content"])

@@ -234,7 +234,7 @@ class Dispatcher:
                     process.join()
                     self._forget(entry.job_id)
                     self.store.fail(entry.job_id, problem(
-                        422, "time_limit", "Time limit exceeded",
+                        504, "time_limit", "Time limit exceeded",
                         f"the reconstruction took longer than {self.time_limit:g} s and was "
                         "stopped; a smaller input or a larger downsample_step may help",
                     ))

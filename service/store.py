@@ -143,11 +143,14 @@ class JobStore:
             db.execute("PRAGMA journal_mode = WAL")
             db.executescript(SCHEMA)
 
-    def ping(self) -> None:
-        """Raise unless the database answers and the data folder is writable."""
+    def ping_database(self) -> None:
+        """Raise unless the database answers."""
         with self._connect() as db:
             db.execute("SELECT 1 FROM jobs LIMIT 1").fetchall()
-        probe = self.jobs_dir / ".ready"
+
+    def ping_data_dir(self) -> None:
+        """Raise unless the data folder is writable."""
+        probe = self.jobs_dir / f".ready-{uuid.uuid4().hex}"
         probe.write_bytes(b"")
         probe.unlink()
 
@@ -232,10 +235,13 @@ class JobStore:
 
     def fail(self, job_id: str, problem: dict[str, Any], timings: dict[str, float] | None = None
              ) -> bool:
-        """Mark a queued or running job failed with a problem document."""
+        """Mark a queued or running job failed with a problem document.
+
+        ``stage`` keeps the stage it failed in.
+        """
         with self._connect() as db:
             cursor = db.execute(
-                "UPDATE jobs SET status = 'failed', finished_at = ?, stage = 'failed', "
+                "UPDATE jobs SET status = 'failed', finished_at = ?, "
                 "error_json = ?, timings_json = ? WHERE id = ? AND status IN ('queued', 'running')",
                 (time.time(), json.dumps(problem, sort_keys=True),
                  json.dumps(timings or {}, sort_keys=True), job_id),

@@ -209,7 +209,9 @@ def resolve_intrinsics(request: ReadRequest, height: int, width: int) -> Intrins
     else:
         raise InvalidInput(
             f"{request.source} is a depth map, and a depth map needs the camera's "
-            "intrinsics: pass --intrinsics fx,fy,cx,cy (pixels) or --camera NAME; "
+            "intrinsics: give intrinsics fx,fy,cx,cy (pixels) or a camera preset "
+            "(--intrinsics / --camera on the command line, form fields intrinsics / camera "
+            "over HTTP); "
             f"known presets: {', '.join(sorted(CAMERA_PRESETS))}"
         )
     if base.width is None or base.height is None:
@@ -222,7 +224,7 @@ def resolve_intrinsics(request: ReadRequest, height: int, width: int) -> Intrins
         raise InvalidInput(
             f"{request.source} is {width}x{height} px but {what} are for "
             f"{base.width}x{base.height} px, a different aspect ratio, so they cannot be "
-            "scaled to this image; pass --intrinsics fx,fy,cx,cy for this image"
+            "scaled to this image; give intrinsics fx,fy,cx,cy for this image"
         )
     return Intrinsics(
         base.fx * scale_x,

@@ -51,12 +51,15 @@ def readyz(state: State) -> JSONResponse:
     """The database answers, the data folder is writable and the dispatcher runs."""
     checks: dict[str, str] = {}
     counts = {"queued": 0, "running": 0}
-    try:
-        state.store.ping()
+    for name, probe in (("database", state.store.ping_database),
+                        ("data_dir", state.store.ping_data_dir)):
+        try:
+            probe()
+            checks[name] = "ok"
+        except Exception as exc:
+            checks[name] = f"{type(exc).__name__}: {exc}"
+    if checks["database"] == "ok":
         counts = state.store.counts()
-        checks["database"] = checks["data_dir"] = "ok"
-    except Exception as exc:
-        checks["database"] = f"{type(exc).__name__}: {exc}"
     checks["dispatcher"] = "ok" if state.dispatcher.alive else "not running"
     ready = all(v == "ok" for v in checks.values())
     body = Readiness(status="ready" if ready else "not ready", checks=checks,

@@ -271,6 +271,9 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
             if fresh is None:
                 break
             record = fresh
+    if not created:
+        # An Idempotency-Key replay: the job an earlier upload made.
+        headers["Idempotent-Replayed"] = "true"
     job = _job(state, request, record)
     status = 201 if record.done else 202
     return JSONResponse(job.model_dump(mode="json", by_alias=True), status_code=status,
@@ -425,9 +428,11 @@ def get_export(
                                 state.settings.export_time_limit, f"the {exporter.name} export")
             except ChildFailed as exc:
                 raise ApiProblem(**_problem_args(exc.problem)) from None
-            (path.with_suffix(path.suffix + ".etag")).write_text(
-                hashlib.sha256(path.read_bytes()).hexdigest()[:32])
-    etag = '"' + path.with_suffix(path.suffix + ".etag").read_text().strip() + '"'
+            path.with_suffix(path.suffix + ".etag").unlink(missing_ok=True)
+        tag_file = path.with_suffix(path.suffix + ".etag")
+        if not tag_file.exists():  # a new export, or a tag file lost
+            tag_file.write_text(hashlib.sha256(path.read_bytes()).hexdigest()[:32])
+    etag = '"' + tag_file.read_text().strip() + '"'
     state.metrics.exports.labels(exporter.name, cache).inc()
     cache_control = "private, max-age=3600"
     if if_none_match is not None and _etag_matches(etag, if_none_match):
