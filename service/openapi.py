@@ -118,6 +118,8 @@ def upload_schema() -> dict[str, Any]:
                        "named like the command line's.",
         "required": ["file"],
         "properties": properties,
+        "examples": [{"file": "(the bytes of frame.png)", "intrinsics": "585,585,320,240",
+                      "depth_scale": 1000, "cell_size": 0.04}],
     }
 
 

@@ -54,6 +54,9 @@ class Problem(BaseModel):
 class InputSummary(BaseModel):
     """The uploaded file."""
 
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"name": "frame.png", "format": "png", "kind": "depth", "bytes": 183211}]})
+
     name: str = Field(description="The uploaded file's name.")
     format: str = Field(description="The reader that reads it (see GET /v1/formats).")
     kind: Literal["depth", "points"] = Field(description="A depth map or a point cloud.")
@@ -63,7 +66,10 @@ class InputSummary(BaseModel):
 class JobLinks(BaseModel):
     """Where to go from a job."""
 
-    model_config = ConfigDict(populate_by_name=True)
+    model_config = ConfigDict(populate_by_name=True, json_schema_extra={"examples": [{
+        "self": f"/v1/reconstructions/{EXAMPLE_ID}",
+        "exports": {"glb": f"/v1/reconstructions/{EXAMPLE_ID}/exports/glb",
+                    "usdz": f"/v1/reconstructions/{EXAMPLE_ID}/exports/usdz"}}]})
 
     self_: str = Field(alias="self", description="This job.")
     exports: dict[str, str] = Field(
@@ -132,6 +138,10 @@ class Job(BaseModel):
 class JobList(BaseModel):
     """A page of the caller's jobs, oldest first."""
 
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "items": [], "total": 120,
+        "next": "/v1/reconstructions?limit=50&cursor=50"}]})
+
     items: list[Job]
     total: int = Field(description="How many jobs the caller has.")
     next: str | None = Field(description="URL of the next page, or null on the last one.")
@@ -159,6 +169,10 @@ class FormatInfo(BaseModel):
 class InputFormatInfo(BaseModel):
     """An input format the readers know."""
 
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "name": "pcd", "kind": "points", "suffixes": [".pcd"],
+        "description": "PCL point cloud (ascii, binary, binary_compressed)"}]})
+
     name: str
     kind: str = Field(description="depth, points, or both.")
     suffixes: list[str]
@@ -167,6 +181,12 @@ class InputFormatInfo(BaseModel):
 
 class Formats(BaseModel):
     """What can be uploaded, and what can be downloaded."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "exports": [{"name": "glb", "media_type": "model/gltf-binary", "suffix": ".glb",
+                     "file_name": "scene.glb", "origin": "builtin"}],
+        "inputs": [{"name": "png", "kind": "depth", "suffixes": [".png"],
+                    "description": "16-bit depth PNG"}]}]})
 
     exports: list[FormatInfo]
     inputs: list[InputFormatInfo]
@@ -202,11 +222,17 @@ class CameraInfo(BaseModel):
 class Health(BaseModel):
     """Liveness: the process answers."""
 
+    model_config = ConfigDict(json_schema_extra={"examples": [{"status": "ok"}]})
+
     status: Literal["ok"] = "ok"
 
 
 class Readiness(BaseModel):
     """Readiness: the database, the data folder and the dispatcher work."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "status": "ready", "checks": {"database": "ok", "data_dir": "ok", "dispatcher": "ok"},
+        "queued": 0, "running": 1}]})
 
     status: Literal["ready", "not ready"]
     checks: dict[str, str] = Field(description="Check name -> 'ok' or what is wrong.")

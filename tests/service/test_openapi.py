@@ -51,8 +51,9 @@ pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"no real data at {REA
 DOCUMENT_URI = "urn:manhattan-mesh:openapi"
 SCHEMAS = "#/components/schemas/"
 JSON_MEDIA_TYPES = ("application/json", "application/problem+json")
-#: Components that must carry examples.
-WITH_EXAMPLES = ("Job", "Problem", "FormatInfo", "CameraInfo")
+#: Components that need not carry examples of their own: the contract's parts
+#: (the Scene is the contract, documented in its own schema) and the upload form.
+WITHOUT_EXAMPLES_PREFIX = "Scene"
 #: The package name of the generated client (its folder under a tmp dir).
 CLIENT_PACKAGE = "manhattan_mesh_client"
 #: The generator of the project's environment.
@@ -282,7 +283,13 @@ def test_responses_validate_against_their_components(
 
 
 def test_schemas_carry_valid_examples(document: dict[str, Any], schemas: dict[str, Any]) -> None:
-    for name in WITH_EXAMPLES:
+    ours = [n for n in schemas if not n.startswith(WITHOUT_EXAMPLES_PREFIX)]
+    assert {"Job", "JobList", "Problem", "FormatInfo", "CameraInfo", "Formats",
+            "ReconstructionUpload"} <= set(ours)
+    for name in ours:
+        if name == "ReconstructionUpload":
+            assert schemas[name].get("examples"), name
+            continue
         examples = schemas[name].get("examples")
         assert examples, name
         for example in examples:
