@@ -53,6 +53,25 @@ def context() -> BaseContext:
         return _CONTEXT
 
 
+def warm_up() -> None:
+    """Start the forkserver and let it import :data:`PRELOAD` (a first child waits for it)."""
+    import multiprocessing.forkserver
+
+    context()
+    try:
+        multiprocessing.forkserver.ensure_running()
+        # A first child makes the server finish its imports before any job waits on them.
+        process = context().Process(target=_noop, daemon=True)  # type: ignore[attr-defined]
+        process.start()
+        process.join(timeout=60)
+    except Exception:  # a later job will try again and report what fails
+        logger.exception("could not start the worker forkserver")
+
+
+def _noop() -> None:
+    """A child that does nothing (warm-up)."""
+
+
 class ChildFailed(Exception):
     """A child process crashed or ran out of time; ``problem`` says which."""
 
@@ -145,6 +164,8 @@ class Dispatcher:
     # --- life cycle ------------------------------------------------------------------
 
     def start(self) -> None:
+        # Start the forkserver (and its imports) now, not on the first upload.
+        threading.Thread(target=warm_up, name="forkserver-warm-up", daemon=True).start()
         requeued = self.store.requeue_running()
         if requeued:
             logger.info("requeued %d job(s) left running by the last run: %s",
