@@ -26,6 +26,7 @@ from core.readers import ReadLimits, sniff_format
 from exporters.base import ExportOptions, file_name, media_type
 from exporters.registry import available_names, get_exporter
 from service import worker
+from service.cli import parse_vector3
 from service.errors import ApiProblem
 from service.openapi import UPLOAD_SCHEMA
 from service.routers.common import PROBLEMS, Caller
@@ -64,13 +65,7 @@ def _not_found(job_id: str) -> ApiProblem:
 
 
 def _vector3(text: str, what: str) -> list[float]:
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise InvalidInput(f"{what} must be three numbers x,y,z, got {text!r}")
+    values = list(parse_vector3(text, what))  # the command line's parser, the same message
     if math.hypot(*values) < 1e-9:
         # Checked now, as the pipeline would: a 422 on upload, not a failed job later.
         raise InvalidInput(f"{what} must be a non-zero vector (pointing up), got {text!r}")
