@@ -24,6 +24,8 @@ class ServiceState:
         default_factory=lambda: defaultdict(threading.Lock)
     )
     locks_guard: threading.Lock = field(default_factory=threading.Lock)
+    #: Uploads are queued one at a time, so the queue's bound holds exactly.
+    accept_lock: threading.Lock = field(default_factory=threading.Lock)
 
     def export_lock(self, key: str) -> threading.Lock:
         with self.locks_guard:

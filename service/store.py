@@ -272,6 +272,15 @@ class JobStore:
             return None
         return _record(row)
 
+    def get_by_key(self, owner: str, idempotency_key: str) -> JobRecord | None:
+        """The owner's job made with this Idempotency-Key, or None."""
+        with self._connect() as db:
+            row = db.execute(
+                "SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?",
+                (owner, idempotency_key),
+            ).fetchone()
+        return _record(row) if row is not None else None
+
     def list(self, owner: str, limit: int, after: int = 0) -> list[JobRecord]:
         """The owner's jobs, oldest first, after sequence number ``after``."""
         with self._connect() as db:

@@ -27,7 +27,7 @@ from core.contract import scene_from_dict, scene_to_json
 from core.errors import ReconError
 from core.readers import ReadLimits, read_input
 from core.scene import Reconstruction
-from service.observability import configure_logging
+from service.observability import configure_logging, request_id_var
 from service.problems import problem_of
 from service.store import JobStore
 
@@ -110,6 +110,7 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int]) -
     record = store.get(job_id)
     if record is None:  # deleted meanwhile
         return
+    request_id_var.set(str(record.request.get("request_id", "-")))
     job_dir = store.job_dir(job_id)
     timings: dict[str, float] = {}
     started = time.perf_counter()

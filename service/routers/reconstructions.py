@@ -28,6 +28,7 @@ from exporters.registry import available_names, get_exporter
 from service import worker
 from service.cli import parse_vector3
 from service.errors import ApiProblem
+from service.observability import request_id_var
 from service.openapi import UPLOAD_SCHEMA
 from service.routers.common import PROBLEMS, Caller
 from service.runner import ChildFailed, call_in_process
@@ -226,12 +227,13 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
                          "expected a multipart/form-data body with a 'file' part, got "
                          f"{content_type or 'no Content-Type'}")
     counts = await anyio.to_thread.run_sync(state.store.counts)
-    if counts["queued"] >= settings.queue_size:
-        retry = max(1, math.ceil(counts["queued"] / max(settings.workers, 1)))
-        raise ApiProblem(503, "queue_full", "Queue full",
-                         f"{counts['queued']} jobs are waiting (the limit is "
-                         f"{settings.queue_size}); retry in about {retry} s",
-                         headers={"Retry-After": str(retry)})
+    key = request.headers.get("idempotency-key")
+    if counts["queued"] >= settings.queue_size:  # before reading the body
+        replay = None
+        if key:
+            replay = await anyio.to_thread.run_sync(state.store.get_by_key, caller, key)
+        if replay is None:
+            raise _queue_full(counts["queued"], settings.queue_size, settings.workers)
     try:
         form = await request.form(max_files=1, max_fields=MAX_FIELDS,
                                   max_part_size=MAX_FIELD_BYTES)
@@ -275,6 +277,13 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
                         headers=headers)
 
 
+def _queue_full(queued: int, size: int, workers: int) -> ApiProblem:
+    retry = max(1, math.ceil(queued / max(workers, 1)))
+    return ApiProblem(503, "queue_full", "Queue full",
+                      f"{queued} jobs are waiting (the limit is {size}); retry in about "
+                      f"{retry} s", headers={"Retry-After": str(retry)})
+
+
 def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
             job_request: dict[str, Any], idempotency_key: str | None) -> tuple[JobRecord, bool]:
     """Save, read (to check) and queue the upload; the job, and whether it is new."""
@@ -291,6 +300,9 @@ def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
             path.read_bytes()[:4096], name) or "unknown"
         request_hash = hashlib.sha256(
             (digest + json.dumps(job_request, sort_keys=True)).encode()).hexdigest()
+        # The upload's request id goes with the job, so the worker's log lines carry it
+        # (after hashing: a retry has another request id but is the same request).
+        job_request = {**job_request, "request_id": request_id_var.get()}
         record = JobRecord(
             id=job_id, owner=caller, status="queued", created_at=time.time(),
             input_name=name, input_format=str(fmt),
@@ -299,7 +311,14 @@ def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
             idempotency_key=idempotency_key,
         )
         try:
-            stored, created = store.create(record)
+            with state.accept_lock:
+                # Checked again here, one upload at a time: the queue's bound is exact.
+                queued = store.counts()["queued"]
+                replay = idempotency_key is not None and store.get_by_key(
+                    caller, idempotency_key) is not None
+                if queued >= settings.queue_size and not replay:
+                    raise _queue_full(queued, settings.queue_size, settings.workers)
+                stored, created = store.create(record)
         except IdempotencyConflict as exc:
             raise ApiProblem(
                 422, "idempotency_key_reused", "Idempotency-Key reused",

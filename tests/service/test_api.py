@@ -339,6 +339,30 @@ def test_full_queue_is_503_with_retry_after(open_app: Any, tiny_upload: Upload) 
         assert full.submit(tiny_upload).status_code == 202
 
 
+def test_simultaneous_uploads_never_overfill_the_queue(open_app: Any,
+                                                       tiny_upload: Upload) -> None:
+    """Eight uploads at once into a queue of 3: exactly 3 accepted, the rest 503."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with open_app(dispatch=False, queue_size=3, job_time_limit=5) as full:
+        with ThreadPoolExecutor(8) as pool:
+            statuses = sorted(pool.map(lambda _: full.submit(tiny_upload).status_code,
+                                       range(8)))
+        assert statuses == [202] * 3 + [503] * 5
+        assert full.get("/v1/reconstructions").json()["total"] == 3
+
+
+def test_a_replay_is_answered_even_when_the_queue_is_full(open_app: Any,
+                                                          tiny_upload: Upload) -> None:
+    with open_app(dispatch=False, queue_size=1, job_time_limit=5) as full:
+        first = full.submit(tiny_upload, headers={"Idempotency-Key": "scan-1"})
+        assert first.status_code == 202
+        again = full.submit(tiny_upload, headers={"Idempotency-Key": "scan-1"})
+        assert again.status_code == 202 and again.json()["id"] == first.json()["id"]
+        assert again.headers["Idempotent-Replayed"] == "true"
+        assert full.submit(tiny_upload).status_code == 503
+
+
 # --- GET /v1/reconstructions/{id} -------------------------------------------------------
 
 

@@ -303,7 +303,8 @@ def test_a_failed_job_says_why_and_the_log_stays_structured(server: LiveServer,
     floor_only = tmp_path / "floor-only.npy"
     np.save(floor_only, np.c_[rng.uniform(-2.0, 2.0, (5000, 2)), np.zeros(5000)])
     with server.client() as client:
-        response = upload(client, floor_only, headers={"Prefer": "wait=60"})
+        response = upload(client, floor_only,
+                          headers={"Prefer": "wait=60", "X-Request-ID": "robot-7-scan-42"})
         assert response.status_code == 201, response.text
         job = response.json()
         assert job["status"] == "failed" and job["scene"] is None
@@ -325,6 +326,8 @@ def test_a_failed_job_says_why_and_the_log_stays_structured(server: LiveServer,
     line = server.wait_for_log(lambda e: e["logger"] == "service.worker"
                                and job["id"] in e["msg"])
     assert line["level"] == "warning" and "no floor found" in line["msg"]
+    # ... and carry the id of the upload that made the job.
+    assert line["request_id"] == "robot-7-scan-42"
     lines = [text for text in server.log_text().splitlines() if text.strip()]
     assert len(server.logs()) == len(lines), [t for t in lines if not t.startswith("{")]
 
