@@ -102,11 +102,11 @@ def test_readme_tables_are_current() -> None:
 def test_readme_quick_start_and_test_command() -> None:
     text = README.read_text(encoding="utf-8")
     quick = (
-        "python3 -m venv .venv && .venv/bin/pip install -q -e . && "
+        "sh tools/system-deps.sh && python3 -m venv .venv && .venv/bin/pip install -q -e . && "
         ".venv/bin/manhattan-mesh serve"
     )
     test = (
-        'python3 -m venv .venv && .venv/bin/pip install -q -e ".[test]" && '
+        'sh tools/system-deps.sh --test && python3 -m venv .venv && .venv/bin/pip install -q -e ".[test]" && '
         ".venv/bin/python -m pytest -q"
     )
     assert f"```bash\n{quick}\n```" in text

@@ -1,0 +1,28 @@
+#!/bin/sh
+# The Debian packages the project needs beyond Python, installed when missing.
+#   libgl1  pymeshlab (the detail meshes of core.solids) loads libGL.so.1
+#   curl    with --test: tests/examples runs examples/curl_session.sh
+# Node.js and npm (the glTF validator of the tests) come with the machine;
+# the tests install the validator itself (tools/gltf-validator, npm ci).
+set -eu
+
+missing=""
+if ! { /sbin/ldconfig -p 2>/dev/null || ldconfig -p 2>/dev/null; } | grep -q 'libGL\.so\.1 '; then
+    missing=" libgl1"
+fi
+if [ "${1:-}" = "--test" ] && ! command -v curl >/dev/null 2>&1; then
+    missing="$missing curl"
+fi
+[ -z "$missing" ] && exit 0
+
+if [ "$(id -u)" = 0 ]; then
+    sudo=""
+elif command -v sudo >/dev/null 2>&1; then
+    sudo="sudo"
+else
+    echo "system-deps: need root (or sudo) to install:$missing" >&2
+    exit 1
+fi
+echo "system-deps: installing$missing" >&2
+$sudo apt-get update -qq
+DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends $missing
