@@ -150,13 +150,19 @@ def render(
         When a solid cannot be built watertight (nothing is written then).
     """
     if solids is None:
-        if getattr(exporter, "uses_solids", True):
-            solids = build_solids(
-                result, thickness=options.wall_thickness, detail=options.detail == "mesh"
-            )
-        else:
-            solids = Solids((), ())
+        solids = solids_for(result, options) if uses_solids(exporter) else Solids((), ())
     return exporter.export(result, solids, options)
+
+
+def uses_solids(exporter: Exporter) -> bool:
+    """Whether ``exporter`` looks at the solids (``uses_solids``, True when absent)."""
+    return bool(getattr(exporter, "uses_solids", True))
+
+
+def solids_for(result: Reconstruction, options: ExportOptions) -> Solids:
+    """The solids ``options`` call for: their wall thickness, detail meshes for ``detail=mesh``."""
+    return build_solids(result, thickness=options.wall_thickness,
+                        detail=options.detail == "mesh")
 
 
 Element = Floor | Ceiling | Wall | Cuboid

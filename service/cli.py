@@ -35,7 +35,7 @@ from core.errors import InvalidInput, ReconError
 from core.inputs import DepthFrame, PointCloud
 from core.params import Parameters
 from core.scene import Reconstruction
-from exporters.base import Exporter, ExportOptions, file_name, render
+from exporters.base import Exporter, ExportOptions, file_name, render, solids_for, uses_solids
 from exporters.registry import ExporterPluginWarning, get_exporter, list_exporters
 
 PROG = "manhattan-mesh"
@@ -224,11 +224,9 @@ def _reconstruct_and_write(
 
     out.mkdir(parents=True, exist_ok=True)
     solids = None
-    if any(getattr(e, "uses_solids", True) for e in exporters):
+    if any(uses_solids(e) for e in exporters):  # built once for every format
         started = time.perf_counter()
-        solids = _import_core("core.solids").build_solids(
-            result, thickness=options.wall_thickness, detail=options.detail == "mesh"
-        )
+        solids = solids_for(result, options)
         logger.info("  %-16s %9.1f ms", "solids", 1000 * (time.perf_counter() - started))
     for exporter in exporters:
         path = out / output_name(exporter, options)

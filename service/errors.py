@@ -29,6 +29,14 @@ class ApiProblem(Exception):
         self.document = problem(status, code, title, detail, **extra)
         self.headers = headers or {}
 
+    @classmethod
+    def from_document(cls, document: dict[str, Any]) -> ApiProblem:
+        """Answer with a problem document made elsewhere (a worker process's)."""
+        core = ("type", "title", "status", "detail")
+        return cls(int(document["status"]), document["type"].rsplit(":", 1)[-1],
+                   document["title"], document["detail"],
+                   **{k: v for k, v in document.items() if k not in core})
+
 
 def problem_response(document: dict[str, Any], request: Request | None = None,
                      headers: dict[str, str] | None = None) -> JSONResponse:

@@ -191,11 +191,8 @@ class JobStore:
             except sqlite3.IntegrityError:
                 if record.idempotency_key is None:
                     raise
-                row = db.execute(
-                    "SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?",
-                    (record.owner, record.idempotency_key),
-                ).fetchone()
-                existing = _record(row)
+                existing = self.get_by_key(record.owner, record.idempotency_key)
+                assert existing is not None  # the unique index said it is there
                 if existing.request_hash != record.request_hash:
                     raise IdempotencyConflict(existing) from None
                 return existing, False

@@ -144,18 +144,10 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int]) -
 
 def run_export(job_dir: str, name: str, options: dict[str, Any], out_path: str) -> int:
     """Write export ``name`` of a finished job to ``out_path``; its size in bytes."""
-    from core.solids import build_solids
     from exporters.base import ExportOptions, render
     from exporters.registry import get_exporter
 
     configure_child_logging()
-    exporter = get_exporter(name)
-    export_options = ExportOptions(**options)
-    result = load_result(Path(job_dir))
-    solids = None
-    if getattr(exporter, "uses_solids", True):
-        solids = build_solids(result, thickness=export_options.wall_thickness,
-                              detail=export_options.detail == "mesh")
-    data = render(exporter, result, export_options, solids)
+    data = render(get_exporter(name), load_result(Path(job_dir)), ExportOptions(**options))
     _write_atomically(Path(out_path), data)
     return len(data)

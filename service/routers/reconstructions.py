@@ -377,10 +377,9 @@ def delete_reconstruction(job_id: str, state: State, caller: Caller) -> Response
 EXPORT_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "The file, with the format's media type (see GET /v1/formats).",
-        "content": {t: {"schema": {"type": "string", "format": "binary"}} for t in (
-            "model/gltf-binary", "model/gltf+json", "model/vnd.usdz+zip", "model/vnd.usda",
-            "model/vnd.usd", "application/zip", "model/obj", "application/x-ply",
-            "application/json", "application/octet-stream", "image/png")},
+        # service.openapi lists every registered exporter's media type here.
+        "content": {"application/octet-stream": {"schema": {"type": "string",
+                                                            "format": "binary"}}},
         "headers": {
             "ETag": {"schema": {"type": "string"}, "description": "Strong validator."},
             "Content-Disposition": {"schema": {"type": "string"}},
@@ -441,7 +440,7 @@ def get_export(
                                 (str(job_dir), exporter.name, json.loads(key), str(path)),
                                 state.settings.export_time_limit, f"the {exporter.name} export")
             except ChildFailed as exc:
-                raise ApiProblem(**_problem_args(exc.problem)) from None
+                raise ApiProblem.from_document(exc.problem) from None
             path.with_suffix(path.suffix + ".etag").unlink(missing_ok=True)
         tag_file = path.with_suffix(path.suffix + ".etag")
         if not tag_file.exists():  # a new export, or a tag file lost
@@ -464,9 +463,4 @@ def _etag_matches(etag: str, if_none_match: str) -> bool:
     tags = [t.strip() for t in if_none_match.split(",")]
     return "*" in tags or etag in [t.removeprefix("W/") for t in tags]
 
-
-def _problem_args(document: dict[str, Any]) -> dict[str, Any]:
-    extra = {k: v for k, v in document.items() if k not in ("type", "title", "status", "detail")}
-    return {"status": int(document["status"]), "code": document["type"].rsplit(":", 1)[-1],
-            "title": document["title"], "detail": document["detail"], **extra}
 
