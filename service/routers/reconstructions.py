@@ -22,7 +22,7 @@ from core.camera import Intrinsics, get_camera_preset
 from core.errors import InputTooLarge, InvalidInput
 from core.inputs import DepthFrame
 from core.params import Parameters
-from core.readers import ReadLimits, sniff_format
+from core.readers import SNIFF_BYTES, ReadLimits, sniff_format
 from exporters.base import ExportOptions, file_name, media_type
 from exporters.registry import available_names, get_exporter
 from service import worker
@@ -296,8 +296,9 @@ def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
         size, digest = _save_upload(upload, path, settings.max_upload_bytes)
         limits = ReadLimits(settings.max_upload_bytes, settings.max_points, settings.max_pixels)
         data = worker.read_request(path, job_request, limits)
-        fmt = job_request["read"].get("input_format") or sniff_format(
-            path.read_bytes()[:4096], name) or "unknown"
+        with open(path, "rb") as head:  # the signature only, not the whole upload again
+            sniffed = sniff_format(head.read(SNIFF_BYTES), name)
+        fmt = job_request["read"].get("input_format") or sniffed or "unknown"
         request_hash = hashlib.sha256(
             (digest + json.dumps(job_request, sort_keys=True)).encode()).hexdigest()
         # The upload's request id goes with the job, so the worker's log lines carry it
