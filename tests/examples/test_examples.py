@@ -10,17 +10,16 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
-import socket
 import subprocess
 import sys
-import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
+
+from tests.service._live import live_server
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -31,18 +30,11 @@ KITCHEN_DEPTH_SCALE = "1000"  # millimetre PNG
 SCAN = REAL / "pcl_room_scan1.pcd"
 #: Not a PLY file (nor any other format): the service must refuse it.
 JUNK = b"\x00\xff\xfe not a point cloud \x07" * 64
-#: Seconds the server may take to become ready; a script may take to run.
-READY_TIMEOUT_S = 30.0
+#: Seconds a script may take to run.
 SCRIPT_TIMEOUT_S = 120.0
 
 pytestmark = pytest.mark.skipif(not (KITCHEN.exists() and SCAN.exists()),
                                 reason=f"shared real data not available in {REAL}")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _clean_env() -> dict[str, str]:
@@ -54,37 +46,8 @@ def _clean_env() -> dict[str, str]:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """The base URL of a ``manhattan-mesh serve`` started for this module."""
-    data_dir = tmp_path_factory.mktemp("server-data")
-    port = _free_port()
-    env = _clean_env()
-    command = [str(Path(sys.executable).with_name("manhattan-mesh")), "serve",
-               "--port", str(port), "--data-dir", str(data_dir), "--log-level", "warning"]
-    log_path = data_dir.parent / "server.log"
-    with log_path.open("wb") as log:
-        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while True:
-            if process.poll() is not None:
-                pytest.fail(f"the server exited ({process.returncode}):\n{log_path.read_text()}")
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                pytest.fail(f"the server was not ready in {READY_TIMEOUT_S:.0f} s:\n"
-                            f"{log_path.read_text()}")
-            time.sleep(0.1)
-        yield url
-    finally:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+    with live_server(tmp_path_factory.mktemp("server") / "data", workers=1) as live:
+        yield live.base_url
 
 
 def _run(command: list[str], env: dict[str, str] | None = None,
