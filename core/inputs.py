@@ -94,10 +94,16 @@ class PointCloud:
         place and get label 0. Infinite values are rejected.
     source : str
         What the cloud was read from, for messages.
+    organised_shape : (H, W) or None
+        The image grid of an *organised* cloud (a PCD with HEIGHT > 1, an
+        ``(H, W, 3)`` array): point ``k`` is pixel ``(k // W, k % W)`` of a
+        camera, and the input frame is that camera's frame (x right, y down,
+        z forward), so its -y is roughly up. None for an unorganised cloud.
     """
 
     points_input: NDArray[np.float64]
     source: str = "<array>"
+    organised_shape: tuple[int, int] | None = None
     kind: str = field(default="points", init=False)
 
     def __post_init__(self) -> None:
@@ -117,6 +123,14 @@ class PointCloud:
             )
         if not np.isfinite(points).all(axis=1).any():
             raise InvalidInput(f"point cloud from {self.source} has no finite point (all NaN)")
+        if self.organised_shape is not None:
+            height, width = (int(n) for n in self.organised_shape)
+            if height < 1 or width < 1 or height * width != points.shape[0]:
+                raise InvalidInput(
+                    f"an organised cloud of {height}x{width} pixels must hold {height * width} "
+                    f"points, got {points.shape[0]}"
+                )
+            self.organised_shape = (height, width)
         self.points_input = _frozen_copy(points, np.float64)
 
     @property

@@ -1,9 +1,11 @@
-"""NumPy ``.npy`` arrays: ``(N, 3)`` points or an ``(H, W)`` depth map.
+"""NumPy ``.npy`` arrays: ``(N, 3)`` points, ``(H, W, 3)`` organised points or an
+``(H, W)`` depth map.
 
 Format: https://numpy.org/doc/stable/reference/generated/numpy.lib.format.html.
 Read without pickles. The shape in the header decides: ``(N, 3)`` is a point
-cloud (metres, input frame), any other 2-D shape a depth map (float metres,
-or integer raw units with a depth scale). The header is checked against the
+cloud (metres, input frame), ``(H, W, 3)`` an organised cloud (a camera's image
+grid of points, in that camera's frame), any other 2-D shape a depth map
+(float metres, or integer raw units with a depth scale). The header is checked against the
 limits before the array is loaded.
 """
 
@@ -25,14 +27,14 @@ _MIN_DEPTH_SIDE_PX = 8
 
 
 class NpyReader:
-    """NumPy arrays: (N, 3) points in metres, or an (H, W) depth map."""
+    """NumPy arrays: (N, 3) or organised (H, W, 3) points in metres, or an (H, W) depth map."""
 
     name: ClassVar[str] = "npy"
     kind: ClassVar[ReaderKind] = "points"
     suffixes: ClassVar[tuple[str, ...]] = (".npy",)
     description: ClassVar[str] = (
-        "NumPy .npy: (N, 3) points in metres, or an (H, W) depth map "
-        "(float metres or integer raw units)"
+        "NumPy .npy: (N, 3) points in metres, organised (H, W, 3) points, or an (H, W) "
+        "depth map (float metres or integer raw units)"
     )
 
     def accept(self, head: bytes) -> bool:
@@ -68,14 +70,17 @@ class NpyReader:
                 "(float metres, or integer raw depth units)"
             )
         is_points = len(shape) == 2 and shape[1] == 3
+        is_organised = len(shape) == 3 and shape[2] == 3 and min(shape[:2]) > 1
         if is_points:
             check_points(int(shape[0]), request)
+        elif is_organised:
+            check_points(int(shape[0]) * int(shape[1]), request)
         elif len(shape) == 2 and min(shape) >= _MIN_DEPTH_SIDE_PX:
             check_pixels(int(shape[0]), int(shape[1]), request)
         else:
             raise InvalidInput(
-                f".npy file {request.source} has shape {shape}; expected (N, 3) points "
-                f"or an (H, W) depth map of at least {_MIN_DEPTH_SIDE_PX}x"
+                f".npy file {request.source} has shape {shape}; expected (N, 3) points, "
+                f"(H, W, 3) organised points or an (H, W) depth map of at least {_MIN_DEPTH_SIDE_PX}x"
                 f"{_MIN_DEPTH_SIDE_PX} pixels"
             )
 
@@ -89,4 +94,8 @@ class NpyReader:
             ) from exc
         if is_points:
             return PointCloud(array, source=request.source)
+        if is_organised:
+            height, width = int(shape[0]), int(shape[1])
+            return PointCloud(array.reshape(height * width, 3), source=request.source,
+                              organised_shape=(height, width))
         return depth_frame_from_raw(array, request)

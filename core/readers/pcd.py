@@ -3,7 +3,8 @@
 Spec: https://pointclouds.org/documentation/tutorials/pcd_file_format.html.
 Ascii, binary and binary_compressed (LZF) data; fields other than ``x``,
 ``y``, ``z`` are ignored. Organised clouds (HEIGHT > 1) keep their NaN
-points, which the pipeline treats as missing. Coordinates are metres, input
+points, which the pipeline treats as missing, and their image grid
+(``PointCloud.organised_shape``): such a cloud is in a camera's frame. Coordinates are metres, input
 frame.
 """
 
@@ -84,4 +85,7 @@ class PcdReader:
                 f"fields x, y, z, found {list(fields)}"
             )
         points = np.asarray(cloud.numpy(("x", "y", "z")), dtype=np.float64)
-        return PointCloud(points, source=request.source)
+        width, height = int(cloud.metadata.width), int(cloud.metadata.height)
+        # HEIGHT > 1: an organised cloud, a camera's image grid in its own frame.
+        organised = (height, width) if height > 1 and width * height == len(points) else None
+        return PointCloud(points, source=request.source, organised_shape=organised)

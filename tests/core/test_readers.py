@@ -163,6 +163,33 @@ def test_pcd_round_trip(tmp_path, encoding):
     np.testing.assert_array_equal(from_bytes.points_input, cloud.points_input)
 
 
+def test_organised_pcd_keeps_its_image_grid():
+    points = _points(48)
+    points[5] = np.nan
+    unorganised = read_input(_pcd_bytes(points, pypcd4.Encoding.BINARY), name="u.pcd")
+    assert unorganised.organised_shape is None
+    text = _pcd_bytes(points, pypcd4.Encoding.ASCII).decode()
+    organised = text.replace("WIDTH 48", "WIDTH 8").replace("HEIGHT 1", "HEIGHT 6")
+    assert organised != text
+    cloud = read_input(organised.encode(), name="o.pcd")
+    assert cloud.organised_shape == (6, 8)
+    assert np.isnan(cloud.points_input[5]).all()
+    np.testing.assert_allclose(cloud.points_input[6:], points[6:], rtol=F32_EPS, atol=1e-9)
+
+
+def test_npy_organised_points():
+    grid = _points(48).reshape(6, 8, 3)
+    cloud = read_input(_npy_bytes(grid), name="o.npy")
+    assert isinstance(cloud, PointCloud)
+    assert cloud.organised_shape == (6, 8)
+    np.testing.assert_array_equal(cloud.points_input, grid.reshape(48, 3))
+
+
+def test_organised_shape_must_match_the_points():
+    with pytest.raises(InvalidInput, match="6x8 pixels must hold 48 points, got 47"):
+        PointCloud(_points(47), organised_shape=(6, 8))
+
+
 def test_nan_rows_are_kept(tmp_path):
     points = _points(50)
     points[[3, 17]] = np.nan
@@ -521,7 +548,7 @@ def test_text_errors():
 
 
 def test_npy_errors():
-    _raises(InvalidInput, "(N, 3)", source=_npy_bytes(np.zeros((4, 4, 3))), name="t.npy")
+    _raises(InvalidInput, "(N, 3)", source=_npy_bytes(np.zeros((4, 4, 2))), name="t.npy")
     _raises(InvalidInput, "(N, 3)", source=_npy_bytes(np.zeros((100, 4))), name="t.npy")
     _raises(InvalidInput, "real numbers",
             source=_npy_bytes(np.array([[1, None, 3]], dtype=object)), name="t.npy")
