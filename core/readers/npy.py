@@ -80,8 +80,8 @@ class NpyReader:
         else:
             raise InvalidInput(
                 f".npy file {request.source} has shape {shape}; expected (N, 3) points, "
-                f"(H, W, 3) organised points or an (H, W) depth map of at least {_MIN_DEPTH_SIDE_PX}x"
-                f"{_MIN_DEPTH_SIDE_PX} pixels"
+                f"(H, W, 3) organised points or an (H, W) depth map of at least "
+                f"{_MIN_DEPTH_SIDE_PX}x{_MIN_DEPTH_SIDE_PX} pixels"
             )
 
         stream.seek(0)
