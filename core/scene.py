@@ -41,12 +41,74 @@ LABEL_NAMES: dict[int, str] = {
 AXIS_NAMES = ("x", "y", "z")
 #: Faces of a cuboid: axis and side.
 FACE_NAMES = ("x-", "x+", "y-", "y+", "z-", "z+")
+#: What an unobserved floor's height was inferred from (``Floor.inferred_from``):
+#: the walls' bottoms, the lowest supporting surfaces and bottoms of standing
+#: things, or a level below the lowest sample.
+FLOOR_INFERENCES = ("walls", "objects", "samples")
+#: Tolerance of unit vectors (``up_runner_up``, oblique wall normals), of an oblique
+#: wall's endpoints lying on its plane, and of polygon edges being axis-parallel, m.
+GEOMETRY_TOLERANCE = 1e-6
+#: Least distance between an oblique wall's endpoints, m: ten times the contract's
+#: precision of lengths, so they stay distinct in ``scene.json``.
+MIN_OBLIQUE_LENGTH = 1e-5
 
 
 def _check_finite(owner: str, **values: float) -> None:
     for name, value in values.items():
         if not math.isfinite(value):
             raise InvalidInput(f"{owner}.{name} must be finite, got {value!r}")
+
+
+def _check_fraction(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not 0.0 <= value <= 1.0:  # NaN fails too
+            raise InvalidInput(f"{owner}.{name} must be a number in [0, 1], got {value!r}")
+
+
+def _check_vector(owner: str, name: str, value: tuple[float, ...], size: int) -> None:
+    if len(value) != size or not all(math.isfinite(v) for v in value):
+        raise InvalidInput(f"{owner}.{name} must be {size} finite numbers, got {value!r}")
+
+
+def _check_unit(owner: str, name: str, value: tuple[float, ...]) -> None:
+    length = math.hypot(*value)
+    if abs(length - 1.0) > GEOMETRY_TOLERANCE:
+        raise InvalidInput(
+            f"{owner}.{name} must be a unit vector (length 1 within {GEOMETRY_TOLERANCE:g}), "
+            f"got {value!r} of length {length:.9g}"
+        )
+
+
+def polygon_area(polygon: tuple[tuple[float, float], ...]) -> float:
+    """Signed area of a polygon in aligned (x, y), m^2: positive when counter-clockwise."""
+    if len(polygon) < 3:
+        return 0.0
+    p = np.asarray(polygon, dtype=np.float64)
+    q = np.roll(p, -1, axis=0)
+    return float(0.5 * np.sum(p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]))
+
+
+def rectilinear_polygon_problem(polygon: tuple[tuple[float, float], ...]) -> str | None:
+    """What keeps ``polygon`` from being a contract polygon, or None when it is one.
+
+    A contract polygon (the footprint, a room's outline) has at least 4 finite
+    corners in aligned (x, y), every edge parallel to the x or y axis (within
+    :data:`GEOMETRY_TOLERANCE`), and runs counter-clockwise around a positive area.
+    """
+    if len(polygon) < 4:
+        return f"needs >= 4 corners, got {len(polygon)}"
+    if not all(len(c) == 2 and all(math.isfinite(v) for v in c) for c in polygon):
+        return "corners must be pairs of finite numbers"
+    for k, (a, b) in enumerate(zip(polygon, polygon[1:] + polygon[:1], strict=True)):
+        if min(abs(b[0] - a[0]), abs(b[1] - a[1])) > GEOMETRY_TOLERANCE:
+            return (
+                f"edges must be parallel to the aligned x or y axis, got edge {k} "
+                f"from {tuple(a)} to {tuple(b)}"
+            )
+    area = polygon_area(polygon)
+    if not area > 0:
+        return f"must be counter-clockwise with a positive area, got signed area {area:.6g} m^2"
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +136,11 @@ class ManhattanFrame:
     downsample_step: float
     downsample_unit: Literal["px", "m"]
     up_source: Literal["estimated", "gravity_hint"] = "estimated"
+    #: How sure the core is that row 2 is up, 0-1 (1.0 with a gravity hint).
+    up_confidence: float = 1.0
+    #: The second most likely up: a unit vector in the input frame, and its confidence.
+    up_runner_up: Vec3 | None = None
+    up_runner_up_confidence: float | None = None
 
     def __post_init__(self) -> None:
         r = np.asarray(self.aligned_from_input, dtype=np.float64)
@@ -83,6 +150,17 @@ class ManhattanFrame:
             raise InvalidInput("rotation must be orthonormal with det +1")
         if not 0.0 <= self.confidence <= 1.0:
             raise InvalidInput(f"frame confidence must be in [0, 1], got {self.confidence}")
+        _check_fraction("frame", up_confidence=self.up_confidence)
+        if (self.up_runner_up is None) != (self.up_runner_up_confidence is None):
+            raise InvalidInput(
+                "frame.up_runner_up and frame.up_runner_up_confidence must be given together "
+                f"or both be None, got up_runner_up={self.up_runner_up!r} and "
+                f"up_runner_up_confidence={self.up_runner_up_confidence!r}"
+            )
+        if self.up_runner_up is not None and self.up_runner_up_confidence is not None:
+            _check_vector("frame", "up_runner_up", tuple(self.up_runner_up), 3)
+            _check_unit("frame", "up_runner_up", tuple(self.up_runner_up))
+            _check_fraction("frame", up_runner_up_confidence=self.up_runner_up_confidence)
 
     @property
     def matrix(self) -> NDArray[np.float64]:
@@ -97,15 +175,40 @@ class ManhattanFrame:
 
 @dataclass(frozen=True, slots=True)
 class Floor:
-    """The floor plane ``aligned z == height``."""
+    """The floor plane ``aligned z == height``.
+
+    ``observed`` is False when the floor plane was not seen (a depth frame
+    looking at cabinets from close by) and its height was inferred;
+    ``inferred_from`` then says from what (:data:`FLOOR_INFERENCES`): the
+    walls' bottoms, the objects (the lowest supporting surfaces, the bottoms
+    of standing things) or the samples (below the lowest one). It is None
+    exactly when the floor was observed.
+    """
 
     height: float
     observed_fraction: float
     residual: float  # median point-to-plane distance of its samples, m
     id: str = "floor"
+    observed: bool = True
+    inferred_from: Literal["walls", "objects", "samples"] | None = None
 
     def __post_init__(self) -> None:
         _check_finite("floor", height=self.height, residual=self.residual)
+        if self.inferred_from is not None and self.inferred_from not in FLOOR_INFERENCES:
+            raise InvalidInput(
+                f"floor.inferred_from must be one of {', '.join(FLOOR_INFERENCES)} or None, "
+                f"got {self.inferred_from!r}"
+            )
+        if self.observed and self.inferred_from is not None:
+            raise InvalidInput(
+                "floor.inferred_from must be None when the floor was observed, "
+                f"got {self.inferred_from!r}"
+            )
+        if not self.observed and self.inferred_from is None:
+            raise InvalidInput(
+                "floor.inferred_from must say what the height of an unobserved floor was "
+                f"inferred from ({', '.join(FLOOR_INFERENCES)}), got None"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,9 +219,12 @@ class Ceiling:
     observed: bool
     residual: float | None
     id: str = "ceiling"
+    #: Fraction of the ceiling (footprint area) that was seen, 0-1.
+    observed_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         _check_finite("ceiling", height=self.height)
+        _check_fraction("ceiling", observed_fraction=self.observed_fraction)
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,6 +260,99 @@ class Wall:
     @property
     def length(self) -> float:
         return self.end - self.start
+
+
+@dataclass(frozen=True, slots=True)
+class ObliqueWall:
+    """A vertical wall off the Manhattan axes (a 45-degree wall cutting a corner).
+
+    Its plane is ``normal . (x, y) == offset`` in aligned coordinates; ``normal``
+    is a horizontal unit vector pointing into the room. The wall runs from
+    ``start`` to ``end`` (aligned (x, y), both on the plane) and from
+    ``bottom`` to ``top`` (aligned z), metres.
+    """
+
+    id: str
+    normal: tuple[float, float]
+    offset: float
+    start: tuple[float, float]
+    end: tuple[float, float]
+    bottom: float
+    top: float
+    observed_fraction: float
+    residual: float | None = None
+
+    def __post_init__(self) -> None:
+        owner = f"oblique wall {self.id}"
+        _check_vector(owner, "normal", tuple(self.normal), 2)
+        _check_vector(owner, "start", tuple(self.start), 2)
+        _check_vector(owner, "end", tuple(self.end), 2)
+        _check_finite(owner, offset=self.offset, bottom=self.bottom, top=self.top)
+        _check_unit(owner, "normal", tuple(self.normal))
+        _check_fraction(owner, observed_fraction=self.observed_fraction)
+        if self.residual is not None:
+            _check_finite(owner, residual=self.residual)
+        if not self.top > self.bottom:
+            raise InvalidInput(f"{owner}: top ({self.top}) must exceed bottom ({self.bottom})")
+        if not self.length >= MIN_OBLIQUE_LENGTH:
+            raise InvalidInput(
+                f"{owner}: start and end must be at least {MIN_OBLIQUE_LENGTH:g} m apart, "
+                f"got {tuple(self.start)} and {tuple(self.end)}"
+            )
+        nx, ny = self.normal
+        for name, (x, y) in (("start", self.start), ("end", self.end)):
+            off = nx * x + ny * y - self.offset
+            if abs(off) > GEOMETRY_TOLERANCE:
+                raise InvalidInput(
+                    f"{owner}: {name} {(x, y)} must lie on the plane normal . (x, y) == "
+                    f"{self.offset} within {GEOMETRY_TOLERANCE:g} m, got {off:.3g} m off it"
+                )
+
+    @property
+    def length(self) -> float:
+        """Horizontal length from ``start`` to ``end``, m."""
+        return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
+
+    @property
+    def angle_deg(self) -> float:
+        """Angle between the wall and the nearest aligned axis, degrees (0-45)."""
+        a, b = sorted((abs(self.normal[0]), abs(self.normal[1])))
+        return math.degrees(math.atan2(a, b))
+
+
+@dataclass(frozen=True, slots=True)
+class RoomOutline:
+    """One room of the space: its floor polygon and what bounds and joins it.
+
+    ``polygon`` is in aligned (x, y), metres: counter-clockwise, rectilinear,
+    at least 4 corners. ``walls`` are the ids of the walls (or oblique walls)
+    around it; ``neighbours`` the ids of the rooms joined to it by an
+    opening. A room is not an element: it has no solid and no label.
+    """
+
+    id: str
+    polygon: tuple[tuple[float, float], ...]
+    walls: tuple[str, ...] = ()
+    neighbours: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.id, str) or not self.id:
+            raise InvalidInput(f"a room id must be a non-empty string, got {self.id!r}")
+        problem = rectilinear_polygon_problem(tuple(self.polygon))
+        if problem is not None:
+            raise InvalidInput(f"room {self.id}: polygon {problem}")
+        for name in ("walls", "neighbours"):
+            ids = list(getattr(self, name))
+            repeated = sorted({i for i in ids if ids.count(i) > 1})
+            if repeated:
+                raise InvalidInput(f"room {self.id}: {name} lists {repeated} more than once")
+        if self.id in self.neighbours:
+            raise InvalidInput(f"room {self.id} cannot be its own neighbour")
+
+    @property
+    def area(self) -> float:
+        """Floor area of the room, m^2."""
+        return polygon_area(tuple(self.polygon))
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,9 +406,19 @@ class Cuboid:
         return np.asarray(self.center) + 0.5 * np.asarray(self.size)
 
 
+#: Anything with an id in ``Scene.elements``.
+Element = Floor | Ceiling | Wall | ObliqueWall | Cuboid
+
+
 @dataclass(frozen=True, slots=True)
 class Scene:
-    """A reconstructed room, as the contract describes it."""
+    """A reconstructed room, as the contract describes it.
+
+    ``oblique_walls`` are elements like the walls (they follow them in
+    :attr:`elements`); ``rooms`` are not elements: outlines of the rooms of
+    the space, whose ``walls`` name walls or oblique walls of this scene and
+    whose ``neighbours`` name each other.
+    """
 
     input: InputInfo
     frame: ManhattanFrame
@@ -224,6 +433,8 @@ class Scene:
     gravity_hint: Vec3 | None = None
     schema_version: str = field(default=SCHEMA_VERSION)
     units: str = "m"
+    oblique_walls: tuple[ObliqueWall, ...] = ()
+    rooms: tuple[RoomOutline, ...] = ()
 
     def __post_init__(self) -> None:
         ids = [e.id for e in self.elements]
@@ -232,14 +443,51 @@ class Scene:
             raise InvalidInput(f"element ids must be unique, repeated: {duplicates}")
         if len(self.footprint) and len(self.footprint) < 4:
             raise InvalidInput(f"footprint needs >= 4 corners, got {len(self.footprint)}")
+        room_ids = [room.id for room in self.rooms]
+        repeated = sorted({i for i in room_ids if room_ids.count(i) > 1})
+        if repeated:
+            raise InvalidInput(f"room ids must be unique, repeated: {repeated}")
+        clashes = sorted(set(room_ids) & set(ids))
+        if clashes:
+            raise InvalidInput(f"room ids must differ from element ids, both: {clashes}")
+        wall_ids = {w.id for w in self.walls} | {w.id for w in self.oblique_walls}
+        by_id = {room.id: room for room in self.rooms}
+        for room in self.rooms:
+            unknown = [w for w in room.walls if w not in wall_ids]
+            if unknown:
+                raise InvalidInput(
+                    f"room {room.id}: walls must be ids of walls or oblique walls, got "
+                    f"{unknown}; the scene's are {sorted(wall_ids)}"
+                )
+            for other in room.neighbours:
+                if other not in by_id:
+                    raise InvalidInput(
+                        f"room {room.id}: neighbour {other!r} is not a room of the scene "
+                        f"({sorted(by_id)})"
+                    )
+                if room.id not in by_id[other].neighbours:
+                    raise InvalidInput(
+                        f"room {room.id} lists {other} as a neighbour, but {other} does not "
+                        f"list {room.id}: an opening joins both"
+                    )
 
     @property
-    def elements(self) -> tuple[Floor | Ceiling | Wall | Cuboid, ...]:
-        """Every element with an id, in the contract's order."""
-        head: tuple[Floor | Ceiling | Wall | Cuboid, ...] = (self.floor,)
+    def elements(self) -> tuple[Element, ...]:
+        """Every element with an id, in the contract's order.
+
+        Floor, ceiling (if any), walls, oblique walls, objects: the indices of
+        ``Reconstruction.element_index`` and of the labels legends count in this
+        order. Rooms are not elements.
+        """
+        head: tuple[Element, ...] = (self.floor,)
         if self.ceiling is not None:
             head += (self.ceiling,)
-        return head + self.walls + self.objects
+        return head + self.walls + self.oblique_walls + self.objects
+
+    @property
+    def first_object_index(self) -> int:
+        """Index of the first object in :attr:`elements` (objects come last)."""
+        return len(self.elements) - len(self.objects)
 
     @property
     def room_height(self) -> float | None:

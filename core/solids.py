@@ -12,7 +12,17 @@ The room is a shell with no gaps and no overlaps, in the aligned frame
   the part of the ring behind it, from ``floor - t`` to ``top + t`` (to
   ``top`` when there is no ceiling slab to meet), and a corner square
   belongs to the first wall (in scene order) that reaches it.
-  The inner face of every wall lies on its plane.
+  The inner face of every wall lies on its plane;
+- each **oblique wall** (off the Manhattan axes) is the slab of thickness
+  ``t`` behind its face (away from its normal), along its extent from
+  ``start`` to ``end``, intersected with the footprint prism from the floor
+  height to ``top``: inside the room, so it never overlaps the wall ring, the
+  floor slab below or the ceiling slab above (which starts at ``top``); where
+  two oblique slabs cross, the first in scene order keeps the overlap.
+
+A scene without walls (a frame that sees only floor and objects) has its
+slabs and objects only; a scene without a footprint has no structure solids
+at all (:class:`SolidFailed`).
 
 Objects are their cuboids; with ``detail=True``, an object also gets a detail
 mesh: pymeshlab's alpha wrap (CGAL) of its observed samples together with
@@ -35,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.errors import InvalidInput, SolidFailed
-from core.scene import LABEL_WALL, Cuboid, Reconstruction, Scene, Wall
+from core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
 
 #: Default wall and slab thickness, m (issue 4).
 DEFAULT_THICKNESS = 0.1
@@ -132,7 +142,7 @@ class Solids:
     Parameters
     ----------
     structure : tuple of Solid
-        Floor, ceiling (if any) and walls, in scene order.
+        Floor, ceiling (if any), walls and oblique walls, in scene order.
     cuboids : tuple of Solid
         One per object, in scene order.
     details : tuple of Solid
@@ -207,8 +217,9 @@ def _rect(x0: float, y0: float, x1: float, y1: float) -> m3.CrossSection:
 def _outline(scene: Scene) -> m3.CrossSection:
     if len(scene.footprint) < 4:
         raise SolidFailed(
-            f"the scene has no footprint ({len(scene.footprint)} corners), so its floor, "
-            "ceiling and walls have no extent"
+            f"the scene has no footprint ({len(scene.footprint)} corners; a footprint needs "
+            "at least 4), so its floor, ceiling and walls have no extent and no structure "
+            "solid can be built"
         )
     section = m3.CrossSection([np.asarray(scene.footprint, dtype=np.float64)])
     if section.area() <= 0:
@@ -246,8 +257,24 @@ def _wall_band(wall: Wall, t: float) -> m3.CrossSection:
     return _rect(a0, b0, a1, b1) if wall.axis == "x" else _rect(b0, a0, b1, a1)
 
 
+def _oblique_band(wall: ObliqueWall, t: float) -> tuple[m3.CrossSection, float]:
+    """The rectangle behind ``wall``'s face (``t`` against its normal), and its area, m^2."""
+    start, end = np.asarray(wall.start), np.asarray(wall.end)
+    back = -t * np.asarray(wall.normal)
+    corners = np.array([start, end, end + back, start + back])
+    x, y = corners[:, 0], corners[:, 1]
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
+        corners = corners[::-1]  # counter-clockwise, as Clipper's positive fill wants
+    return m3.CrossSection([np.ascontiguousarray(corners)]), wall.length * t
+
+
 def structure_solids(scene: Scene, top: float, thickness: float) -> tuple[Solid, ...]:
-    """Floor slab, ceiling slab and wall solids, in scene order (see the module docstring)."""
+    """Floor slab, ceiling slab, wall and oblique wall solids, in scene order.
+
+    See the module docstring. Raises :class:`SolidFailed` when the scene has no
+    footprint, when a wall lies on no edge of it, or when an oblique wall's
+    slab has nothing inside it.
+    """
     t = float(thickness)
     if not t > 0:
         raise InvalidInput(f"wall thickness must be positive, got {thickness!r} m")
@@ -275,6 +302,25 @@ def structure_solids(scene: Scene, top: float, thickness: float) -> tuple[Solid,
         solids.append(
             _checked(wall.id, "wall", "wall", _prism(piece, floor - t, wall_hi),
                      piece_area * height)
+        )
+    # Oblique walls stand inside the footprint, between the floor slab's top and
+    # ``top`` (the ceiling slab's bottom, or the walls' top with no ceiling).
+    inner = top - floor
+    claimed_inside = m3.CrossSection()
+    for oblique in scene.oblique_walls:
+        band, band_area = _oblique_band(oblique, t)
+        piece = (band ^ outline) - claimed_inside
+        claimed_inside = claimed_inside + piece
+        piece_area = piece.area()
+        if piece.is_empty() or piece_area <= 0:
+            raise SolidFailed(
+                f"{oblique.id}: the slab behind it (from {oblique.start} to {oblique.end}, "
+                f"{t:g} m thick) lies outside the footprint or behind an earlier oblique "
+                "wall, so it has no solid"
+            )
+        solids.append(
+            _checked(oblique.id, "wall", "wall", _prism(piece, floor, top),
+                     (0.0, band_area * inner))
         )
     return tuple(solids)
 
@@ -394,7 +440,7 @@ def build_solids(
     if detail and scene.objects:
         points_aligned = result.points_input.reshape(-1, 3) @ scene.frame.matrix.T
         index = result.element_index.ravel()
-        first_object = len(scene.elements) - len(scene.objects)
+        first_object = scene.first_object_index
         for k, cuboid in enumerate(scene.objects):
             solid = detail_solid(cuboid, points_aligned[index == first_object + k])
             if solid is not None:

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.errors import InvalidInput
-from core.scene import Ceiling, Cuboid, Floor, Reconstruction, Wall
+from core.scene import Ceiling, Cuboid, Element, Floor, ObliqueWall, Reconstruction
 from core.solids import DEFAULT_THICKNESS, Solid, Solids, build_solids
 
 Frame = Literal["input", "aligned"]
@@ -51,7 +51,7 @@ class ExportOptions:
         uploaded data; ``"aligned"`` is the Manhattan frame,
         ``p_aligned = R @ p_input`` (contract, "Frames and units").
     include : "structure", "objects" or "both"
-        Room structure (floor, ceiling, walls), objects, or both.
+        Room structure (floor, ceiling, walls, oblique walls), objects, or both.
     detail : "cuboids" or "mesh"
         Objects as their cuboids, or as their detail meshes where they have one
         (the cuboid otherwise).
@@ -165,16 +165,13 @@ def solids_for(result: Reconstruction, options: ExportOptions) -> Solids:
                         detail=options.detail == "mesh")
 
 
-Element = Floor | Ceiling | Wall | Cuboid
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class ExportItem:
     """One element to write.
 
     Parameters
     ----------
-    element : Floor, Ceiling, Wall or Cuboid
+    element : Floor, Ceiling, Wall, ObliqueWall or Cuboid
     solid : Solid
     vertices : (V, 3) float64, m, in the frame ``options.frame`` names
     triangles : (F, 3) int32, counter-clockwise seen from outside
@@ -208,12 +205,15 @@ def element_metadata(element: Element, solid: Solid) -> dict[str, Any]:
 
     Keys: ``id``, ``class``, ``kind`` (slab, wall, cuboid or detail),
     ``dimensions`` (aligned x, y, z extent of the solid, m), ``volume`` (m^3),
-    ``confidence`` (0-1: an object's cuboid confidence; for floor and walls
-    the fraction of their surface that was observed; for the ceiling 1 if it
-    was observed, else 0), ``observed`` (bool) and ``inferred`` (the faces
-    that were completed for an object, ``["all"]`` for an unobserved
-    structure element, else ``[]``). Objects also carry ``observed_faces``,
-    ``supported_by``, ``attached_to`` and ``shape``.
+    ``confidence`` (0-1: an object's cuboid confidence; for the floor, the
+    ceiling and the walls the fraction of their surface that was observed),
+    ``observed`` (bool) and ``inferred`` (the faces that were completed for an
+    object, ``["all"]`` for an unobserved structure element, else ``[]``).
+    The floor also carries ``inferred_from`` (what an unobserved floor's
+    height was inferred from: ``walls``, ``objects`` or ``samples``; None when
+    observed); an oblique wall ``normal`` (aligned (x, y), into the room) and
+    ``angle_deg`` (to the nearest aligned axis). Objects also carry
+    ``observed_faces``, ``supported_by``, ``attached_to`` and ``shape``.
     """
     meta: dict[str, Any] = {
         "id": solid.element_id,
@@ -232,17 +232,25 @@ def element_metadata(element: Element, solid: Solid) -> dict[str, Any]:
             attached_to=element.attached_to,
             shape=element.shape,
         )
-    elif isinstance(element, Ceiling):
+    elif isinstance(element, Floor | Ceiling):
+        observed = bool(element.observed)
         meta.update(
-            confidence=1.0 if element.observed else 0.0,
-            observed=element.observed,
-            inferred=[] if element.observed else ["all"],
+            confidence=element.observed_fraction,
+            observed=observed,
+            inferred=[] if observed else ["all"],
         )
+        if isinstance(element, Floor):
+            meta.update(inferred_from=element.inferred_from)
     else:
         fraction = element.observed_fraction
         meta.update(
             confidence=fraction, observed=fraction > 0, inferred=[] if fraction > 0 else ["all"]
         )
+        if isinstance(element, ObliqueWall):
+            meta.update(
+                normal=[round(float(v), 9) for v in element.normal],
+                angle_deg=round(element.angle_deg, 6),
+            )
     return meta
 
 

@@ -23,7 +23,7 @@ the contract: ``p_aligned = R @ p_input``). Simulators that trust
 The stage::
 
     /Room                     Xform, default prim, kind "component", customData: scene metadata
-        Structure             Xform: floor, ceiling, walls, in scene order
+        Structure             Xform: floor, ceiling, walls, oblique walls, in scene order
             floor             Mesh, named by the element id
             wall_0 ...
         Objects               Xform: the objects, in scene order

@@ -87,6 +87,7 @@ class Job(BaseModel):
         "input": {"name": "frame.png", "format": "png", "kind": "depth", "bytes": 183211},
         "timings_ms": {"read_ms": 12.1, "reconstruct_ms": 611.0, "save_ms": 9.3,
                        "total_ms": 633.0},
+        "warnings": ["the floor was not seen: its height is inferred from the objects"],
         "scene": None, "error": None,
         "links": {"self": f"/v1/reconstructions/{EXAMPLE_ID}",
                   "exports": {"glb": f"/v1/reconstructions/{EXAMPLE_ID}/exports/glb"}},
@@ -103,6 +104,10 @@ class Job(BaseModel):
     finished_at: datetime | None
     input: InputSummary
     timings_ms: dict[str, float] = Field(description="Reading, reconstruction and saving, ms.")
+    warnings: list[str] = Field(
+        description="The scene's warnings once succeeded (weak evidence for up, an inferred "
+                    "floor, ...), so a client sees them without opening the scene; [] otherwise.",
+    )
     scene: Annotated[
         dict[str, Any] | None,
         WithJsonSchema({"anyOf": [SCENE_REF, {"type": "null"}],
@@ -123,6 +128,7 @@ class Job(BaseModel):
         scene = None
         if record.status == "succeeded" and scene_path is not None and scene_path.exists():
             scene = json.loads(scene_path.read_text("utf-8"))
+        warnings = [str(w) for w in scene.get("warnings", [])] if scene is not None else []
         return cls(
             id=record.id, status=record.status, progress=record.progress, stage=record.stage,
             attempts=record.attempts, created_at=_iso(record.created_at),
@@ -130,7 +136,7 @@ class Job(BaseModel):
             input=InputSummary(name=record.input_name, format=record.input_format,
                                kind=record.input_kind,
                                bytes=record.input_bytes),
-            timings_ms=record.timings, scene=scene, error=record.error,
+            timings_ms=record.timings, warnings=warnings, scene=scene, error=record.error,
             links=JobLinks(self_=url, exports={f: f"{url}/exports/{f}" for f in formats}),
         )
 

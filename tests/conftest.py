@@ -26,7 +26,9 @@ from core.scene import (
     Floor,
     InputInfo,
     ManhattanFrame,
+    ObliqueWall,
     Reconstruction,
+    RoomOutline,
     Scene,
     Wall,
 )
@@ -41,6 +43,8 @@ if str(PLUGINS) not in sys.path:
 #: the aligned axes in camera coordinates; row 2, up, is camera -y.
 ALIGNED_FROM_CAMERA = ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0))
 IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+#: sqrt(1/2) at the contract's precision of unit vectors (1e-9).
+HALF_SQRT2 = 0.707106781
 
 
 def make_rectangle_scene() -> Scene:
@@ -125,6 +129,96 @@ def make_open_top_scene() -> Scene:
     )
 
 
+def make_oblique_scene() -> Scene:
+    r"""The contract's example room with a 45-degree wall cutting its (x1, y1) corner.
+
+    Every new field of the contract is set: up's confidence and runner-up, the
+    ceiling's observed fraction, one oblique wall and the one room::
+
+        (x0,y1) +-----------+ (x1 - 1, y1)
+                |            \  oblique_wall_0, normal (-1, -1)/sqrt 2, into the room
+                |             + (x1, y1 - 1)
+                |             |
+        (x0,y0) +-------------+ (x1,y0)
+    """
+    scene = make_rectangle_scene()
+    x1, y1 = scene.footprint[2]
+    normal = (-HALF_SQRT2, -HALF_SQRT2)
+    start, end = (round(x1 - 1.0, 6), y1), (x1, round(y1 - 1.0, 6))
+    offset = round(normal[0] * start[0] + normal[1] * start[1], 6)
+    assert scene.ceiling is not None
+    oblique = ObliqueWall("oblique_wall_0", normal, offset, start, end,
+                          scene.floor.height, scene.ceiling.height, 0.62, 0.003)
+    room = RoomOutline("room_0", scene.footprint, (*(w.id for w in scene.walls), oblique.id))
+    return Scene(
+        input=scene.input,
+        frame=ManhattanFrame(ALIGNED_FROM_CAMERA, 0.97, True, 3.0, "px", "estimated",
+                             up_confidence=0.81, up_runner_up=(0.0, 0.0, -1.0),
+                             up_runner_up_confidence=0.14),
+        floor=scene.floor,
+        ceiling=Ceiling(scene.ceiling.height, True, 0.007, observed_fraction=0.35),
+        walls=scene.walls,
+        oblique_walls=(oblique,),
+        footprint=scene.footprint,
+        rooms=(room,),
+        objects=scene.objects,
+        timings_ms=scene.timings_ms,
+        warnings=("up is uncertain: 0.81 (runner-up (0, 0, -1) at 0.14)",),
+        parameters=scene.parameters,
+        gravity_hint=None,
+    )
+
+
+def make_two_room_scene() -> Scene:
+    """The L-shaped room as two rooms joined by an opening (x = 2 between y = 0 and 2)."""
+    scene = make_l_shaped_scene()
+    rooms = (
+        RoomOutline("room_0", ((0.0, 0.0), (2.0, 0.0), (2.0, 3.0), (0.0, 3.0)),
+                    ("wall_0", "wall_3", "wall_4", "wall_5"), ("room_1",)),
+        RoomOutline("room_1", ((2.0, 0.0), (4.0, 0.0), (4.0, 2.0), (2.0, 2.0)),
+                    ("wall_0", "wall_1", "wall_2"), ("room_0",)),
+    )
+    return Scene(
+        input=scene.input, frame=scene.frame, floor=scene.floor, ceiling=scene.ceiling,
+        walls=scene.walls, footprint=scene.footprint, rooms=rooms, objects=scene.objects,
+        timings_ms=scene.timings_ms, warnings=scene.warnings, parameters=scene.parameters,
+    )
+
+
+def make_no_walls_scene() -> Scene:
+    """A depth frame that sees only the floor and two objects: no wall, no ceiling."""
+    return Scene(
+        input=InputInfo("depth", 307_200, 20_512, (480, 640), "close.png"),
+        frame=ManhattanFrame(ALIGNED_FROM_CAMERA, 0.74, True, 3.0, "px", "estimated",
+                             up_confidence=0.66, up_runner_up=(0.0, 0.0, -1.0),
+                             up_runner_up_confidence=0.3),
+        floor=Floor(-1.1, 0.71, 0.004),
+        ceiling=None,
+        walls=(),
+        footprint=((-1.0, 0.5), (1.2, 0.5), (1.2, 2.8), (-1.0, 2.8)),
+        objects=(
+            Cuboid("object_0", (0.0, 1.5, -0.7), (0.6, 0.5, 0.8), "object", 3, 0.7,
+                   supported_by="floor"),
+            Cuboid("object_1", (0.8, 2.2, -0.9), (0.4, 0.4, 0.4), "object", 2, 0.5,
+                   supported_by="floor"),
+        ),
+        warnings=("no wall found: the footprint is the floor's extent",),
+    )
+
+
+def make_inferred_floor_scene() -> Scene:
+    """The contract's example room whose floor was not seen: its height comes from the objects."""
+    scene = make_rectangle_scene()
+    floor = Floor(-1.21, 0.0, 0.0, observed=False, inferred_from="objects")
+    return Scene(
+        input=scene.input, frame=scene.frame, floor=floor, ceiling=scene.ceiling,
+        walls=scene.walls, footprint=scene.footprint, objects=scene.objects,
+        timings_ms=scene.timings_ms,
+        warnings=("the floor was not seen: its height is inferred from the objects",),
+        parameters=scene.parameters, gravity_hint=scene.gravity_hint,
+    )
+
+
 def _labels_and_index(scene: Scene, labels: np.ndarray) -> np.ndarray:
     """An element index consistent with the labels (first element of each kind)."""
     ids = [e.id for e in scene.elements]
@@ -154,14 +248,26 @@ def make_point_reconstruction(n_points: int = 500) -> Reconstruction:
     return Reconstruction(scene, labels, _labels_and_index(scene, labels), points)
 
 
-def make_depth_reconstruction(height: int = 12, width: int = 16) -> Reconstruction:
-    """A depth-map result: labels of shape (H, W), floor below, walls above."""
-    scene = make_rectangle_scene()
+def make_depth_reconstruction(
+    height: int = 12, width: int = 16, scene: Scene | None = None
+) -> Reconstruction:
+    """A depth-map result: labels of shape (H, W), floor below, walls above.
+
+    ``scene`` defaults to :func:`make_rectangle_scene`; samples of an element
+    kind it lacks (no ceiling, no walls) are clutter.
+    """
+    scene = make_rectangle_scene() if scene is None else scene
     labels = np.full((height, width), LABEL_WALL, dtype=np.uint8)
     labels[height // 2 :, :] = LABEL_FLOOR
     labels[0, :] = LABEL_CEILING
     labels[:, 0] = LABEL_UNUSED
     labels[4:6, 6:9] = LABEL_OBJECT
+    if scene.ceiling is None:
+        labels[labels == LABEL_CEILING] = LABEL_CLUTTER
+    if not scene.walls:
+        labels[labels == LABEL_WALL] = LABEL_CLUTTER
+    if not scene.objects:
+        labels[labels == LABEL_OBJECT] = LABEL_CLUTTER
     v, u = np.mgrid[0:height, 0:width].astype(np.float64)
     points = np.stack([(u - width / 2) * 0.1, (v - height / 2) * 0.1, np.full_like(u, 2.0)], -1)
     points[labels == LABEL_UNUSED] = np.nan
@@ -181,6 +287,26 @@ def l_shaped_scene() -> Scene:
 @pytest.fixture
 def open_top_scene() -> Scene:
     return make_open_top_scene()
+
+
+@pytest.fixture
+def oblique_scene() -> Scene:
+    return make_oblique_scene()
+
+
+@pytest.fixture
+def two_room_scene() -> Scene:
+    return make_two_room_scene()
+
+
+@pytest.fixture
+def no_walls_scene() -> Scene:
+    return make_no_walls_scene()
+
+
+@pytest.fixture
+def inferred_floor_scene() -> Scene:
+    return make_inferred_floor_scene()
 
 
 @pytest.fixture(params=["points", "depth"])

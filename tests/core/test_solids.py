@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from core.errors import SolidFailed
-from core.scene import LABEL_WALL, Cuboid, Reconstruction, Scene, Wall
+from core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
 from core.solids import (
     Solid,
     TriangleMesh,
@@ -20,7 +20,15 @@ from core.solids import (
     structure_solids,
     wall_top,
 )
-from tests.conftest import make_l_shaped_scene, make_open_top_scene, make_rectangle_scene
+from tests.conftest import (
+    HALF_SQRT2,
+    make_depth_reconstruction,
+    make_l_shaped_scene,
+    make_no_walls_scene,
+    make_oblique_scene,
+    make_open_top_scene,
+    make_rectangle_scene,
+)
 
 T = 0.1
 
@@ -119,8 +127,116 @@ def test_a_wall_off_the_footprint_is_an_error() -> None:
 
 def test_no_footprint_is_an_error() -> None:
     scene = dataclasses.replace(make_rectangle_scene(), footprint=(), walls=())
-    with pytest.raises(SolidFailed, match="no footprint"):
+    with pytest.raises(SolidFailed, match=r"no footprint \(0 corners; a footprint needs at least "
+                                          r"4\).* no structure solid can be built"):
         structure_solids(scene, 1.43, T)
+    with pytest.raises(SolidFailed, match="no footprint"):
+        build_solids(make_depth_reconstruction(scene=scene))
+
+
+# --- oblique walls --------------------------------------------------------------------
+
+
+def _union_is_disjoint(solids: tuple[Solid, ...]) -> m3.Manifold:
+    parts = [_manifold(s) for s in solids]
+    union = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
+    # Disjoint: the parts' volumes add up to the union's (Clipper's 1e-8 m precision).
+    assert sum(p.volume() for p in parts) == pytest.approx(union.volume(), rel=1e-6)
+    return union
+
+
+def test_oblique_wall_solid_stands_behind_its_face_inside_the_room() -> None:
+    scene = make_oblique_scene()
+    assert scene.ceiling is not None
+    top, floor = scene.ceiling.height, scene.floor.height
+    solids = structure_solids(scene, top, T)
+    assert [s.element_id for s in solids] == [e.id for e in scene.elements[: len(solids)]]
+    (oblique,) = scene.oblique_walls
+    solid = solids[-1]
+    assert (solid.element_id, solid.label, solid.kind) == (oblique.id, "wall", "wall")
+    assert solid.mesh.is_watertight() and _manifold(solid).status() == m3.Error.NoError
+    v = solid.mesh.vertices_aligned
+    # Inside the footprint prism, between the floor slab's top and the ceiling slab's bottom.
+    lo, hi = np.min(scene.footprint, axis=0), np.max(scene.footprint, axis=0)
+    assert (v[:, :2] >= lo - 1e-7).all() and (v[:, :2] <= hi + 1e-7).all()
+    assert (v[:, 2].min(), v[:, 2].max()) == pytest.approx((floor, top), abs=1e-12)
+    # Behind its face: from the plane to t against the normal.
+    across = v[:, :2] @ np.asarray(oblique.normal) - oblique.offset
+    assert across.max() == pytest.approx(0.0, abs=1e-6), "the face is on the plane"
+    assert across.min() == pytest.approx(-T, abs=1e-6), "t behind it"
+    # The slab L x t, less the two corners of side t cut off by the footprint (45 degrees).
+    unclipped = oblique.length * T * (top - floor)
+    assert solid.volume == pytest.approx((oblique.length * T - T * T) * (top - floor), rel=1e-6)
+    assert 0 < solid.volume <= unclipped * (1 + 1e-6)
+    # The rest of the shell is unchanged, and the oblique wall overlaps none of it.
+    plain = structure_solids(dataclasses.replace(scene, oblique_walls=(), rooms=()), top, T)
+    for a, b in zip(plain, solids, strict=False):
+        assert a.element_id == b.element_id and a.volume == pytest.approx(b.volume, rel=1e-12)
+    _union_is_disjoint(solids)
+
+
+def test_oblique_wall_without_a_ceiling_ends_at_the_top() -> None:
+    scene = dataclasses.replace(make_oblique_scene(), ceiling=None)
+    solid = structure_solids(scene, 2.0, T)[-1]
+    z = solid.mesh.vertices_aligned[:, 2]
+    assert (z.min(), z.max()) == pytest.approx((scene.floor.height, 2.0))
+
+
+def test_crossing_oblique_walls_share_nothing() -> None:
+    """Two oblique walls meeting at a point: the first keeps the overlap of their slabs."""
+    scene = make_oblique_scene()
+    (first,) = scene.oblique_walls
+    x, y = first.end
+    # A second wall at 135 degrees from the first's end, towards (x - 1, y - 1).
+    second = ObliqueWall("oblique_wall_1", (HALF_SQRT2, -HALF_SQRT2),
+                         round(HALF_SQRT2 * x - HALF_SQRT2 * y, 6), (x, y),
+                         (round(x - 1.0, 6), round(y - 1.0, 6)), -1.21, 1.43, 0.2)
+    scene = dataclasses.replace(scene, oblique_walls=(first, second))
+    solids = structure_solids(scene, 1.43, T)
+    assert [s.element_id for s in solids[-2:]] == ["oblique_wall_0", "oblique_wall_1"]
+    _union_is_disjoint(solids)
+    for solid in solids[-2:]:
+        assert solid.mesh.is_watertight() and solid.volume > 0
+
+
+def test_an_oblique_wall_outside_the_footprint_is_an_error() -> None:
+    scene = make_oblique_scene()
+    stray = ObliqueWall("oblique_wall_9", (HALF_SQRT2, HALF_SQRT2), round(HALF_SQRT2 * 20.0, 6),
+                        (10.0, 10.0), (11.0, 9.0), -1.21, 1.43, 0.5)
+    scene = dataclasses.replace(scene, oblique_walls=(stray,), rooms=())
+    with pytest.raises(SolidFailed, match=r"oblique_wall_9: the slab behind it .* lies outside "
+                                          r"the footprint .* so it has no solid"):
+        structure_solids(scene, 1.43, T)
+
+
+# --- scenes without walls -------------------------------------------------------------
+
+
+def test_a_scene_without_walls_has_slabs_and_objects() -> None:
+    """A frame that sees only the floor and objects: the floor slab, the cuboids, no walls."""
+    result = make_depth_reconstruction(scene=make_no_walls_scene())
+    scene = result.scene
+    assert scene.walls == () and scene.ceiling is None
+    solids = build_solids(result, detail=True)
+    assert [s.element_id for s in solids.structure] == ["floor"]
+    assert [s.element_id for s in solids.cuboids] == [c.id for c in scene.objects]
+    area = _area(scene.footprint)
+    assert solids.structure[0].volume == pytest.approx(area * T, rel=1e-9)
+    # No walls to measure: the top is 1 m above the floor (above the objects' tops).
+    assert solids.top == pytest.approx(scene.floor.height + 1.0)
+    for solid in solids.structure + solids.cuboids:
+        assert solid.mesh.is_watertight() and solid.volume > 0
+    # With a ceiling as well: both slabs, still no wall.
+    with_ceiling = dataclasses.replace(scene, ceiling=make_rectangle_scene().ceiling)
+    assert [s.element_id for s in structure_solids(with_ceiling, 1.43, T)] == ["floor", "ceiling"]
+    assert outline_gap(scene, T) == pytest.approx(
+        _area(tuple(map(tuple, np.asarray(_grown(scene.footprint))))) - area, rel=1e-6)
+
+
+def _grown(footprint: tuple[tuple[float, float], ...]) -> np.ndarray:
+    grown = m3.CrossSection([np.asarray(footprint)]).offset(T, m3.JoinType.Miter, 2.0)
+    (polygon,) = grown.to_polygons()
+    return np.asarray(polygon)
 
 
 def test_walls_must_rise_above_the_floor() -> None:
@@ -190,7 +306,7 @@ def test_build_solids_on_a_pipeline_result(room_case: Reconstruction) -> None:
     solids = build_solids(room_case, detail=True)
     scene = room_case.scene
     assert [s.element_id for s in solids.structure] == [
-        e.id for e in scene.elements[: 1 + (scene.ceiling is not None) + len(scene.walls)]
+        e.id for e in scene.elements[: scene.first_object_index]
     ]
     assert [s.element_id for s in solids.cuboids] == [c.id for c in scene.objects]
     assert outline_gap(scene) == pytest.approx(0.0, abs=1e-9)

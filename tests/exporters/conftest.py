@@ -1,4 +1,10 @@
-"""Reconstructions from the pipeline and their solids, shared by the exporter tests."""
+"""Reconstructions and their solids, shared by the exporter tests.
+
+From the pipeline: a whole-room cloud and a depth frame (``pipeline_case``).
+Hand-built, for what the pipeline does not make yet (``contract_case``,
+``CONTRACT_CASES``): a room with an oblique wall (and every other field the
+contract added), a frame with no walls, and a room whose floor was inferred.
+"""
 
 from __future__ import annotations
 
@@ -13,10 +19,22 @@ from core.scene import Reconstruction
 from core.solids import Solids, TriangleMesh, build_solids
 from core.synthetic import make_room, render_depth, sample_cloud
 from exporters.base import ExportOptions, export_items
+from tests.conftest import (
+    make_depth_reconstruction,
+    make_inferred_floor_scene,
+    make_no_walls_scene,
+    make_oblique_scene,
+)
 from tests.exporters.rereaders import Reread
 
 #: Geometry read back must lie within this of the solids, m (issue 4: 1 mm).
 GEOMETRY_TOL = 1e-3
+#: The hand-built scenes of ``contract_case``, by name.
+CONTRACT_CASES = {
+    "oblique": make_oblique_scene,
+    "no_walls": make_no_walls_scene,
+    "inferred_floor": make_inferred_floor_scene,
+}
 
 
 @pytest.fixture(scope="session")
@@ -55,6 +73,18 @@ def pipeline_case(
     if request.param == "room":
         return room_result, room_solids
     return frame_result, frame_solids
+
+
+def contract_result(name: str) -> tuple[Reconstruction, Solids]:
+    """The hand-built scene ``name`` of :data:`CONTRACT_CASES` as a depth result, with solids."""
+    result = make_depth_reconstruction(scene=CONTRACT_CASES[name]())
+    return result, build_solids(result, detail=True)
+
+
+@pytest.fixture(scope="session", params=list(CONTRACT_CASES))
+def contract_case(request: pytest.FixtureRequest) -> tuple[Reconstruction, Solids]:
+    """Each hand-built scene of :data:`CONTRACT_CASES` (a 12 x 16 depth result) and its solids."""
+    return contract_result(request.param)
 
 
 def welded(vertices: np.ndarray, triangles: np.ndarray, tol: float = 1e-6) -> TriangleMesh:

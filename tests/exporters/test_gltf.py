@@ -31,12 +31,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from core.scene import Ceiling, Cuboid, Floor, Reconstruction, Wall
+from core.scene import Ceiling, Cuboid, Floor, ObliqueWall, Reconstruction, Wall
 from core.solids import Solid, Solids, TriangleMesh
 from exporters import registry
 from exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
 from exporters.gltf import build_document, glb_bytes
-from tests.exporters.conftest import check_reread
+from tests.exporters.conftest import CONTRACT_CASES, check_reread, contract_result
 from tests.exporters.rereaders.gltf import element_geometry, load_scene, reread
 
 VALIDATOR_DIR = Path(__file__).resolve().parents[2] / "tools" / "gltf-validator"
@@ -105,9 +105,9 @@ def element_nodes(document: dict[str, Any]) -> list[dict[str, Any]]:
 def included_ids(result: Reconstruction, include: str) -> list[str]:
     """The element ids of scene.json that ``include`` selects, in scene order."""
     wanted: tuple[type, ...] = {
-        "structure": (Floor, Ceiling, Wall),
+        "structure": (Floor, Ceiling, Wall, ObliqueWall),
         "objects": (Cuboid,),
-        "both": (Floor, Ceiling, Wall, Cuboid),
+        "both": (Floor, Ceiling, Wall, ObliqueWall, Cuboid),
     }[include]
     return [e.id for e in result.scene.elements if isinstance(e, wanted)]
 
@@ -198,7 +198,9 @@ def both_cases(
     room_result: Reconstruction, room_solids: Solids,
     frame_result: Reconstruction, frame_solids: Solids,
 ) -> dict[str, Case]:
-    return {"room": (room_result, room_solids), "frame": (frame_result, frame_solids)}
+    """The pipeline's two scenes, and the hand-built ones (oblique wall, no walls, ...)."""
+    return {"room": (room_result, room_solids), "frame": (frame_result, frame_solids),
+            **{name: contract_result(name) for name in CONTRACT_CASES}}
 
 
 # --- validity --------------------------------------------------------------------------------
@@ -409,13 +411,17 @@ def test_structure_and_root_extras(pipeline_case: Case) -> None:
         ceiling = extras["ceiling"]
         assert (ceiling["class"], ceiling["kind"]) == ("ceiling", "slab")
         assert ceiling["observed"] is scene.ceiling.observed
-        assert ceiling["confidence"] == (1.0 if scene.ceiling.observed else 0.0)
+        assert ceiling["inferred"] == ([] if scene.ceiling.observed else ["all"])
+        assert ceiling["confidence"] == pytest.approx(scene.ceiling.observed_fraction, abs=1e-12)
     else:
         assert "ceiling" not in extras
     floor = extras["floor"]
     assert (floor["class"], floor["kind"]) == ("floor", "slab")
     assert floor["dimensions"][2] == pytest.approx(t, abs=METADATA_TOL)
     assert floor["confidence"] == pytest.approx(scene.floor.observed_fraction, abs=1e-12)
+    assert floor["observed"] is scene.floor.observed
+    assert floor["inferred"] == ([] if scene.floor.observed else ["all"])
+    assert floor["inferred_from"] == scene.floor.inferred_from
     root = document["nodes"][document["scenes"][0]["nodes"][0]]
     assert root["extras"] == json.loads(json.dumps(scene_metadata(result, solids, options)))
     assert document["asset"] == {
@@ -514,3 +520,19 @@ def test_gltf_embeds_the_glb_buffer(pipeline_case: Case, options: ExportOptions)
         b = element_geometry(from_gltf, node["name"])
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_oblique_wall_node() -> None:
+    """An oblique wall is a wall node: its extras add the normal and the angle to the axes."""
+    result, solids = contract_result("oblique")
+    (oblique,) = result.scene.oblique_walls
+    document = document_of(export("glb", result, solids, ExportOptions(include="structure")))
+    nodes = {n["name"]: n for n in element_nodes(document)}
+    extras = nodes[oblique.id]["extras"]
+    assert (extras["class"], extras["kind"]) == ("wall", "wall")
+    assert extras["normal"] == [-0.707106781, -0.707106781]
+    assert extras["angle_deg"] == 45.0
+    assert extras["confidence"] == oblique.observed_fraction and extras["observed"] is True
+    wall_material = document["meshes"][nodes["wall_0"]["mesh"]]["primitives"][0]["material"]
+    assert document["meshes"][nodes[oblique.id]["mesh"]]["primitives"][0]["material"] == (
+        wall_material), "one material per class: the oblique wall shares the walls'"

@@ -2,8 +2,9 @@
 
 Rooms are drawn as rectangles, L-shapes (a corner cut away) and rooms with an
 alcove (a notch in one side), at room scale, with random thickness, frame
-rotation and boxes; the shell must partition exactly, and every mesh format
-must read back to the solids.
+rotation and boxes, and sometimes an oblique wall cutting the corner at the
+origin; the shell must partition exactly (the oblique walls inside it, apart
+from everything else), and every mesh format must read back to the solids.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from core.scene import (
     Floor,
     InputInfo,
     ManhattanFrame,
+    ObliqueWall,
     Reconstruction,
     Scene,
     Wall,
 )
-from core.solids import build_solids, outline_gap
+from core.solids import TriangleMesh, build_solids, outline_gap
 from exporters.base import ExportOptions, render
 from exporters.registry import get_exporter
 from tests.exporters.conftest import check_reread
@@ -76,6 +78,17 @@ def rooms(draw: st.DrawFn) -> tuple[Scene, float]:
         cx = round(draw(st.floats(0.1 + sx / 2, 0.1 + sx / 2 + 1.0)), 3)
         cy = round(draw(st.floats(0.1 + sy / 2, 0.1 + sy / 2 + 0.5)), 3) + 0.7 * k
         objects.append(Cuboid(f"object_{k}", (cx, cy, sz / 2), (sx, sy, sz), confidence=0.7))
+    oblique: tuple[ObliqueWall, ...] = ()
+    if draw(st.booleans()):
+        # A wall cutting the corner at the origin: from (leg, 0) to (0, leg), at some angle.
+        angle = math.radians(draw(st.floats(10.0, 80.0)))
+        normal = (round(math.cos(angle), 9), round(math.sin(angle), 9))  # into the room
+        reach = round(draw(st.floats(0.2, 0.45)) * min(w, d), 2)
+        offset = round(normal[0] * reach, 6)
+        start = (reach, 0.0)
+        end = (0.0, round(offset / normal[1], 6))
+        offset = round(0.5 * (normal[0] * start[0] + normal[1] * end[1]), 6)
+        oblique = (ObliqueWall("oblique_wall_0", normal, offset, start, end, 0.0, height, 0.3),)
     scene = Scene(
         input=InputInfo("points", 10, 10),
         frame=ManhattanFrame(rotation, 0.9, True, 0.05, "m"),
@@ -84,6 +97,7 @@ def rooms(draw: st.DrawFn) -> tuple[Scene, float]:
         walls=_walls(tuple((float(x), float(y)) for x, y in polygon)),
         footprint=tuple((float(x), float(y)) for x, y in polygon),
         objects=tuple(objects),
+        oblique_walls=oblique,
     )
     thickness = round(draw(st.floats(0.02, 0.5)), 3)
     return scene, thickness
@@ -104,7 +118,9 @@ def test_any_room_shell_partitions_exactly(room: tuple[Scene, float]) -> None:
     scene, thickness = room
     solids = build_solids(_result(scene), thickness=thickness)
     assert outline_gap(scene, thickness) == pytest.approx(0.0, abs=1e-6)
-    volumes = [s.volume for s in solids.structure]
+    oblique_ids = {w.id for w in scene.oblique_walls}
+    shell_solids = [s for s in solids.structure if s.element_id not in oblique_ids]
+    volumes = [s.volume for s in shell_solids]
     outline = m3.CrossSection([np.asarray(scene.footprint)])
     grown = outline.offset(thickness, m3.JoinType.Miter, 2.0)
     height = solids.top - scene.floor.height
@@ -114,6 +130,25 @@ def test_any_room_shell_partitions_exactly(room: tuple[Scene, float]) -> None:
     assert sum(volumes) == pytest.approx(shell, rel=1e-6)
     for solid in solids.structure + solids.cuboids:
         assert solid.mesh.is_watertight() and solid.volume > 0
+    if oblique_ids:
+        # Inside the room (footprint x [floor, top]), overlapping no other structure solid.
+        room = outline.extrude(height).translate((0.0, 0.0, scene.floor.height))
+        parts = [_as_manifold(s.mesh) for s in solids.structure]
+        union = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
+        assert sum(p.volume() for p in parts) == pytest.approx(union.volume(), rel=1e-6)
+        for solid in solids.structure:
+            if solid.element_id in oblique_ids:
+                inside = (_as_manifold(solid.mesh) ^ room).volume()
+                assert inside == pytest.approx(solid.volume, rel=1e-6)
+                wall = next(w for w in scene.oblique_walls if w.id == solid.element_id)
+                assert solid.volume <= wall.length * thickness * height * (1 + 1e-6)
+
+
+def _as_manifold(mesh: TriangleMesh) -> m3.Manifold:
+    return m3.Manifold(m3.Mesh64(
+        vert_properties=np.array(mesh.vertices_aligned, order="C"),
+        tri_verts=np.array(mesh.triangles, dtype=np.uint64, order="C"),
+    ))
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -10,17 +10,22 @@ watertight.
 
 from __future__ import annotations
 
+import io
+import json
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
+from PIL import Image
+from plyfile import PlyData
 
 from core.errors import InvalidInput
-from core.scene import LABEL_FLOOR, Reconstruction
+from core.scene import LABEL_FLOOR, ObliqueWall, Reconstruction
 from core.solids import Solids
 from exporters import registry
 from exporters.base import ExportOptions, export_items, render
-from tests.exporters.conftest import check_reread
+from tests.exporters.conftest import check_reread, contract_result
 from tests.exporters.rereaders import MODULES, rereader
 
 NAMES = registry.available_names()
@@ -104,3 +109,100 @@ def test_floor_top_lies_on_the_floor_points(pipeline_case: tuple[Reconstruction,
     # ... and that top face is flat and covers the footprint where the samples are.
     on_top = np.abs(floor.vertices @ up - top) < 1e-9
     assert on_top.sum() >= 4
+
+
+# --- the contract's added fields: oblique walls, no walls, an inferred floor ------------------
+
+
+@pytest.mark.parametrize(
+    "options", [ExportOptions(), ExportOptions(frame="aligned", include="structure")], ids=repr
+)
+@pytest.mark.parametrize("name", NAMES)
+def test_contract_scenes_round_trip(
+    name: str, options: ExportOptions, contract_case: tuple[Reconstruction, Solids]
+) -> None:
+    """A room with an oblique wall, a frame with no walls, an inferred floor: every format."""
+    result, solids = contract_case
+    data = _export(name, result, solids, options)
+    assert data, "an export must be non-empty bytes"
+    assert _export(name, result, solids, options) == data, "bytes must be deterministic"
+    if name not in MODULES:
+        return
+    found = rereader(name)(data, result, solids, options)
+    if not found:
+        return
+    check_reread(found, result, solids, options)
+    for element in result.scene.oblique_walls:
+        meta = found[element.id].metadata
+        assert found[element.id].label == "wall" and meta["kind"] == "wall"
+        np.testing.assert_allclose(meta["normal"], element.normal, atol=1e-9)
+        assert meta["angle_deg"] == pytest.approx(element.angle_deg, abs=1e-6)
+        assert meta["confidence"] == pytest.approx(element.observed_fraction, abs=1e-12)
+        assert meta["observed"] is True and list(meta["inferred"]) == []
+    if not result.scene.walls and options.include != "objects":
+        assert [k for k in found if k.startswith("wall")] == []
+        assert "floor" in found
+
+
+def _floor_metadata(name: str, data: bytes, result: Reconstruction, solids: Solids,
+                    options: ExportOptions) -> dict[str, Any] | None:
+    """What format ``name`` says of the floor, read back; None for formats with no such place."""
+    found = rereader(name)(data, result, solids, options)
+    if found:
+        return found["floor"].metadata
+    if name == "json":
+        floor: dict[str, Any] = json.loads(data)["floor"]
+        return floor
+    if name == "ply":
+        comments = PlyData.read(io.BytesIO(data)).comments
+        assert "element 0 floor" in comments, "the legend names the floor"
+    if name == "labels_png":
+        legend = json.loads(Image.open(io.BytesIO(data)).info["manhattan-mesh:legend"])
+        assert legend["elements"][0] == "floor"
+    return None
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_an_inferred_floor_is_marked_inferred(name: str) -> None:
+    """A floor whose height was inferred (from the objects) says so in every format's metadata."""
+    result, solids = contract_result("inferred_floor")
+    assert not result.scene.floor.observed and result.scene.floor.inferred_from == "objects"
+    options = ExportOptions()
+    data = _export(name, result, solids, options)
+    assert data
+    if name not in MODULES:
+        return  # a plugin: no re-reader
+    floor = _floor_metadata(name, data, result, solids, options)
+    if name in ("labels", "labels_png", "ply"):
+        assert floor is None  # per-sample formats: no element metadata
+        return
+    assert floor is not None, f"{name} carries no metadata for the floor"
+    assert floor["observed"] is False
+    assert floor["inferred_from"] == "objects"
+    if name != "json":
+        assert list(floor["inferred"]) == ["all"]
+        assert floor["confidence"] == pytest.approx(result.scene.floor.observed_fraction)
+
+
+def test_an_observed_floor_is_marked_observed() -> None:
+    """The counterpart: an observed floor is observed, nothing inferred, inferred_from null."""
+    result, solids = contract_result("oblique")
+    options = ExportOptions()
+    for name in ("glb", "usda", "obj"):
+        floor = rereader(name)(_export(name, result, solids, options), result, solids, options)
+        meta = floor["floor"].metadata
+        assert meta["observed"] is True and list(meta["inferred"]) == []
+        # USD has no null, so customData leaves the key out.
+        assert meta.get("inferred_from") is None
+        assert ("inferred_from" in meta) is (name != "usda")
+
+
+def test_oblique_walls_are_elements_between_walls_and_objects() -> None:
+    result, solids = contract_result("oblique")
+    ids = [item.id for item in export_items(result, solids, ExportOptions())]
+    scene = result.scene
+    assert ids == [e.id for e in scene.elements]
+    k = ids.index("oblique_wall_0")
+    assert ids[k - 1] == scene.walls[-1].id and ids[k + 1] == scene.objects[0].id
+    assert isinstance(scene.elements[k], ObliqueWall)
+    assert scene.first_object_index == k + 1

@@ -22,7 +22,7 @@ import pytest
 from pxr import Sdf, Usd, UsdGeom, UsdSemantics, UsdShade, UsdValidation
 
 from core.errors import InvalidInput
-from core.scene import Cuboid, Floor, Reconstruction, Wall
+from core.scene import Ceiling, Cuboid, Floor, ObliqueWall, Reconstruction, Wall
 from core.solids import Solids
 from exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
 from exporters.usd import (
@@ -33,6 +33,7 @@ from exporters.usd import (
     UsdzExporter,
     build_stage,
 )
+from tests.exporters.conftest import CONTRACT_CASES, contract_result
 from tests.exporters.rereaders.usd import read_stage, reread, sniff_suffix
 
 EXPORTERS = {e.name: e for e in (UsdaExporter(), UsdcExporter(), UsdzExporter())}
@@ -130,6 +131,26 @@ def test_usd_validators_find_no_errors(
     errors, warned = _problems(stage, validators)
     assert not errors, "\n".join(errors)
     assert not warned, "\n".join(warned)
+
+
+@pytest.mark.parametrize("case", list(CONTRACT_CASES))
+@pytest.mark.parametrize("name", FORMATS)
+def test_usd_validators_pass_the_contract_scenes(
+    name: str,
+    case: str,
+    validators: list[UsdValidation.Validator],
+    open_exported: Callable[[bytes], Usd.Stage],
+) -> None:
+    """An oblique wall, no walls at all, an inferred floor: still zero errors and warnings."""
+    result, solids = contract_result(case)
+    for options in (ExportOptions(), ExportOptions(frame="aligned", include="structure")):
+        stage = open_exported(_export(name, result, solids, options))
+        errors, warned = _problems(stage, validators)
+        assert not errors, "\n".join(errors)
+        assert not warned, "\n".join(warned)
+        structure = stage.GetPrimAtPath("/Room/Structure")
+        expected = [e.id for e in result.scene.elements if not isinstance(e, Cuboid)]
+        assert [p.GetName() for p in structure.GetChildren()] == expected
 
 
 def test_package_validators_catch_a_misaligned_usdz(
@@ -271,7 +292,7 @@ def test_custom_data_carries_the_metadata(
             assert data["observed"] is (element.observed_faces > 0)
             assert data.get("attached_to") == element.attached_to
             assert data.get("supported_by") == element.supported_by
-        elif isinstance(element, Floor | Wall):
+        elif isinstance(element, Floor | Ceiling | Wall | ObliqueWall):
             assert data["confidence"] == pytest.approx(element.observed_fraction, abs=1e-12)
     assert n_cuboids == len(result.scene.objects) > 0
     assert any(len(c.faces_observed) for c in result.scene.objects), "a vacuous face check"
@@ -437,3 +458,25 @@ def test_usdz_is_an_aligned_uncompressed_zip_led_by_a_usdc(
         assert data[start : start + info.file_size] == content
     # And usd-core reads the package itself, the same elements as the usdc.
     assert list(read_stage(path)) == [i.id for i in export_items(result, solids, options)]
+
+
+@pytest.mark.parametrize("name", FORMATS)
+def test_custom_data_of_the_added_fields(
+    name: str, open_exported: Callable[[bytes], Usd.Stage]
+) -> None:
+    """An oblique wall's normal and angle, an inferred floor's source, in customData."""
+    result, solids = contract_result("oblique")
+    stage = open_exported(_export(name, result, solids, ExportOptions()))
+    (oblique,) = result.scene.oblique_walls
+    data = stage.GetPrimAtPath(f"/Room/Structure/{oblique.id}").GetCustomData()
+    assert (data["class"], data["kind"]) == ("wall", "wall")
+    np.testing.assert_allclose(list(data["normal"]), oblique.normal, atol=1e-12)
+    assert data["angle_deg"] == pytest.approx(45.0, abs=1e-9)
+    floor = stage.GetPrimAtPath("/Room/Structure/floor").GetCustomData()
+    assert floor["observed"] is True and "inferred_from" not in floor  # None: left out
+
+    result, solids = contract_result("inferred_floor")
+    stage = open_exported(_export(name, result, solids, ExportOptions()))
+    floor = stage.GetPrimAtPath("/Room/Structure/floor").GetCustomData()
+    assert floor["observed"] is False and floor["inferred_from"] == "objects"
+    assert list(floor["inferred"]) == ["all"]

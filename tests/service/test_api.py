@@ -13,14 +13,18 @@ import json
 import re
 import zipfile
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from core.contract import validate_scene_dict
+from core.contract import scene_to_json, validate_scene_dict
 from core.params import Parameters
+from service.schemas import Job
+from service.store import JobRecord
+from tests.conftest import make_inferred_floor_scene
 from tests.service.conftest import (
     Api,
     Upload,
@@ -29,7 +33,7 @@ from tests.service.conftest import (
 )
 
 JOB_KEYS = {"id", "status", "progress", "stage", "attempts", "created_at", "started_at",
-            "finished_at", "input", "timings_ms", "scene", "error", "links"}
+            "finished_at", "input", "timings_ms", "warnings", "scene", "error", "links"}
 
 
 def _time(text: str) -> datetime:
@@ -68,6 +72,7 @@ def test_wait_answers_201_with_the_finished_job_and_its_scene(
     assert job["scene"]["input"]["kind"] == "depth"
     assert job["scene"]["input"]["image_size"] == [240, 320]
     assert job["scene"]["walls"], "the synthetic room's walls were not found"
+    assert job["warnings"] == job["scene"]["warnings"]
 
 
 def test_form_fields_named_like_the_cli_reach_the_scene(
@@ -128,6 +133,25 @@ def test_real_kitchen_frame_reconstructs(kitchen_job: dict[str, Any]) -> None:
     assert scene["floor"] is not None
     # MANIFEST.md: cabinets on two perpendicular walls.
     assert len(scene["walls"]) >= 1
+    assert kitchen_job["warnings"] == scene["warnings"]
+
+
+@pytest.mark.parametrize("status", ["succeeded", "running", "failed"])
+def test_job_warnings_are_the_scenes_once_succeeded(status: str, tmp_path: Path) -> None:
+    """A client sees an inferred floor or a weak up in the job, without opening the scene."""
+    scene_path = tmp_path / "scene.json"
+    scene_path.write_bytes(scene_to_json(make_inferred_floor_scene()))
+    record = JobRecord(id="0" * 32, owner="", status=status,  # type: ignore[arg-type]
+                       created_at=0.0, input_name="frame.png", input_format="png",
+                       input_kind="depth", input_bytes=10, request={}, request_hash="")
+    job = Job.from_record(record, "http://testserver", ["glb"], scene_path)
+    if status == "succeeded":
+        assert job.warnings == [
+            "the floor was not seen: its height is inferred from the objects"]
+        assert job.scene is not None and job.warnings == job.scene["warnings"]
+    else:
+        assert job.warnings == [] and job.scene is None
+    assert Job.model_validate(job.model_dump(mode="json")) == job
 
 
 def test_input_format_overrides_the_name(failed_job: dict[str, Any], api: Api,
@@ -372,12 +396,14 @@ def test_queued_job_shows_its_state(idle_api: Api, tiny_upload: Upload) -> None:
     assert found["status"] == "queued" and found["progress"] == 0.0
     assert found["started_at"] is None and found["finished_at"] is None
     assert found["attempts"] == 0 and found["timings_ms"] == {}
+    assert found["warnings"] == [] and found["scene"] is None
     assert found["input"]["kind"] == "points" and found["input"]["format"] == "xyz"
 
 
 def test_failed_job_shows_its_problem(failed_job: dict[str, Any], api: Api) -> None:
     assert failed_job["status"] == "failed"
     assert failed_job["scene"] is None and failed_job["finished_at"]
+    assert failed_job["warnings"] == []
     error = failed_job["error"]
     assert error["type"] == "urn:manhattan-mesh:problem:reconstruction_failed"
     assert error["status"] == 422 and error["title"]

@@ -29,12 +29,18 @@ from openapi_spec_validator.validation import OpenAPIV31SpecValidator
 from referencing import Registry, Resource
 from referencing.jsonschema import DRAFT202012
 
-from core.contract import load_schema
+from core.contract import load_schema, scene_to_dict
 from core.params import Parameters
 from exporters.base import ExportOptions, media_type
 from exporters.registry import available_names, get_exporter
 from service.cli import build_parser
 from service.routers.reconstructions import READ_FIELDS
+from tests.conftest import (
+    make_inferred_floor_scene,
+    make_no_walls_scene,
+    make_oblique_scene,
+    make_two_room_scene,
+)
 from tests.service._live import (
     KITCHEN,
     KITCHEN_FIELDS,
@@ -332,6 +338,29 @@ def client_package(served: bytes, tmp_path: Path) -> Iterator[Any]:
             del sys.modules[module]
 
 
+def test_a_generated_client_reads_every_field_of_the_contract(
+        client_package: Any, schemas: dict[str, Any]) -> None:
+    """The fields added to version 1 come back typed, and the client writes back the same JSON."""
+    models = importlib.import_module(f"{CLIENT_PACKAGE}.models")
+    for make in (make_oblique_scene, make_two_room_scene, make_no_walls_scene,
+                 make_inferred_floor_scene):
+        document = scene_to_dict(make())
+        scene = models.Scene.from_dict(document)
+        assert scene.to_dict() == document, make.__name__
+    oblique = models.Scene.from_dict(scene_to_dict(make_oblique_scene()))
+    (wall,) = oblique.oblique_walls
+    assert isinstance(wall, models.SceneObliqueWall) and wall.angle_deg == 45.0
+    assert isinstance(oblique.rooms[0], models.SceneRoom) and oblique.rooms[0].area == 15.198
+    assert isinstance(oblique.frame.up_runner_up, models.SceneUpCandidate)
+    assert oblique.frame.up_confidence == 0.81 and oblique.ceiling.observed_fraction == 0.35
+    inferred = models.Scene.from_dict(scene_to_dict(make_inferred_floor_scene()))
+    assert inferred.floor.observed is False
+    assert inferred.floor.inferred_from == models.SceneFloorInference.OBJECTS
+    example = schemas["Job"]["examples"][0]
+    job = models.Job.from_dict(example)
+    assert job.warnings == example["warnings"] and example["warnings"]
+
+
 def test_a_generated_client_reconstructs_a_real_frame(client_package: Any,
                                                       server: LiveServer) -> None:
     def load(name: str) -> Any:
@@ -363,6 +392,7 @@ def test_a_generated_client_reconstructs_a_real_frame(client_package: Any,
         print(f"\nLATENCY generated client: kitchen frame upload->succeeded "
               f"{1000 * (time.perf_counter() - started):.0f} ms")
         assert job.status == models.JobStatus.SUCCEEDED, job.error
+        assert job.warnings == job.scene.warnings
         assert job.input_.kind == models.InputSummaryKind.DEPTH
         # The scene comes back typed, through the Scene component.
         assert isinstance(job.scene, models.Scene), type(job.scene)

@@ -4,15 +4,18 @@ Each module has ``reread(data, result, solids, options)``: it parses the bytes
 with an independent library (trimesh for OBJ and glTF, usd-core for USD,
 plyfile for PLY, Pillow for PNG, NumPy for NPY, jsonschema for JSON), checks
 what only that format carries, and returns the mesh elements it found as
-``{element_id: Reread}`` (empty for formats without meshes). The generic
-round-trip test (``test_roundtrip.py``) compares those with the solids.
+``{element_id: Reread}`` (empty for formats without meshes), each with the
+metadata the format carries for it (glTF ``extras``, USD ``customData``, the
+OBJ ``#@`` comment), as plain JSON-like values. The generic round-trip test
+(``test_roundtrip.py``) compares those with the solids.
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,11 +27,12 @@ from exporters.base import ExportOptions
 
 @dataclass(frozen=True)
 class Reread:
-    """One element as read back: its class and its mesh, in the export's frame."""
+    """One element as read back: its class, its mesh in the export's frame, its metadata."""
 
     label: str
     vertices: NDArray[np.float64]  # (V, 3), m, frame as options.frame
     triangles: NDArray[np.int64]  # (F, 3)
+    metadata: dict[str, Any] = field(default_factory=dict)
 
 
 RereadFn = Callable[[bytes, Reconstruction, Solids, ExportOptions], dict[str, Reread]]

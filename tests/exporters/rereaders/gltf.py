@@ -97,5 +97,5 @@ def reread(
     for node in elements:
         assert node.name is not None
         vertices, triangles = element_geometry(scene, node.name)
-        found[node.name] = Reread(node.extras["class"], vertices, triangles)
+        found[node.name] = Reread(node.extras["class"], vertices, triangles, dict(node.extras))
     return found

@@ -52,6 +52,7 @@ def reread(
         if options.mtl:
             assert mesh.visual.material.name == meta["class"], name
         found[name] = Reread(
-            meta["class"], np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64)
+            meta["class"], np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64),
+            meta,
         )
     return found

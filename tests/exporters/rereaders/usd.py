@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from pxr import Usd, UsdGeom, UsdSemantics
+from pxr import Gf, Usd, UsdGeom, UsdSemantics
 
 from core.scene import Reconstruction
 from core.solids import Solids
@@ -35,6 +36,17 @@ def sniff_suffix(data: bytes) -> str:
         if data.startswith(magic):
             return suffix
     raise AssertionError(f"not a USD file: starts with {data[:16]!r}")
+
+
+def plain(value: Any) -> Any:
+    """A customData value as plain Python: typed arrays become lists, a matrix its rows."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, Gf.Matrix3d):
+        return [[float(value[i][j]) for j in range(3)] for i in range(3)]
+    if isinstance(value, bool | int | float | str):
+        return value
+    return [plain(v) for v in value]
 
 
 def _mesh(prim: Usd.Prim) -> Reread:
@@ -58,7 +70,7 @@ def _mesh(prim: Usd.Prim) -> Reread:
     # USD row vectors: p_world = p_local @ M[:3, :3] + M[3, :3].
     world = np.asarray(mesh.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), np.float64)
     vertices = points_local @ world[:3, :3] + world[3, :3]
-    return Reread(label, vertices, indices.reshape(-1, 3))
+    return Reread(label, vertices, indices.reshape(-1, 3), plain(dict(prim.GetCustomData())))
 
 
 def read_stage(path: Path) -> dict[str, Reread]:
