@@ -43,6 +43,9 @@ from typing import Literal
 import manifold3d as m3
 import numpy as np
 from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from core.errors import InvalidInput, SolidFailed
 from core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
@@ -59,6 +62,8 @@ DETAIL_ALPHA = 0.04
 DETAIL_OFFSET = 0.005
 #: At most this many samples per object go into the alpha wrap (an even subset).
 DETAIL_MAX_SAMPLES = 40_000
+#: Vertices of a detail mesh closer than this are one vertex, m.
+DETAIL_WELD = 1e-5
 
 SolidKind = Literal["slab", "wall", "cuboid", "detail"]
 
@@ -379,10 +384,39 @@ def detail_solid(cuboid: Cuboid, points_aligned: NDArray[np.float64]) -> Solid |
         completed = completed[:: -(-len(completed) // DETAIL_MAX_SAMPLES)]
     wrap = _alpha_wrap(completed)
     box = _box(cuboid.lo, cuboid.hi)
-    clipped = wrap ^ box
+    clipped = _welded(wrap ^ box, DETAIL_WELD)
     return _checked(
         cuboid.id, cuboid.label, "detail", clipped, (0.0, float(np.prod(cuboid.size)))
     )
+
+
+def _welded(manifold: m3.Manifold, tolerance: float) -> m3.Manifold:
+    """``manifold`` with vertices closer than ``tolerance`` merged.
+
+    A clip leaves slivers (vertices a micron apart) that a float32 format, or
+    a reader that welds by position, would turn into non-manifold edges.
+    When merging would break the manifold, it is returned as it was.
+    """
+    mesh = manifold.to_mesh64()
+    vertices = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    pairs = cKDTree(vertices).query_pairs(tolerance, output_type="ndarray")
+    if len(pairs) == 0:
+        return manifold
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(vertices), len(vertices)))
+    _, group = connected_components(graph, directed=False)
+    _, first = np.unique(group, return_index=True)
+    triangles = group[np.asarray(mesh.tri_verts, dtype=np.int64)]
+    a, b, c = triangles.T
+    triangles = triangles[(a != b) & (b != c) & (a != c)]
+    try:
+        merged = m3.Manifold(m3.Mesh64(
+            vert_properties=np.ascontiguousarray(vertices[first]),
+            tri_verts=np.ascontiguousarray(triangles, dtype=np.uint64),
+        ))
+    except m3.ManifoldError:  # merging broke the manifold
+        return manifold
+    return merged if merged.status() == m3.Error.NoError else manifold
 
 
 #: A small equilateral triangle (unit circumradius) in the plane z = 0.
