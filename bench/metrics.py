@@ -17,6 +17,11 @@ aligned frame with ``p_true = G.T @ p_est``.
 Objects (``rec.scene.objects``, cuboids with ``center`` and ``size``) are
 mapped the same way (sizes by ``|G.T|``) and matched one-to-one to the true
 boxes by 3-D IoU (``object_metrics``).
+
+Scenes may carry more than the contract's version 1 (read with ``getattr``,
+so older scenes still score): ``scene.rooms`` (each with a ``polygon``),
+``scene.oblique_walls`` (``normal``, ``offset``, ``start``, ``end``),
+``scene.floor.observed`` and ``scene.frame.up_confidence``.
 """
 
 from __future__ import annotations
@@ -53,6 +58,13 @@ FloatArray = NDArray[np.float64]
 
 #: A predicted wall matches a true one within this offset, m.
 WALL_MATCH_TOLERANCE_M = 0.10
+#: True walls shorter than this are no recall candidates of a cloud (end caps, slivers), m.
+MIN_CANDIDATE_WALL_M = 0.3
+#: An oblique wall matches within this angle (degrees) and this distance (m).
+OBLIQUE_MATCH_DEG = 10.0
+OBLIQUE_MATCH_M = 0.10
+#: z of the two-sided 95 % normal quantile, for Wilson intervals.
+WILSON_Z95 = 1.959963984540054
 #: ... and their spans overlap by this much (or half the shorter span), m.
 WALL_MIN_OVERLAP_M = 0.2
 #: The estimate's up is "correct" within this angle, degrees.
@@ -264,6 +276,39 @@ def match_walls(predicted: Sequence[PlainWall], true: Sequence[PlainWall],
     return WallMatch(tuple(pairs), len(wanted), spurious)
 
 
+def wall_candidates(truth: GroundTruth, kind: str) -> list[int]:
+    """Indices of the true walls a method should find.
+
+    A whole-room cloud: every wall at least ``MIN_CANDIDATE_WALL_M`` long
+    (missing walls too: an inferred wall may find them). A depth frame: the
+    visible walls (``VISIBLE_WALL_AREA_M2`` seen). Oblique walls never are.
+    """
+    if kind == "cloud":
+        return [i for i, w in enumerate(truth.walls) if w.end - w.start >= MIN_CANDIDATE_WALL_M]
+    return list(truth.visible_walls)
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def wilson_interval(successes: float, n: float, z: float = WILSON_Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``successes / n`` (95 % by default).
+
+    Returns ``(lo, hi)`` in [0, 1]; NaNs when ``n`` is 0. For 0 of 200 the
+    upper bound is 0.0188: a failure rate below 1.9 % cannot be told from zero.
+    """
+    if n <= 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    z2 = z * z
+    denominator = 1.0 + z2 / n
+    centre = (p + z2 / (2 * n)) / denominator
+    half = z * math.sqrt(max(p * (1 - p) / n + z2 / (4 * n * n), 0.0)) / denominator
+    lo = 0.0 if successes <= 0 else max(0.0, centre - half)  # exact ends, not 1e-18
+    hi = 1.0 if successes >= n else min(1.0, centre + half)
+    return lo, hi
+
+
 # --------------------------------------------------------------------------- footprint
 
 
@@ -296,6 +341,93 @@ def polygon_iou(a: PolygonLike, b: PolygonLike, cell: float = IOU_CELL_M) -> flo
     ia, ib = inside_polygon(gx, gy, pa), inside_polygon(gx, gy, pb)
     union = np.count_nonzero(ia | ib)
     return float(np.count_nonzero(ia & ib) / union) if union else 0.0
+
+
+def _in_truth_frame_2d(points: Any, snap: FloatArray) -> FloatArray:
+    """(K, 2) aligned (x, y) of the estimate -> the truth's: rows ``p @ G[:2, :2]``."""
+    return np.asarray(points, dtype=np.float64).reshape(-1, 2) @ snap[:2, :2]
+
+
+def room_metrics(scene: Any, truth: GroundTruth, kind: str,
+                 snap: FloatArray | None) -> dict[str, Any]:
+    """Rooms of a plan: ``room_iou`` the mean over true rooms of the best IoU of a predicted room.
+
+    Predicted rooms are ``scene.rooms`` (each with a ``polygon`` of (x, y) in
+    the estimate's aligned frame); an empty ``rooms`` means one room, the
+    footprint (the truth's convention). ``room_iou`` is NaN when the scene
+    has no ``rooms`` attribute (or for a depth frame), 0 when the frames are
+    not comparable.
+    """
+    nan = float("nan")
+    true_rooms = tuple(truth.rooms) or (truth.footprint,)
+    predicted = getattr(scene, "rooms", None)
+    out: dict[str, Any] = {"rooms_true": len(true_rooms),
+                           "rooms_pred": nan if predicted is None else len(predicted)}
+    if kind != "cloud" or predicted is None:
+        out["room_iou"] = nan
+        return out
+    if snap is None:
+        out["room_iou"] = 0.0
+        return out
+    outlines = [r.polygon for r in predicted] or [scene.footprint]
+    polygons = [_in_truth_frame_2d(poly, snap) for poly in outlines]
+    best = []
+    for room in true_rooms:
+        t = np.asarray(room, dtype=np.float64)
+        t_lo, t_hi = t.min(axis=0), t.max(axis=0)
+        scores = [polygon_iou(q, t) for q in polygons if len(q) >= 3
+                  and np.all(q.min(axis=0) < t_hi) and np.all(q.max(axis=0) > t_lo)]
+        best.append(max(scores, default=0.0))
+    out["room_iou"] = float(np.mean(best))
+    return out
+
+
+def oblique_metrics(scene: Any, truth: GroundTruth, snap: FloatArray | None) -> dict[str, Any]:
+    """45-degree walls: ``oblique_found``, the fraction of true ones some predicted one matches.
+
+    A predicted oblique wall (``scene.oblique_walls``: ``normal`` (2,),
+    ``offset``, ``start`` (2,), ``end`` (2,), aligned frame) matches a true
+    one when their planes are within ``OBLIQUE_MATCH_DEG`` (either normal
+    sign), the predicted plane passes within ``OBLIQUE_MATCH_M`` of the true
+    wall's midpoint, and their spans along it overlap by at least
+    ``min(WALL_MIN_OVERLAP_M, half the shorter)``. NaN without true oblique walls.
+    """
+    true = tuple(truth.oblique_walls)
+    predicted = tuple(getattr(scene, "oblique_walls", ()) or ())
+    out: dict[str, Any] = {"oblique_true": len(true), "oblique_pred": len(predicted),
+                           "oblique_matched": 0}
+    if not true:
+        out["oblique_found"] = float("nan")
+        return out
+    if snap is None:
+        out["oblique_found"] = 0.0
+        return out
+    cos_tol = math.cos(math.radians(OBLIQUE_MATCH_DEG))
+    matched = 0
+    for t in true:
+        p0, p1 = np.asarray(t.p0, dtype=np.float64), np.asarray(t.p1, dtype=np.float64)
+        n_true = np.asarray(t.normal, dtype=np.float64)
+        direction = (p1 - p0) / np.linalg.norm(p1 - p0)
+        mid = (p0 + p1) / 2
+        t_span = sorted((float(p0 @ direction), float(p1 @ direction)))
+        for w in predicted:
+            n = _in_truth_frame_2d(w.normal, snap)[0]
+            ends = _in_truth_frame_2d([w.start, w.end], snap)
+            cos = float(n @ n_true) / max(float(np.linalg.norm(n)), 1e-12)
+            if abs(cos) < cos_tol:
+                continue
+            if abs(float(n @ mid) - float(w.offset)) / max(float(np.linalg.norm(n)), 1e-12) > \
+                    OBLIQUE_MATCH_M:
+                continue
+            p_span = sorted(float(e @ direction) for e in ends)
+            overlap = min(p_span[1], t_span[1]) - max(p_span[0], t_span[0])
+            shorter = min(p_span[1] - p_span[0], t_span[1] - t_span[0])
+            if overlap >= min(WALL_MIN_OVERLAP_M, 0.5 * shorter):
+                matched += 1
+                break
+    out["oblique_matched"] = matched
+    out["oblique_found"] = matched / len(true)
+    return out
 
 
 # --------------------------------------------------------------------------- labels
@@ -508,7 +640,7 @@ def evaluate(rec: Any, truth: GroundTruth, kind: str) -> dict[str, Any]:
     }
     nan = float("nan")
     true_walls = [plain_wall(w) for w in truth.walls]
-    candidates = range(len(true_walls)) if kind == "cloud" else truth.visible_walls
+    candidates = wall_candidates(truth, kind)
     if fe.up_correct:
         out["floor_cm"] = 100 * abs(float(scene.floor.height) - truth.floor_height)
         ceiling = scene.ceiling
@@ -538,13 +670,28 @@ def evaluate(rec: Any, truth: GroundTruth, kind: str) -> dict[str, Any]:
     # Objects: in the quarter-turn frame when up is right; otherwise the boxes are still
     # compared in the nearest cube-rotation frame (a wrong up already misses its targets).
     out.update(object_metrics(rec, truth, kind, fe.snap if fe.up_correct else fe.snap_axes))
+    snap = fe.snap if fe.up_correct else None
+    out.update(room_metrics(scene, truth, kind, snap))
+    out.update(oblique_metrics(scene, truth, snap))
+    out.update(_observation_metrics(scene, truth))
     return out
+
+
+def _observation_metrics(scene: Any, truth: GroundTruth) -> dict[str, Any]:
+    """What the scene says it observed, beside what the input holds."""
+    return {
+        "floor_observed_pred": bool(getattr(scene.floor, "observed", True)),
+        "floor_visible_true": bool(truth.floor_visible),
+        "ceiling_found": scene.ceiling is not None,
+        "ceiling_true_fraction": float(truth.ceiling_observed_fraction),
+        "up_confidence": float(getattr(scene.frame, "up_confidence", float("nan"))),
+    }
 
 
 def failed_metrics(truth: GroundTruth, kind: str, error: str) -> dict[str, Any]:
     """The metrics of a case whose reconstruction raised: every target misses."""
     nan = float("nan")
-    n_true = len(truth.walls) if kind == "cloud" else len(truth.visible_walls)
+    n_true = len(wall_candidates(truth, kind))
     boxes, round_ = object_candidates(truth, kind)
     n_objects = len(boxes)
     return {
@@ -559,6 +706,14 @@ def failed_metrics(truth: GroundTruth, kind: str, error: str) -> dict[str, Any]:
         "obj_recall25": 0.0 if n_objects else nan, "obj_recall50": 0.0 if n_objects else nan,
         "obj_pred_hit25": 0, "obj_precision25": nan,
         "round_true": len(round_), "round_matched": 0, "round_iou": nan, "f1_object": 0.0,
+        # rooms: NaN, as no scene says whether it would have had rooms
+        "room_iou": nan, "rooms_true": len(tuple(truth.rooms) or (truth.footprint,)),
+        "rooms_pred": 0,
+        "oblique_true": len(truth.oblique_walls), "oblique_pred": 0, "oblique_matched": 0,
+        "oblique_found": 0.0 if truth.oblique_walls else nan,
+        "floor_observed_pred": False, "floor_visible_true": bool(truth.floor_visible),
+        "ceiling_found": False, "ceiling_true_fraction": float(truth.ceiling_observed_fraction),
+        "up_confidence": nan,
         "error": error,
     }
 

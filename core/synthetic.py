@@ -24,11 +24,41 @@ The ground truth is given in the contract's *aligned* frame,
 are the world's axes. Heights, offsets and the footprint therefore include the
 pose's translation. Everything is vectorised numpy and seeded: the same seed
 gives the same bytes.
+
+Beyond those rooms (whose bytes stay what they were), the generator makes a
+broad randomised *family* (:func:`family_cases`, :func:`family_case`) whose
+attributes vary widely so that rare failures show:
+
+- footprints: ``t_shaped``, ``u_shaped``, ``corridor`` (1.2-2 m wide, 5-12 m
+  long), ``hall`` (about 15 x 10 m), optional rectilinear insets (a recess or
+  a pillar 0.15-0.5 m deep) and a 45-degree *chamfer* cutting one convex
+  corner. The chamfer is the one wall not parallel to an axis: a footprint
+  may hold 45-degree edges only when its :class:`Room` says
+  ``allow_oblique=True``; such an edge is an :class:`ObliqueWallTruth`, not a
+  :class:`WallTruth`, and its samples carry element index ``-2 - k``;
+- multi-room plans (``two_rooms``, ``three_rooms``, ``corridor_rooms``,
+  ``l_split``): interior :class:`Partition` slabs from floor to ceiling with
+  doors (a lintel above) and open passages. Each face of a slab is a truth
+  wall; jambs, end caps and lintel undersides are wall samples of no element
+  (-1). ``GroundTruth.rooms`` holds each room's free floor polygon;
+- furniture levels ``none``, ``sparse``, ``normal`` (the original),
+  ``crowded``, ``against_walls`` and ``wardrobes``;
+- clouds (:func:`sample_cloud`): poses ``upright``, ``tilted``, ``arbitrary``
+  and ``permuted``, doors open onto an adjacent space (floor and walls of no
+  element), scattered outliers, a missing or partial ceiling, a missing wall,
+  duplicated surfaces from misregistration, a bent mesh, density ratios up to
+  1:50;
+- depth frames (:func:`render_depth`): camera families ``standard``,
+  ``no_floor``, ``floor_only``, ``tilted`` and ``through_door``, a radial and
+  scale depth bias, and the same frame as an organised cloud
+  (:func:`organised_cloud`).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -36,7 +66,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from core.camera import Intrinsics
+from core.camera import Intrinsics, backproject
 from core.errors import InvalidInput
 from core.inputs import DepthFrame, PointCloud
 from core.scene import (
@@ -50,8 +80,15 @@ from core.scene import (
 )
 
 __all__ = [
+    "CAMERA_FAMILIES",
+    "FAMILY_POSES",
+    "FAMILY_ROOM_KINDS",
+    "FAMILY_VERSION",
+    "FURNITURE_LEVELS",
     "KINECT_INTRINSICS",
+    "MULTI_ROOM_KINDS",
     "QUICK_INTRINSICS",
+    "ROOM_KINDS",
     "Blob",
     "Box",
     "CameraPose",
@@ -59,12 +96,20 @@ __all__ = [
     "Cylinder",
     "GroundTruth",
     "ObjectTruth",
+    "ObliqueWallTruth",
     "Opening",
+    "Partition",
+    "PartitionOpening",
     "Room",
     "WallTruth",
     "axial_noise_sigma",
     "benchmark_cases",
+    "family_attributes",
+    "family_case",
+    "family_cases",
+    "family_values",
     "make_room",
+    "organised_cloud",
     "render_depth",
     "sample_cloud",
 ]
@@ -105,6 +150,49 @@ CAMERA_ROLL_MAX_DEG = 3.0
 OUTLIER_DEPTH_RANGE_M = (0.2, 3.0)
 #: Density multiplier range of the regions a scanner lingered on.
 DENSE_FACTOR_RANGE = (10.0, 30.0)
+
+#: Every footprint kind of :func:`make_room`; the last four are multi-room plans.
+ROOM_KINDS = ("rectangular", "l_shaped", "alcove", "t_shaped", "u_shaped", "corridor", "hall",
+              "two_rooms", "three_rooms", "corridor_rooms", "l_split")
+MULTI_ROOM_KINDS = ("two_rooms", "three_rooms", "corridor_rooms", "l_split")
+#: Furniture levels of :func:`make_room` ("normal" is the original furnishing).
+FURNITURE_LEVELS = ("none", "sparse", "normal", "crowded", "against_walls", "wardrobes")
+#: Poses of :func:`sample_cloud` (``pose=True`` is "arbitrary", ``False`` the identity).
+CLOUD_POSES = ("identity", "upright", "tilted", "arbitrary", "permuted")
+#: Camera families of :func:`render_depth`.
+CAMERA_FAMILIES = ("standard", "no_floor", "floor_only", "tilted", "through_door")
+
+#: Thickness range of an interior partition, m.
+PARTITION_THICKNESS_RANGE_M = (0.08, 0.2)
+#: Width and height of a door in a partition, m, and the width of an open passage.
+PARTITION_DOOR_WIDTH_M = (0.8, 1.0)
+PARTITION_DOOR_TOP_M = (2.0, 2.1)
+PASSAGE_WIDTH_M = (1.2, 2.5)
+#: A door's top stays this far below the ceiling (a lintel or a frame above it), m.
+DOOR_HEAD_CLEARANCE_M = 0.05
+#: Least width of a room between partitions, m.
+MIN_ROOM_WIDTH_M = 2.2
+#: Legs of a 45-degree chamfer, m, and the depth and width ranges of an inset, m.
+CHAMFER_LEG_RANGE_M = (0.5, 1.5)
+INSET_DEPTH_RANGE_M = (0.15, 0.5)
+INSET_WIDTH_RANGE_M = (0.6, 2.5)
+#: How deep the adjacent space seen through an open outer door is, m.
+ADJACENT_DEPTH_RANGE_M = (1.0, 3.0)
+#: Scattered outliers fill the room's bounding box grown by this much, m.
+SCATTER_MARGIN_M = 0.5
+#: Radius of the misregistered region and length of its shift, m.
+DUPLICATE_RADIUS_RANGE_M = (1.0, 2.5)
+DUPLICATE_SHIFT_RANGE_M = (0.01, 0.30)
+#: Wavelength range of the bending of fused meshes, m.
+BEND_WAVELENGTH_RANGE_M = (1.0, 4.0)
+#: Tilt range of the "tilted" cloud pose, and the perturbation of "permuted", degrees.
+TILT_RANGE_DEG = (1.0, 15.0)
+PERMUTED_PERTURBATION_MAX_DEG = 3.0
+#: Largest radial coefficient k of the depth bias ``depth *= 1 + k r^2`` and scale error.
+DEPTH_BEND_MAX = 0.01
+DEPTH_SCALE_ERROR_MAX = 0.005
+#: A floor_only frame may keep at most this fraction of wall pixels.
+FLOOR_ONLY_MAX_WALL_FRACTION = 0.01
 
 #: Distance a surface sample is pushed along its normal to test visibility, m.
 _PROBE_M = 1e-3
@@ -155,6 +243,26 @@ class WallTruth(NamedTuple):
     @property
     def axis_index(self) -> int:
         return 0 if self.axis == "x" else 1
+
+
+class ObliqueWallTruth(NamedTuple):
+    """A vertical wall that is not parallel to an axis: the segment ``p0 -> p1``.
+
+    ``p0``/``p1`` are its ends in (x, y), metres, and ``normal`` its unit
+    normal pointing into the room, so the plane is ``normal . p == offset``.
+    """
+
+    p0: Vec2
+    p1: Vec2
+    normal: Vec2
+
+    @property
+    def offset(self) -> float:
+        return self.normal[0] * self.p0[0] + self.normal[1] * self.p0[1]
+
+    @property
+    def length(self) -> float:
+        return math.hypot(self.p1[0] - self.p0[0], self.p1[1] - self.p0[1])
 
 
 class ObjectTruth(NamedTuple):
@@ -215,7 +323,77 @@ class Opening:
     kind: Literal["window", "door"]
 
 
+@dataclass(frozen=True, slots=True)
+class PartitionOpening:
+    """A gap in a partition: a door (``top`` below the ceiling, a lintel above) or a passage.
+
+    ``start``/``end`` run along the partition, ``top`` is the gap's height, m
+    (the room height for a passage, which is open to the ceiling).
+    """
+
+    start: float
+    end: float
+    top: float
+    kind: Literal["door", "passage"]
+
+
+@dataclass(frozen=True, slots=True)
+class Partition:
+    """An interior wall: an axis-aligned slab from the floor to the ceiling.
+
+    With ``axis="x"`` its two faces are the planes ``x == lo`` and ``x == hi``
+    and it runs from ``start`` to ``end`` along y (``axis="y"`` likewise).
+    Each face is a :class:`WallTruth` of the room (``inward`` pointing away
+    from the slab); the faces of its openings' jambs, its end caps and the
+    underside of a lintel are wall surfaces of no truth wall.
+    """
+
+    axis: WallAxis
+    lo: float
+    hi: float
+    start: float
+    end: float
+    openings: tuple[PartitionOpening, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not 0 < self.hi - self.lo <= 0.5:
+            raise InvalidInput(f"a partition is 0-0.5 m thick, got {self.lo} to {self.hi}")
+        if not self.end > self.start:
+            raise InvalidInput(f"a partition needs end > start, got {self.start}, {self.end}")
+        edge = self.start
+        for o in sorted(self.openings, key=lambda o: o.start):
+            if not (edge <= o.start < o.end <= self.end and o.top > 0):
+                raise InvalidInput(f"partition openings must lie inside it, apart: {o}")
+            edge = o.end
+
+    @property
+    def axis_index(self) -> int:
+        return 0 if self.axis == "x" else 1
+
+    def faces(self) -> tuple[WallTruth, WallTruth]:
+        """Its two faces: the one at ``lo`` (facing -axis), then the one at ``hi``."""
+        return (WallTruth(self.axis, self.lo, -1, self.start, self.end),
+                WallTruth(self.axis, self.hi, 1, self.start, self.end))
+
+
+#: Relative tolerance of the 45-degree test of an oblique footprint edge.
+_DIAGONAL_TOLERANCE = 1e-9
+
+
+def _edge_kind(p0: Vec2, p1: Vec2) -> Literal["x", "y", "diagonal", "other"]:
+    """Which wall an edge is: "y" (y constant), "x", a 45-degree "diagonal", or "other"."""
+    dx, dy = p1[0] - p0[0], p1[1] - p0[1]
+    if dy == 0 and dx != 0:
+        return "y"
+    if dx == 0 and dy != 0:
+        return "x"
+    if abs(abs(dx) - abs(dy)) <= _DIAGONAL_TOLERANCE * max(1.0, abs(dx), abs(dy)):
+        return "diagonal"
+    return "other"
+
+
 def _walls_from_footprint(footprint: tuple[Vec2, ...]) -> tuple[WallTruth, ...]:
+    """One wall per axis-parallel edge, in footprint order (45-degree edges are skipped)."""
     walls = []
     n = len(footprint)
     for i in range(n):
@@ -223,9 +401,22 @@ def _walls_from_footprint(footprint: tuple[Vec2, ...]) -> tuple[WallTruth, ...]:
         # CCW polygon: the interior is on the left of each edge.
         if y0 == y1:
             walls.append(WallTruth("y", y0, 1 if x1 > x0 else -1, min(x0, x1), max(x0, x1)))
-        else:
+        elif x0 == x1:
             walls.append(WallTruth("x", x0, -1 if y1 > y0 else 1, min(y0, y1), max(y0, y1)))
     return tuple(walls)
+
+
+def _oblique_from_footprint(footprint: tuple[Vec2, ...]) -> tuple[ObliqueWallTruth, ...]:
+    out = []
+    n = len(footprint)
+    for i in range(n):
+        p0, p1 = footprint[i], footprint[(i + 1) % n]
+        if p0[0] != p1[0] and p0[1] != p1[1]:
+            length = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
+            # CCW: the interior is on the left, normal = direction turned +90 degrees
+            normal = (-(p1[1] - p0[1]) / length, (p1[0] - p0[0]) / length)
+            out.append(ObliqueWallTruth(p0, p1, normal))
+    return tuple(out)
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,14 +426,25 @@ class Room:
     Parameters
     ----------
     kind : str
-        "rectangular", "l_shaped", "alcove" or anything else for hand-made rooms.
+        One of :data:`ROOM_KINDS`, or anything else for hand-made rooms.
     footprint : tuple of (x, y), metres
-        Counter-clockwise, rectilinear polygon; wall ``i`` runs from corner
-        ``i`` to corner ``i + 1``.
+        Counter-clockwise polygon of axis-parallel edges (and 45-degree ones
+        when ``allow_oblique``). Wall ``i`` is its ``i``-th axis-parallel
+        edge (corner ``i`` to ``i + 1`` when there is no oblique edge).
     height : float
         Floor-to-ceiling height, m.
     openings, boxes, cylinders, blobs : tuples
         Windows/doors, furniture and items, round clutter.
+    partitions : tuple of Partition
+        Interior walls. Their faces follow the footprint's walls in
+        ``walls``: partition ``k`` adds its ``lo`` face, then its ``hi`` face.
+    rooms : tuple of polygons
+        The floor polygon of each room of a multi-room plan (counter-clockwise,
+        the free floor between walls and partition faces); empty means one
+        room, the footprint.
+    allow_oblique : bool
+        Accept 45-degree footprint edges (a chamfered corner); they become
+        ``oblique_walls``, not ``walls``.
     """
 
     kind: str
@@ -252,24 +454,39 @@ class Room:
     boxes: tuple[Box, ...] = ()
     cylinders: tuple[Cylinder, ...] = ()
     blobs: tuple[Blob, ...] = ()
+    partitions: tuple[Partition, ...] = ()
+    rooms: tuple[tuple[Vec2, ...], ...] = ()
+    allow_oblique: bool = False
     walls: tuple[WallTruth, ...] = field(init=False)
+    oblique_walls: tuple[ObliqueWallTruth, ...] = field(init=False)
 
     def __post_init__(self) -> None:
         fp = tuple((float(x), float(y)) for x, y in self.footprint)
         if len(fp) < 4:
             raise InvalidInput(f"a footprint needs >= 4 corners, got {len(fp)}")
         for i in range(len(fp)):
-            (x0, y0), (x1, y1) = fp[i], fp[(i + 1) % len(fp)]
-            if (x0 == x1) == (y0 == y1):
+            edge = _edge_kind(fp[i], fp[(i + 1) % len(fp)])
+            if edge == "other" or (edge == "diagonal" and not self.allow_oblique):
                 raise InvalidInput(
                     f"footprint edge {i} is not axis-parallel: {fp[i]} to {fp[(i + 1) % len(fp)]}"
+                    + ("" if edge == "other" else " (a 45-degree edge needs allow_oblique=True)")
                 )
         if _signed_area(np.asarray(fp)) <= 0:
             raise InvalidInput("footprint must be counter-clockwise")
         if not self.height > 0:
             raise InvalidInput(f"room height must be > 0 m, got {self.height}")
+        for room in self.rooms:
+            if len(room) < 3 or _signed_area(np.asarray(room, dtype=np.float64)) <= 0:
+                raise InvalidInput("every room polygon must be counter-clockwise")
         object.__setattr__(self, "footprint", fp)
-        object.__setattr__(self, "walls", _walls_from_footprint(fp))
+        faces = tuple(face for part in self.partitions for face in part.faces())
+        object.__setattr__(self, "walls", _walls_from_footprint(fp) + faces)
+        object.__setattr__(self, "oblique_walls", _oblique_from_footprint(fp))
+
+    @property
+    def n_outer_walls(self) -> int:
+        """How many of ``walls`` are footprint edges (the rest are partition faces)."""
+        return len(self.walls) - 2 * len(self.partitions)
 
     @property
     def objects(self) -> tuple[ObjectTruth, ...]:
@@ -348,8 +565,20 @@ class GroundTruth:
     element_index : same shape as labels, int32
         0 floor, 1 ceiling, 2 + i wall i, 2 + n_walls + j object j, -1 none.
     visible_walls : tuple of int
-        Walls with at least ``VISIBLE_WALL_AREA_M2`` observed (every wall for
-        a whole-room cloud).
+        Walls with at least ``VISIBLE_WALL_AREA_M2`` observed (every wall but
+        the ``missing_walls`` for a whole-room cloud).
+    rooms : tuple of polygons, aligned frame, metres
+        Each room's free floor polygon, counter-clockwise (the footprint for
+        a single room; door gaps in partitions belong to no room).
+    oblique_walls : tuple of ObliqueWallTruth, aligned frame, metres
+        The 45-degree walls; their samples are walls of element ``-2 - k``.
+    ceiling_observed_fraction : float
+        Fraction of the ceiling the input has samples of, by design: 1 for a
+        whole ceiling, 0 for a missing one (depth frames: 1).
+    floor_visible : bool
+        Whether the input has floor samples.
+    missing_walls : tuple of int
+        Walls left without any sample (still true walls, to be inferred).
     """
 
     aligned_from_input: FloatArray
@@ -361,6 +590,11 @@ class GroundTruth:
     labels: NDArray[np.uint8]
     element_index: NDArray[np.int32]
     visible_walls: tuple[int, ...]
+    rooms: tuple[tuple[Vec2, ...], ...] = ()
+    oblique_walls: tuple[ObliqueWallTruth, ...] = ()
+    ceiling_observed_fraction: float = 1.0
+    floor_visible: bool = True
+    missing_walls: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         r = np.array(self.aligned_from_input, dtype=np.float64, copy=True)
@@ -384,13 +618,20 @@ class GroundTruth:
 
 @dataclass(frozen=True, slots=True)
 class Case:
-    """One benchmark input with its truth."""
+    """One benchmark input with its truth.
+
+    ``family`` holds the attribute values a case of :func:`family_cases` was
+    drawn with (``{"room": "t_shaped", "pose": "tilted", ...}``); empty for
+    the other cases. A depth case's ``data`` is a DepthFrame, or the same
+    frame as an organised PointCloud (``family["delivery"] == "organised"``).
+    """
 
     name: str
     kind: Literal["cloud", "depth"]
     data: PointCloud | DepthFrame
     truth: GroundTruth
     room: Room
+    family: dict[str, str] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -456,9 +697,7 @@ def _footprint(kind: str, gen: np.random.Generator, width: float | None,
         pts = [(0, 0), (w, 0), (w, d), (a0 + aw, d), (a0 + aw, d + ad), (a0, d + ad),
                (a0, d), (0, d)]
     else:
-        raise InvalidInput(
-            f"unknown room kind {kind!r}; known kinds: rectangular, l_shaped, alcove"
-        )
+        raise InvalidInput(f"unknown room kind {kind!r}; known kinds: {', '.join(ROOM_KINDS)}")
     poly = np.asarray(pts, dtype=np.float64)
     for _ in range(int(gen.integers(4))):  # a quarter turn keeps the polygon rectilinear and CCW
         poly = np.stack([-poly[:, 1], poly[:, 0]], axis=1)
@@ -466,10 +705,360 @@ def _footprint(kind: str, gen: np.random.Generator, width: float | None,
     return poly - centre + gen.uniform(-1.0, 1.0, 2)
 
 
+# --------------------------------------------------------------------------- plans
+
+Rect = tuple[float, float, float, float]  # x0, y0, x1, y1
+#: Cell sides on the outside of a plan reach this far, so that clipping the
+#: cells by the footprint keeps a recess pushed out of an outer wall, m.
+_CELL_REACH_M = 50.0
+
+
+class _GapSpec(NamedTuple):
+    rect: Rect
+    kind: str  # "door" or "passage"
+    top: float  # drawn door top, m (inf for a passage: it reaches the ceiling)
+
+
+class _PartSpec(NamedTuple):
+    rect: Rect
+    gaps: tuple[_GapSpec, ...]
+
+
+class _Layout(NamedTuple):
+    """A plan in the world frame: the footprint, partition slabs and room cells."""
+
+    poly: FloatArray
+    parts: tuple[_PartSpec, ...]
+    cells: tuple[Rect, ...]
+
+
+_Gap = tuple[float, float, str, float]  # s0, s1, kind, drawn top
+
+
+def _draw_gap(gen: np.random.Generator, s_lo: float, s_hi: float,
+              kinds: tuple[str, ...] = ("door", "passage")) -> _Gap | None:
+    """A door or passage along [s_lo, s_hi], 0.3 m from its ends: (s0, s1, kind, top)."""
+    kind = "door" if len(kinds) == 1 or gen.random() < 0.6 else "passage"
+    if kind == "passage":
+        width = gen.uniform(*PASSAGE_WIDTH_M)
+        if s_hi - s_lo < width + 0.6:
+            kind = "door"
+    if kind == "door":
+        width = gen.uniform(*PARTITION_DOOR_WIDTH_M)
+        if s_hi - s_lo < width + 0.6:
+            return None
+    s0 = gen.uniform(s_lo + 0.3, s_hi - 0.3 - width)
+    top = gen.uniform(*PARTITION_DOOR_TOP_M) if kind == "door" else math.inf
+    return s0, s0 + width, kind, top
+
+
+def _slab(axis: int, lo: float, hi: float, start: float, end: float,
+          gaps: list[_Gap | None]) -> _PartSpec:
+    """A partition slab as rectangles: ``axis`` 0 means faces x == lo, hi."""
+    def rect(a0: float, a1: float, s0: float, s1: float) -> Rect:
+        return (a0, s0, a1, s1) if axis == 0 else (s0, a0, s1, a1)
+
+    specs = tuple(_GapSpec(rect(lo, hi, g[0], g[1]), g[2], g[3]) for g in gaps if g is not None)
+    return _PartSpec(rect(lo, hi, start, end), specs)
+
+
+def _split_widths(gen: np.random.Generator, total: float, n: int, thickness: float) -> FloatArray:
+    free = total - (n - 1) * thickness - n * MIN_ROOM_WIDTH_M
+    if free < 0:
+        raise InvalidInput(f"{total:.2f} m is too short for {n} rooms of >= {MIN_ROOM_WIDTH_M} m")
+    return MIN_ROOM_WIDTH_M + free * gen.dirichlet(np.full(n, 2.0))
+
+
+def _layout(kind: str, gen: np.random.Generator, width: float | None,
+            depth: float | None) -> _Layout:
+    """The footprint (and partitions and cells) of the kinds added for the family."""
+    far = _CELL_REACH_M
+    parts: list[_PartSpec] = []
+    cells: list[Rect] = []
+    if kind == "t_shaped":
+        w = width or gen.uniform(5.0, 8.0)
+        bd = depth or gen.uniform(2.5, 4.0)
+        sw = gen.uniform(2.0, min(3.5, w - 2.0))
+        sd = gen.uniform(2.0, 4.0)
+        a = gen.uniform(0.8, w - sw - 0.8)
+        pts = [(a, 0), (a + sw, 0), (a + sw, sd), (w, sd), (w, sd + bd), (0, sd + bd), (0, sd),
+               (a, sd)]
+    elif kind == "u_shaped":
+        w = width or gen.uniform(5.5, 9.0)
+        d = depth or gen.uniform(4.5, 7.0)
+        arm_max = max(min(2.8, (w - 1.2) / 2), 1.0)
+        a1, a2 = gen.uniform(min(1.5, arm_max), arm_max, 2)
+        gd = gen.uniform(1.0, max(d - 1.6, 1.1))
+        pts = [(0, 0), (w, 0), (w, d), (w - a2, d), (w - a2, d - gd), (a1, d - gd), (a1, d),
+               (0, d)]
+    elif kind == "corridor":
+        w = width or gen.uniform(5.0, 12.0)
+        d = depth or gen.uniform(1.2, 2.0)
+        pts = [(0, 0), (w, 0), (w, d), (0, d)]
+    elif kind == "hall":
+        w = width or gen.uniform(13.5, 16.5)
+        d = depth or gen.uniform(8.5, 11.5)
+        pts = [(0, 0), (w, 0), (w, d), (0, d)]
+    elif kind in ("two_rooms", "three_rooms"):
+        n = 2 if kind == "two_rooms" else 3
+        w = width or (gen.uniform(6.0, 10.0) if n == 2 else gen.uniform(8.5, 13.0))
+        d = depth or gen.uniform(3.5, 6.0)
+        t = gen.uniform(*PARTITION_THICKNESS_RANGE_M)
+        widths = _split_widths(gen, w, n, t)
+        pts = [(0, 0), (w, 0), (w, d), (0, d)]
+        x = 0.0
+        for k in range(n):
+            x1 = x + widths[k]
+            cells.append((-far if k == 0 else x, -far, far + w if k == n - 1 else x1, far + d))
+            if k < n - 1:
+                parts.append(_slab(0, x1, x1 + t, 0.0, d, [_draw_gap(gen, 0.0, d)]))
+            x = x1 + t
+    elif kind == "corridor_rooms":
+        w = width or gen.uniform(7.0, 12.0)
+        d = depth or gen.uniform(5.0, 8.0)
+        cw = gen.uniform(1.2, 2.0)
+        t = gen.uniform(*PARTITION_THICKNESS_RANGE_M)
+        n = int(gen.integers(2, 4))
+        if w < n * MIN_ROOM_WIDTH_M + (n - 1) * t:
+            n = 2
+        widths = _split_widths(gen, w, n, t)
+        pts = [(0, 0), (w, 0), (w, d), (0, d)]
+        cells.append((-far, -far, far + w, cw))
+        doors: list[_Gap | None] = []
+        x = 0.0
+        for k in range(n):
+            x1 = x + widths[k]
+            cells.append((-far if k == 0 else x, cw + t, far + w if k == n - 1 else x1, far + d))
+            doors.append(_draw_gap(gen, x, x1, ("door",)))
+            if k < n - 1:
+                gap = _draw_gap(gen, cw + t, d, ("door",)) if gen.random() < 0.3 else None
+                parts.append(_slab(0, x1, x1 + t, cw + t, d, [gap]))
+            x = x1 + t
+        parts.insert(0, _slab(1, cw, cw + t, 0.0, w, doors))
+    elif kind == "l_split":
+        w = width or gen.uniform(6.0, 8.0)
+        d = depth or gen.uniform(4.5, 7.0)
+        cw, cd = gen.uniform(0.35, 0.55) * w, gen.uniform(0.35, 0.55) * d
+        t = gen.uniform(*PARTITION_THICKNESS_RANGE_M)
+        pts = [(0, 0), (w, 0), (w, d - cd), (w - cw, d - cd), (w - cw, d), (0, d)]
+        if gen.random() < 0.5:  # continue the inner corner's y wall across the L
+            parts.append(_slab(1, d - cd, d - cd + t, 0.0, w - cw,
+                               [_draw_gap(gen, 0.0, w - cw)]))
+            cells += [(-far, -far, far + w, d - cd), (-far, d - cd + t, far + w, far + d)]
+        else:  # continue its x wall
+            parts.append(_slab(0, w - cw, w - cw + t, 0.0, d - cd,
+                               [_draw_gap(gen, 0.0, d - cd)]))
+            cells += [(-far, -far, w - cw, far + d), (w - cw + t, -far, far + w, far + d)]
+    else:
+        raise InvalidInput(f"unknown room kind {kind!r}; known kinds: {', '.join(ROOM_KINDS)}")
+    poly = np.asarray(pts, dtype=np.float64)
+    turns = int(gen.integers(4))
+    for _ in range(turns):  # a quarter turn keeps the polygon rectilinear and CCW
+        poly = np.stack([-poly[:, 1], poly[:, 0]], axis=1)
+    centre = (poly.min(axis=0) + poly.max(axis=0)) / 2
+    shift = gen.uniform(-1.0, 1.0, 2)
+
+    def place(r: Rect) -> Rect:
+        c = np.array([[r[0], r[1]], [r[2], r[3]]], dtype=np.float64)
+        for _ in range(turns):
+            c = np.stack([-c[:, 1], c[:, 0]], axis=1)
+        c = c - centre + shift  # the footprint's own arithmetic: shared edges stay equal
+        lo, hi = c.min(axis=0), c.max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    placed = tuple(_PartSpec(place(pa.rect), tuple(_GapSpec(place(g.rect), g.kind, g.top)
+                                                  for g in pa.gaps)) for pa in parts)
+    return _Layout(poly - centre + shift, placed, tuple(place(c) for c in cells))
+
+
+def _partition(spec: _PartSpec, height: float) -> Partition:
+    """A Partition from its rectangles; a door's top stays below the ceiling."""
+    x0, y0, x1, y1 = spec.rect
+    axis = 0 if x1 - x0 < y1 - y0 else 1
+    lo, hi = (x0, x1) if axis == 0 else (y0, y1)
+    start, end = (y0, y1) if axis == 0 else (x0, x1)
+    openings = []
+    for g in sorted(spec.gaps, key=lambda g: g.rect[1 - axis]):
+        s0, s1 = (g.rect[1], g.rect[3]) if axis == 0 else (g.rect[0], g.rect[2])
+        top = height if g.kind == "passage" else min(g.top, height - DOOR_HEAD_CLEARANCE_M)
+        kind: Literal["door", "passage"] = "door" if g.kind == "door" else "passage"
+        openings.append(PartitionOpening(s0, s1, float(top), kind))
+    return Partition("x" if axis == 0 else "y", lo, hi, start, end, tuple(openings))
+
+
+def _edge_frame(poly: FloatArray, i: int) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """Edge i of a CCW polygon: start, unit direction, inward unit normal, length."""
+    p0, p1 = poly[i], poly[(i + 1) % len(poly)]
+    length = float(np.hypot(*(p1 - p0)))
+    u = (p1 - p0) / length
+    return p0, u, np.array([-u[1], u[0]]), length
+
+
+def _blocked_spans(poly: FloatArray, i: int, rects: list[Rect]) -> list[tuple[float, float]]:
+    """Where partitions meet axis edge i, as spans of distance from its start, m."""
+    p0, u, _, length = _edge_frame(poly, i)
+    a = 0 if abs(u[0]) > 0.5 else 1  # the axis the edge runs along
+    line = p0[1 - a]
+    spans = []
+    for r in rects:
+        lo, hi = (r[0], r[2]) if a == 0 else (r[1], r[3])
+        across = (r[1], r[3]) if a == 0 else (r[0], r[2])
+        if min(abs(across[0] - line), abs(across[1] - line)) > 1e-6:
+            continue
+        s = sorted(((lo - p0[a]) * u[a], (hi - p0[a]) * u[a]))
+        if s[1] > 0 and s[0] < length:
+            spans.append((s[0], s[1]))
+    return spans
+
+
+def _segments_cross(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray) -> bool:
+    def orient(p: FloatArray, q: FloatArray, r: FloatArray) -> float:
+        return float((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+
+    eps = 1e-9
+    d1, d2 = orient(b0, b1, a0), orient(b0, b1, a1)
+    d3, d4 = orient(a0, a1, b0), orient(a0, a1, b1)
+    if ((d1 > eps and d2 < -eps) or (d1 < -eps and d2 > eps)) and \
+            ((d3 > eps and d4 < -eps) or (d3 < -eps and d4 > eps)):
+        return True
+
+    def on(p: FloatArray, q: FloatArray, r: FloatArray, d: float) -> bool:
+        return abs(d) <= eps and min(p[0], q[0]) - eps <= r[0] <= max(p[0], q[0]) + eps and \
+            min(p[1], q[1]) - eps <= r[1] <= max(p[1], q[1]) + eps
+
+    return on(b0, b1, a0, d1) or on(b0, b1, a1, d2) or on(a0, a1, b0, d3) or on(a0, a1, b1, d4)
+
+
+def _is_simple(poly: FloatArray) -> bool:
+    """Whether no two non-adjacent edges of the polygon touch."""
+    n = len(poly)
+    for i in range(n):
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue
+            if _segments_cross(poly[i], poly[(i + 1) % n], poly[j], poly[(j + 1) % n]):
+                return False
+    return True
+
+
+def _cut_chamfer(poly: FloatArray, gen: np.random.Generator, rects: list[Rect]) -> FloatArray:
+    """Cut one convex corner with a 45-degree wall, legs 0.5-1.5 m, clear of partitions."""
+    n = len(poly)
+    options: list[tuple[int, float]] = []
+    for i in range(n):
+        e_in, e_out = poly[i] - poly[i - 1], poly[(i + 1) % n] - poly[i]
+        if e_in[0] * e_out[1] - e_in[1] * e_out[0] <= 0:
+            continue  # reflex corner
+        limit = CHAMFER_LEG_RANGE_M[1]
+        for k, from_start in (((i - 1) % n, False), (i, True)):
+            _, _, _, length = _edge_frame(poly, k)
+            limit = min(limit, length - 0.3)
+            for s0, s1 in _blocked_spans(poly, k, rects):
+                limit = min(limit, (s0 if from_start else length - s1) - 0.3)
+        if limit >= CHAMFER_LEG_RANGE_M[0]:
+            options.append((i, limit))
+    if not options:
+        return poly
+    i, limit = options[int(gen.integers(len(options)))]
+    leg = gen.uniform(CHAMFER_LEG_RANGE_M[0], limit)
+    corner = poly[i]
+    back = np.sign(poly[i - 1] - corner)
+    ahead = np.sign(poly[(i + 1) % n] - corner)
+    cut = np.array([corner + leg * back, corner + leg * ahead])
+    return np.concatenate([poly[:i], cut, poly[i + 1:]])
+
+
+def _add_inset(poly: FloatArray, gen: np.random.Generator, mode: str,
+               rects: list[Rect]) -> FloatArray:
+    """Push a rectilinear notch into ("pillar") or out of ("recess") one axis edge."""
+    n = len(poly)
+    axis_edges = [i for i in range(n)
+                  if _edge_kind(tuple(poly[i]), tuple(poly[(i + 1) % n])) in ("x", "y")]
+    lengths = np.array([_edge_frame(poly, i)[3] for i in axis_edges])
+    usable = lengths >= INSET_WIDTH_RANGE_M[0] + 0.6
+    if not usable.any():
+        return poly
+    weights = np.where(usable, lengths, 0.0)
+    for _ in range(30):
+        i = axis_edges[int(gen.choice(len(axis_edges), p=weights / weights.sum()))]
+        p0, u, inward, length = _edge_frame(poly, i)
+        width = gen.uniform(INSET_WIDTH_RANGE_M[0], min(INSET_WIDTH_RANGE_M[1], length - 0.6))
+        s0 = gen.uniform(0.3, length - 0.3 - width)
+        depth_m = gen.uniform(*INSET_DEPTH_RANGE_M)
+        spans = _blocked_spans(poly, i, rects)
+        if any(s0 - 0.3 < b1 and s0 + width + 0.3 > b0 for b0, b1 in spans):
+            continue
+        a = 0 if abs(u[0]) > 0.5 else 1
+        if any(_face_on_line(r, a, float(p0[1 - a])) for r in rects):
+            continue  # a partition face continues this wall: a notch would cut a room's side
+        n_dir = inward if mode == "pillar" else -inward
+        q0 = p0 + s0 * u
+        q1 = p0 + (s0 + width) * u
+        notch = np.array([q0, q0 + depth_m * n_dir, q1 + depth_m * n_dir, q1])
+        candidate = np.concatenate([poly[:i + 1], notch, poly[i + 1:]])
+        if not _is_simple(candidate):
+            continue
+        lo, hi = notch.min(axis=0), notch.max(axis=0)
+        if any(lo[0] < r[2] + 0.3 and hi[0] > r[0] - 0.3 and lo[1] < r[3] + 0.3
+               and hi[1] > r[1] - 0.3 for r in rects):
+            continue
+        return candidate
+    return poly
+
+
+def _face_on_line(r: Rect, a: int, line: float) -> bool:
+    """Whether slab r runs along axis ``a`` with a face on the line ``p[1 - a] == line``."""
+    along = r[2] - r[0] if a == 0 else r[3] - r[1]
+    across = r[3] - r[1] if a == 0 else r[2] - r[0]
+    lo, hi = (r[1], r[3]) if a == 0 else (r[0], r[2])
+    return along > across and (abs(lo - line) < 1e-6 or abs(hi - line) < 1e-6)
+
+
+def _clip_to_rect(poly: FloatArray, rect: Rect) -> FloatArray:
+    """Sutherland-Hodgman clip of a polygon (K, 2) by an axis-aligned rectangle."""
+    out = [tuple(p) for p in poly]
+    for axis, bound, keep_below in ((0, rect[0], False), (0, rect[2], True),
+                                    (1, rect[1], False), (1, rect[3], True)):
+        src, out = out, []
+        if not src:
+            break
+        for k in range(len(src)):
+            cur, prev = np.asarray(src[k]), np.asarray(src[k - 1])
+            cur_in = cur[axis] <= bound if keep_below else cur[axis] >= bound
+            prev_in = prev[axis] <= bound if keep_below else prev[axis] >= bound
+            if cur_in != prev_in:
+                f = (bound - prev[axis]) / (cur[axis] - prev[axis])
+                x = prev + f * (cur - prev)
+                x[axis] = bound
+                out.append(tuple(x))
+            if cur_in:
+                out.append(tuple(cur))
+    return _clean_polygon(np.asarray(out, dtype=np.float64).reshape(-1, 2))
+
+
+def _clean_polygon(poly: FloatArray, eps: float = 1e-9) -> FloatArray:
+    """Drop repeated and collinear corners."""
+    pts = [p for k, p in enumerate(poly) if np.abs(p - poly[k - 1]).max() > eps] if len(poly) \
+        else []
+    changed = True
+    while changed and len(pts) >= 3:
+        changed = False
+        for k in range(len(pts)):
+            a, b, c = pts[k - 1], pts[k], pts[(k + 1) % len(pts)]
+            if abs((b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])) <= eps:
+                del pts[k]
+                changed = True
+                break
+    return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+
+
 def _place_openings(walls: tuple[WallTruth, ...], height: float, gen: np.random.Generator,
-                    n_windows: int, n_doors: int) -> tuple[Opening, ...]:
+                    n_windows: int, n_doors: int,
+                    blocked: Mapping[int, list[tuple[float, float]]] | None = None,
+                    ) -> tuple[Opening, ...]:
     lengths = np.array([w.end - w.start for w in walls])
-    taken: dict[int, list[tuple[float, float]]] = {i: [] for i in range(len(walls))}
+    taken: dict[int, list[tuple[float, float]]] = {
+        i: list((blocked or {}).get(i, [])) for i in range(len(walls))}
     openings: list[Opening] = []
     plan: list[Literal["window", "door"]] = []
     plan += ["door"] * n_doors
@@ -480,6 +1069,7 @@ def _place_openings(walls: tuple[WallTruth, ...], height: float, gen: np.random.
             wall = walls[i]
             if kind == "door":
                 width, bottom, top = gen.uniform(0.8, 0.95), 0.0, gen.uniform(1.95, 2.1)
+                top = min(top, height - DOOR_HEAD_CLEARANCE_M)
             else:
                 width = gen.uniform(0.6, 1.6)
                 bottom = gen.uniform(0.7, 1.0)
@@ -511,18 +1101,29 @@ def make_room(
     n_free: int | None = None,
     items: bool = True,
     round_objects: bool = True,
+    furniture: str = "normal",
+    chamfer: bool = False,
+    inset: str | None = None,
 ) -> Room:
     """Make a furnished room in the world frame (z up, floor at z = 0).
 
     Parameters
     ----------
-    kind : {"rectangular", "l_shaped", "alcove"}
+    kind : one of ROOM_KINDS
+        "rectangular", "l_shaped", "alcove", "t_shaped", "u_shaped",
+        "corridor" (1.2-2 m wide, 5-12 m long), "hall" (about 15 x 10 m), or
+        a multi-room plan: "two_rooms", "three_rooms" (a rectangle split by
+        partitions with a door or a passage each), "corridor_rooms" (a
+        corridor along one side, 2-3 rooms off it, a door each), "l_split"
+        (an L split at its inner corner).
     rng : numpy Generator, int or None
         Seed or generator of every random choice.
     width, depth : float, optional
-        Size of the main rectangle, m (random when None).
+        Size of the main rectangle, m (random when None; a corridor's
+        length and width, a hall's or a plan's outline).
     height : float, optional
-        Floor-to-ceiling height, m (uniform in 2.4-3.2 when None).
+        Floor-to-ceiling height, m (uniform in 2.4-3.2 when None; 2.1 and
+        4.5 work too: door tops stay 5 cm below the ceiling, furniture 0.3 m).
     windows : int, optional
         Number of windows (1-2 when None; 0 for none).
     doors : int, optional
@@ -533,19 +1134,47 @@ def make_room(
         Put small boxes on the tables.
     round_objects : bool
         Add a bin, maybe a round table, and a blob.
+    furniture : one of FURNITURE_LEVELS
+        "normal" (the boxes, tables, items and round clutter above), "none",
+        "sparse" (1-2 boxes), "crowded" (12-25 objects: tables with chairs,
+        shelves, items), "against_walls" (boxes along most of one or two
+        walls, a few more against others) or "wardrobes" (2-4 boxes
+        1.9-2.2 m tall, 0.55-0.65 m deep, 1-2.4 m wide against walls).
+    chamfer : bool
+        Cut one convex corner with a 45-degree wall (legs 0.5-1.5 m).
+    inset : {None, "recess", "pillar"}
+        Push a notch 0.15-0.5 m deep and 0.6-2.5 m wide out of one wall
+        (a recess) or into the room (a pillar, a chimney breast).
 
     Returns
     -------
     Room
     """
+    if furniture not in FURNITURE_LEVELS:
+        raise InvalidInput(f"unknown furniture level {furniture!r}; known: "
+                           f"{', '.join(FURNITURE_LEVELS)}")
+    if inset not in (None, "recess", "pillar"):
+        raise InvalidInput(f"inset must be None, 'recess' or 'pillar', got {inset!r}")
     gen = _generator(rng)
-    poly = _footprint(kind, gen, width, depth)
+    if kind in ("rectangular", "l_shaped", "alcove"):
+        layout = _Layout(_footprint(kind, gen, width, depth), (), ())
+    else:
+        layout = _layout(kind, gen, width, depth)
     h = float(height if height is not None else gen.uniform(2.4, 3.2))
+    slabs = [part.rect for part in layout.parts]
+    poly = layout.poly
+    if chamfer:
+        poly = _cut_chamfer(poly, gen, slabs)
+    if inset is not None:
+        poly = _add_inset(poly, gen, inset, slabs)
     footprint = tuple((float(x), float(y)) for x, y in poly)
-    walls = _walls_from_footprint(footprint)
+    partitions = tuple(_partition(spec, h) for spec in layout.parts)
+    outer = _walls_from_footprint(footprint)
+    walls = outer + tuple(face for part in partitions for face in part.faces())
     n_windows = int(gen.integers(1, 3)) if windows is None else windows
     n_doors = int(gen.integers(0, 2)) if doors is None else doors
-    openings = _place_openings(walls, h, gen, n_windows, n_doors)
+    openings = _place_openings(outer, h, gen, n_windows, n_doors,
+                               _partition_ends(outer, partitions))
 
     taken: list[tuple[FloatArray, FloatArray]] = []
     for o in openings:  # keep the floor in front of a door clear
@@ -557,6 +1186,14 @@ def make_room(
         lo[a], hi[a] = sorted((wall.offset, wall.offset + wall.inward * 0.9))
         lo[b], hi[b] = o.start, o.end
         taken.append((lo, hi))
+    taken += _partition_keepouts(partitions)
+    rooms = tuple(tuple((float(x), float(y)) for x, y in _clip_to_rect(poly, cell))
+                  for cell in layout.cells)
+    if furniture != "normal":
+        boxes_, cylinders_, blobs_ = _furnish(furniture, gen, poly, walls, openings, taken, h,
+                                              items, round_objects)
+        return _room(kind, footprint, h, openings, boxes_, cylinders_, blobs_, partitions, rooms,
+                     chamfer)
 
     boxes: list[Box] = []
     lengths = np.array([w.end - w.start for w in walls])
@@ -600,6 +1237,8 @@ def make_room(
                 box_h = gen.uniform(0.4, 0.5)
             if gen.random() < 0.5:
                 size = size[::-1]
+            if np.any(poly.max(axis=0) - poly.min(axis=0) < size):
+                continue  # wider than the room (a corridor)
             lo = gen.uniform(poly.min(axis=0), poly.max(axis=0) - size)
             hi = lo + size
             if not _rect_inside(lo, hi, poly, 0.35) or _overlaps(lo, hi, taken, 0.3):
@@ -649,6 +1288,8 @@ def make_room(
                     radii = np.array([gen.uniform(0.25, 0.4), gen.uniform(0.25, 0.4),
                                       gen.uniform(0.18, 0.28)])
                     half = radii[:2]
+                if np.any(poly.max(axis=0) - poly.min(axis=0) < 2 * half):
+                    continue
                 c = gen.uniform(poly.min(axis=0) + half, poly.max(axis=0) - half)
                 lo, hi = c - half, c + half
                 if not _rect_inside(lo, hi, poly, margin) or _overlaps(lo, hi, taken, gap):
@@ -660,6 +1301,15 @@ def make_room(
                     cylinders.append(Cylinder((c[0], c[1]), r, 0.0, top))
                 break
 
+    return _room(kind, footprint, h, openings, boxes, cylinders, blobs, partitions, rooms,
+                 chamfer)
+
+
+def _room(kind: str, footprint: tuple[Vec2, ...], h: float, openings: tuple[Opening, ...],
+          boxes: list[Box], cylinders: list[Cylinder], blobs: list[Blob],
+          partitions: tuple[Partition, ...], rooms: tuple[tuple[Vec2, ...], ...],
+          chamfer: bool) -> Room:
+    """The Room, every number a plain float."""
     def clean(v: tuple[float, ...]) -> tuple[float, ...]:
         return tuple(float(x) for x in v)
 
@@ -678,10 +1328,328 @@ def make_room(
             for c in cylinders
         ),
         blobs=tuple(Blob(_vec3(clean(s.center)), _vec3(clean(s.radii))) for s in blobs),
+        partitions=partitions,
+        rooms=rooms if len(rooms) > 1 else (),
+        allow_oblique=chamfer,
     )
 
 
+def _partition_ends(outer: tuple[WallTruth, ...], partitions: tuple[Partition, ...]
+                    ) -> dict[int, list[tuple[float, float]]]:
+    """Where each partition meets an outer wall: spans along the wall, m."""
+    out: dict[int, list[tuple[float, float]]] = {}
+    for i, w in enumerate(outer):
+        for part in partitions:
+            if part.axis == w.axis:
+                continue  # parallel to the wall
+            if min(abs(part.start - w.offset), abs(part.end - w.offset)) < 1e-6 and \
+                    part.lo < w.end and part.hi > w.start:
+                out.setdefault(i, []).append((part.lo, part.hi))
+    return out
+
+
+#: Furniture may touch a partition's faces: its keep-out is the slab shrunk by this, m.
+_SLAB_SHRINK_M = 0.06
+#: The floor this far in front of a door or a passage stays clear, m.
+_DOOR_CLEARANCE_M = 0.9
+
+
+def _partition_keepouts(partitions: tuple[Partition, ...]
+                        ) -> list[tuple[FloatArray, FloatArray]]:
+    """Rectangles furniture must keep out of: the slabs, and the floor before their gaps."""
+    out = []
+    for part in partitions:
+        a, b = part.axis_index, 1 - part.axis_index
+        lo, hi = np.zeros(2), np.zeros(2)
+        lo[a], hi[a] = part.lo + _SLAB_SHRINK_M, part.hi - _SLAB_SHRINK_M
+        lo[b], hi[b] = part.start + _SLAB_SHRINK_M, part.end - _SLAB_SHRINK_M
+        out.append((lo, hi))
+        for o in part.openings:
+            lo, hi = np.zeros(2), np.zeros(2)
+            lo[a], hi[a] = part.lo - _DOOR_CLEARANCE_M, part.hi + _DOOR_CLEARANCE_M
+            lo[b], hi[b] = o.start, o.end
+            out.append((lo, hi))
+    return out
+
+
+Taken = list[tuple[FloatArray, FloatArray]]
+
+
+def _opening_blocks(openings: tuple[Opening, ...], i: int, s0: float, s1: float,
+                    box_h: float) -> bool:
+    """Whether a box against wall i over [s0, s1], ``box_h`` tall, covers a door or window."""
+    return any(o.wall == i and s0 < o.end + 0.05 and s1 > o.start - 0.05
+               and (o.kind == "door" or box_h > o.bottom - 0.05) for o in openings)
+
+
+def _wall_box(wall: WallTruth, s0: float, s1: float, depth_m: float
+              ) -> tuple[FloatArray, FloatArray]:
+    a, b = wall.axis_index, 1 - wall.axis_index
+    lo, hi = np.zeros(2), np.zeros(2)
+    lo[a], hi[a] = sorted((wall.offset, wall.offset + wall.inward * depth_m))
+    lo[b], hi[b] = s0, s1
+    return lo, hi
+
+
+def _against_box(gen: np.random.Generator, walls: tuple[WallTruth, ...],
+                 openings: tuple[Opening, ...], poly: FloatArray, taken: Taken, h: float,
+                 width_m: tuple[float, float], depth_m: tuple[float, float],
+                 height_m: tuple[float, float] | None = None, attempts: int = 30) -> Box | None:
+    """A box against a wall (chosen by length), clear of openings and of what is taken."""
+    lengths = np.array([w.end - w.start for w in walls])
+    for _ in range(attempts):
+        i = int(gen.choice(len(walls), p=lengths / lengths.sum()))
+        wall = walls[i]
+        w_len = gen.uniform(*width_m)
+        d = gen.uniform(*depth_m)
+        if height_m is None:
+            lo_h, hi_h = _HEIGHT_CATALOGUE_M[int(gen.integers(len(_HEIGHT_CATALOGUE_M)))]
+            box_h = min(gen.uniform(lo_h, hi_h), h - 0.3)
+        else:
+            box_h = min(gen.uniform(*height_m), h - 0.15)
+        if wall.end - wall.start < w_len + 0.1:
+            continue
+        s0 = gen.uniform(wall.start + 0.02, wall.end - w_len - 0.02)
+        if _opening_blocks(openings, i, s0, s0 + w_len, box_h):
+            continue
+        lo, hi = _wall_box(wall, s0, s0 + w_len, d)
+        if not _rect_inside(lo, hi, poly, -1e-6) or _overlaps(lo, hi, taken, 0.05):
+            continue
+        taken.append((lo, hi))
+        return Box((lo[0], lo[1], 0.0), (hi[0], hi[1], box_h))
+    return None
+
+
+def _free_box(gen: np.random.Generator, poly: FloatArray, taken: Taken, table: bool,
+              margin: float = 0.35, attempts: int = 30) -> Box | None:
+    """A free-standing table (0.7-0.78 m) or chest (0.4-0.5 m), 0.3 m from everything."""
+    for _ in range(attempts):
+        if table:
+            size = np.array([gen.uniform(0.8, 1.8), gen.uniform(0.6, 1.0)])
+            box_h = gen.uniform(0.70, 0.78)
+        else:
+            size = gen.uniform(0.4, 0.8, 2)
+            box_h = gen.uniform(0.4, 0.5)
+        if gen.random() < 0.5:
+            size = size[::-1]
+        if np.any(poly.max(axis=0) - poly.min(axis=0) < size):
+            continue
+        lo = gen.uniform(poly.min(axis=0), poly.max(axis=0) - size)
+        hi = lo + size
+        if not _rect_inside(lo, hi, poly, margin) or _overlaps(lo, hi, taken, 0.3):
+            continue
+        taken.append((lo, hi))
+        return Box((lo[0], lo[1], 0.0), (hi[0], hi[1], box_h))
+    return None
+
+
+def _chairs(gen: np.random.Generator, table: Box, poly: FloatArray, taken: Taken) -> list[Box]:
+    """2-4 chair-sized boxes 3-12 cm from a table's sides."""
+    out = []
+    t_lo, t_hi = np.asarray(table.lo[:2]), np.asarray(table.hi[:2])
+    for _ in range(int(gen.integers(2, 5))):
+        for _attempt in range(8):
+            size = gen.uniform(0.4, 0.5)
+            c, sign = int(gen.integers(2)), (1 if gen.random() < 0.5 else -1)
+            gap = gen.uniform(0.03, 0.12)
+            lo, hi = np.zeros(2), np.zeros(2)
+            if sign > 0:
+                lo[c] = t_hi[c] + gap
+            else:
+                lo[c] = t_lo[c] - gap - size
+            hi[c] = lo[c] + size
+            o = 1 - c
+            lo[o] = gen.uniform(t_lo[o] - 0.1, max(t_hi[o] - size + 0.1, t_lo[o] - 0.1 + 1e-3))
+            hi[o] = lo[o] + size
+            if not _rect_inside(lo, hi, poly, 0.05) or _overlaps(lo, hi, taken, 0.02):
+                continue
+            taken.append((lo, hi))
+            out.append(Box((lo[0], lo[1], 0.0), (hi[0], hi[1], gen.uniform(0.45, 0.95))))
+            break
+    return out
+
+
+def _items_on(gen: np.random.Generator, table: Box) -> list[Box]:
+    """1-3 small boxes on a table top."""
+    out: list[Box] = []
+    on_top: Taken = []
+    t_lo, t_hi = np.asarray(table.lo[:2]), np.asarray(table.hi[:2])
+    for _ in range(int(gen.integers(1, 4))):
+        for _attempt in range(20):
+            size = gen.uniform(0.1, 0.35, 2)
+            item_h = gen.uniform(0.05, 0.3)
+            if np.any(size > t_hi - t_lo - 0.06):
+                continue
+            lo = gen.uniform(t_lo + 0.03, t_hi - 0.03 - size)
+            hi = lo + size
+            if _overlaps(lo, hi, on_top, 0.02):
+                continue
+            on_top.append((lo, hi))
+            top = table.hi[2]
+            out.append(Box((lo[0], lo[1], top), (hi[0], hi[1], top + item_h), "item"))
+            break
+    return out
+
+
+def _bin(gen: np.random.Generator, poly: FloatArray, taken: Taken) -> Cylinder | None:
+    for _ in range(40):
+        r, top = gen.uniform(0.12, 0.2), gen.uniform(0.3, 0.5)
+        c = gen.uniform(poly.min(axis=0) + r, poly.max(axis=0) - r)
+        lo, hi = c - r, c + r
+        if not _rect_inside(lo, hi, poly, 0.05) or _overlaps(lo, hi, taken, 0.05):
+            continue
+        taken.append((lo, hi))
+        return Cylinder((float(c[0]), float(c[1])), float(r), 0.0, float(top))
+    return None
+
+
+def _fill_wall(gen: np.random.Generator, walls: tuple[WallTruth, ...], i: int,
+               openings: tuple[Opening, ...], poly: FloatArray, taken: Taken,
+               h: float) -> list[Box]:
+    """Boxes side by side along most of wall i (cabinets, sideboards, shelves)."""
+    wall = walls[i]
+    out = []
+    s = wall.start + gen.uniform(0.02, 0.15)
+    end = wall.end - 0.02
+    depth_m = gen.uniform(0.4, 0.6)
+    while end - s >= 0.3:
+        w_len = min(gen.uniform(0.4, 1.6), end - s)
+        lo_h, hi_h = _HEIGHT_CATALOGUE_M[int(gen.integers(len(_HEIGHT_CATALOGUE_M)))]
+        box_h = min(gen.uniform(lo_h, hi_h), h - 0.3)
+        if _opening_blocks(openings, i, s, s + w_len, box_h):
+            s += 0.1
+            continue
+        lo, hi = _wall_box(wall, s, s + w_len, depth_m + gen.uniform(-0.05, 0.05))
+        if not _rect_inside(lo, hi, poly, -1e-6) or _overlaps(lo, hi, taken, 0.0):
+            s += 0.1
+            continue
+        taken.append((lo, hi))
+        out.append(Box((lo[0], lo[1], 0.0), (hi[0], hi[1], box_h)))
+        s += w_len + gen.uniform(0.0, 0.04)
+    return out
+
+
+def _furnish(level: str, gen: np.random.Generator, poly: FloatArray,
+             walls: tuple[WallTruth, ...], openings: tuple[Opening, ...], taken: Taken,
+             h: float, items: bool, round_objects: bool
+             ) -> tuple[list[Box], list[Cylinder], list[Blob]]:
+    """Furniture of the levels other than "normal" (see make_room).
+
+    ``taken`` holds what must stay clear: door clearances, partition keep-outs.
+    """
+    boxes: list[Box] = []
+    cylinders: list[Cylinder] = []
+    tables: list[Box] = []
+
+    def add(box: Box | None) -> None:
+        if box is not None:
+            boxes.append(box)
+
+    if level == "none":
+        return [], [], []
+    if level == "sparse":
+        add(_against_box(gen, walls, openings, poly, taken, h, (0.5, 2.0), (0.35, 0.65)))
+        if gen.random() < 0.5:
+            add(_free_box(gen, poly, taken, table=bool(gen.random() < 0.6)))
+        return boxes, [], []
+    if level == "crowded":
+        target = int(gen.integers(12, 26))
+        for _ in range(int(gen.integers(1, 4))):
+            table = _free_box(gen, poly, taken, table=True, margin=0.7)
+            if table is not None:
+                tables.append(table)
+                boxes.append(table)
+                boxes += _chairs(gen, table, poly, taken)
+        for _ in range(int(gen.integers(1, 4))):  # shelves
+            add(_against_box(gen, walls, openings, poly, taken, h, (0.6, 1.6), (0.28, 0.4),
+                             (1.0, 2.0)))
+        if items:
+            for table in tables:
+                boxes += _items_on(gen, table)
+        if round_objects:
+            bin_ = _bin(gen, poly, taken)
+            if bin_ is not None:
+                cylinders.append(bin_)
+        for _ in range(40):
+            if len(boxes) + len(cylinders) >= target:
+                break
+            if gen.random() < 0.6:
+                add(_against_box(gen, walls, openings, poly, taken, h, (0.4, 1.6), (0.35, 0.65),
+                                 attempts=5))
+            else:
+                add(_free_box(gen, poly, taken, table=False, attempts=5))
+        return boxes, cylinders, []
+    if level == "against_walls":
+        lengths = np.array([w.end - w.start for w in walls])
+        long_walls = np.flatnonzero(lengths >= 1.5)
+        if len(long_walls):
+            k = min(int(gen.integers(1, 3)), len(long_walls))
+            weights = lengths[long_walls] / lengths[long_walls].sum()
+            for i in gen.choice(long_walls, size=k, replace=False, p=weights):
+                boxes += _fill_wall(gen, walls, int(i), openings, poly, taken, h)
+        for _ in range(int(gen.integers(1, 4))):
+            add(_against_box(gen, walls, openings, poly, taken, h, (0.5, 2.0), (0.35, 0.65)))
+        if gen.random() < 0.5:
+            table = _free_box(gen, poly, taken, table=True)
+            if table is not None:
+                boxes.append(table)
+                if items:
+                    boxes += _items_on(gen, table)
+        if round_objects:
+            bin_ = _bin(gen, poly, taken)
+            if bin_ is not None:
+                cylinders.append(bin_)
+        return boxes, cylinders, []
+    # wardrobes
+    for _ in range(int(gen.integers(2, 5))):
+        add(_against_box(gen, walls, openings, poly, taken, h, (1.0, 2.4), (0.55, 0.65),
+                         (1.9, 2.2)))
+    if gen.random() < 0.5:
+        table = _free_box(gen, poly, taken, table=True)
+        if table is not None:
+            boxes.append(table)
+            if items:
+                boxes += _items_on(gen, table)
+    if round_objects:
+        bin_ = _bin(gen, poly, taken)
+        if bin_ is not None:
+            cylinders.append(bin_)
+    return boxes, cylinders, []
+
+
 # --------------------------------------------------------------------------- shared geometry
+
+
+def _partition_pieces(part: Partition, face_walls: tuple[int, int], height: float
+                      ) -> list[tuple[FloatArray, FloatArray, NDArray[np.int32]]]:
+    """A partition as solid boxes: full-height segments between its gaps, lintels above doors.
+
+    Returns (lo (3,), hi (3,), element (3, 2)) per box: the element index of
+    each face (axis, lo/hi side). The two faces normal to the partition's axis
+    are its truth walls (``2 + face_walls``); jambs, end caps and a lintel's
+    underside are walls of no element (-1).
+    """
+    a, b = part.axis_index, 1 - part.axis_index
+    element = np.full((3, 2), -1, dtype=np.int32)
+    element[a] = (2 + face_walls[0], 2 + face_walls[1])
+    spans: list[tuple[float, float, float]] = []  # (s0, s1, bottom)
+    edge = part.start
+    for o in sorted(part.openings, key=lambda o: o.start):
+        if o.start > edge:
+            spans.append((edge, o.start, 0.0))
+        if o.top < height:
+            spans.append((o.start, o.end, o.top))
+        edge = o.end
+    if part.end > edge:
+        spans.append((edge, part.end, 0.0))
+    out = []
+    for s0, s1, bottom in spans:
+        lo, hi = np.zeros(3), np.zeros(3)
+        lo[a], hi[a] = part.lo, part.hi
+        lo[b], hi[b] = s0, s1
+        lo[2], hi[2] = bottom, height
+        out.append((lo, hi, element))
+    return out
 
 
 class _Geometry:
@@ -693,6 +1661,8 @@ class _Geometry:
         self.height = room.height
         self.walls = room.walls
         self.n_walls = len(room.walls)
+        self.outer_walls = room.walls[:room.n_outer_walls]
+        self.oblique = room.oblique_walls
         self.openings = [[o for o in room.openings if o.wall == i] for i in range(self.n_walls)]
         self.box_lo = np.array([b.lo for b in room.boxes], dtype=np.float64).reshape(-1, 3)
         self.box_hi = np.array([b.hi for b in room.boxes], dtype=np.float64).reshape(-1, 3)
@@ -700,12 +1670,34 @@ class _Geometry:
         self.first_box = 2 + self.n_walls
         self.first_cylinder = self.first_box + len(room.boxes)
         self.first_blob = self.first_cylinder + len(room.cylinders)
+        pieces = []
+        for k, part in enumerate(room.partitions):
+            first = room.n_outer_walls + 2 * k
+            pieces += _partition_pieces(part, (first, first + 1), room.height)
+        self.piece_lo = np.array([p[0] for p in pieces], dtype=np.float64).reshape(-1, 3)
+        self.piece_hi = np.array([p[1] for p in pieces], dtype=np.float64).reshape(-1, 3)
+        self.piece_element = np.array([p[2] for p in pieces], dtype=np.int32).reshape(-1, 3, 2)
+        #: Adjacent spaces seen through open doors (set by the samplers that want them).
+        self.adjacent: list[_Adjacent] = []
+
+    def strips(self) -> list[tuple[FloatArray, FloatArray]]:
+        """The partitions' footprints (x, y) lo/hi."""
+        out = []
+        for part in self.room.partitions:
+            a, b = part.axis_index, 1 - part.axis_index
+            lo, hi = np.zeros(2), np.zeros(2)
+            lo[a], hi[a] = part.lo, part.hi
+            lo[b], hi[b] = part.start, part.end
+            out.append((lo, hi))
+        return out
 
     def free(self, q: FloatArray) -> BoolArray:
         """Whether points (M, 3) lie in the room's free space (inside, outside every solid)."""
         x, y, z = q[:, 0], q[:, 1], q[:, 2]
         ok = (z > 0) & (z < self.height) & _inside_polygon(x, y, self.poly)
         for lo, hi in zip(self.box_lo, self.box_hi, strict=True):
+            ok &= ~np.all((q > lo) & (q < hi), axis=1)
+        for lo, hi in zip(self.piece_lo, self.piece_hi, strict=True):
             ok &= ~np.all((q > lo) & (q < hi), axis=1)
         for c in self.room.cylinders:
             inside = (x - c.center[0]) ** 2 + (y - c.center[1]) ** 2 < c.radius**2
@@ -724,17 +1716,22 @@ class _Geometry:
 
 def _truth(room: Room, aligned_from_input: FloatArray, shift: FloatArray,
            labels: NDArray[np.uint8], element: NDArray[np.int32],
-           visible: tuple[int, ...]) -> GroundTruth:
+           visible: tuple[int, ...], *, ceiling_fraction: float = 1.0,
+           missing: tuple[int, ...] = ()) -> GroundTruth:
     """Ground truth whose aligned frame is the world frame shifted by ``shift`` (3,), m."""
     walls = tuple(
         WallTruth(w.axis, w.offset + float(shift[w.axis_index]), w.inward,
                   w.start + float(shift[1 - w.axis_index]), w.end + float(shift[1 - w.axis_index]))
         for w in room.walls
     )
-    footprint = tuple((x + float(shift[0]), y + float(shift[1])) for x, y in room.footprint)
+    sx, sy = float(shift[0]), float(shift[1])
+    footprint = tuple((x + sx, y + sy) for x, y in room.footprint)
     objects = tuple(
         ObjectTruth(_vec3(np.asarray(o.center) + shift), o.size, o.kind) for o in room.objects
     )
+    rooms = tuple(tuple((x + sx, y + sy) for x, y in r) for r in room.rooms) or (footprint,)
+    oblique = tuple(ObliqueWallTruth((w.p0[0] + sx, w.p0[1] + sy), (w.p1[0] + sx, w.p1[1] + sy),
+                                     w.normal) for w in room.oblique_walls)
     return GroundTruth(
         aligned_from_input=aligned_from_input,
         floor_height=float(shift[2]),
@@ -745,6 +1742,11 @@ def _truth(room: Room, aligned_from_input: FloatArray, shift: FloatArray,
         labels=labels,
         element_index=element,
         visible_walls=visible,
+        rooms=rooms,
+        oblique_walls=oblique,
+        ceiling_observed_fraction=float(ceiling_fraction),
+        floor_visible=bool(np.any(labels == LABEL_FLOOR)),
+        missing_walls=missing,
     )
 
 
@@ -777,7 +1779,7 @@ def _planar_patches(geom: _Geometry) -> list[_Planar]:
         _Planar(2, 1, 0.0, (x0, y0), (x1, y1), LABEL_FLOOR, 0, -1),
         _Planar(2, -1, room.height, (x0, y0), (x1, y1), LABEL_CEILING, 1, -1),
     ]
-    for i, w in enumerate(room.walls):
+    for i, w in enumerate(geom.outer_walls):
         a = w.axis_index
         # other axes in increasing order: (1, 2) for an x-wall, (0, 2) for a y-wall
         patches.append(
@@ -792,6 +1794,16 @@ def _planar_patches(geom: _Geometry) -> list[_Planar]:
                     _Planar(a, sign, float(off), (float(lo[u]), float(lo[v])),
                             (float(hi[u]), float(hi[v])), geom.box_label[j],
                             geom.first_box + j, -1)
+                )
+    for lo, hi, element in zip(geom.piece_lo, geom.piece_hi, geom.piece_element, strict=True):
+        for a in range(3):
+            u, v = (i for i in range(3) if i != a)
+            for side, (sign, off) in enumerate(((-1, lo[a]), (1, hi[a]))):
+                if a == 2 and (off <= 0.0 or off >= room.height):
+                    continue  # on the floor or against the ceiling: never seen
+                patches.append(
+                    _Planar(a, sign, float(off), (float(lo[u]), float(lo[v])),
+                            (float(hi[u]), float(hi[v])), LABEL_WALL, int(element[a, side]), -1)
                 )
     return patches
 
@@ -876,10 +1888,42 @@ def _blob_candidates(s: Blob, density: float,
 _Region = tuple[FloatArray, FloatArray, float]  # lo (3,), hi (3,), density factor
 
 
+def _clip_segment(p0: FloatArray, p1: FloatArray, lo: FloatArray,
+                  hi: FloatArray) -> tuple[float, float] | None:
+    """Parameter range [t0, t1] of the segment p0 -> p1 (2-D) inside the box [lo, hi]."""
+    t0, t1 = 0.0, 1.0
+    d = p1 - p0
+    for k in range(2):
+        if abs(d[k]) < _TINY:
+            if not lo[k] <= p0[k] <= hi[k]:
+                return None
+            continue
+        ta, tb = (lo[k] - p0[k]) / d[k], (hi[k] - p0[k]) / d[k]
+        t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+    return (t0, t1) if t1 > t0 else None
+
+
+def _oblique_samples(w: ObliqueWallTruth, t: tuple[float, float], z: tuple[float, float], n: int,
+                     gen: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    f = gen.uniform(t[0], t[1], n)
+    p0, p1 = np.asarray(w.p0), np.asarray(w.p1)
+    xy = p0 + f[:, None] * (p1 - p0)
+    pts = np.column_stack([xy, gen.uniform(z[0], z[1], n)])
+    return pts, np.broadcast_to(np.array([w.normal[0], w.normal[1], 0.0]), (n, 3))
+
+
+SampleFilter = Callable[[FloatArray, NDArray[np.uint8], NDArray[np.int32]], BoolArray]
+
+
 def _sample_surfaces(geom: _Geometry, patches: list[_Planar], density: float,
-                     regions: list[_Region], gen: np.random.Generator
+                     regions: list[_Region], gen: np.random.Generator,
+                     keep_filter: SampleFilter | None = None,
                      ) -> tuple[FloatArray, NDArray[np.uint8], NDArray[np.int32]]:
-    """Visible surface samples at ``density`` per m^2, denser by each region's factor."""
+    """Visible surface samples at ``density`` per m^2, denser by each region's factor.
+
+    ``keep_filter(points, labels, elements)`` may drop more samples (a
+    partial ceiling).
+    """
     chunks = _Chunks()
     for p in patches:
         lo, hi = np.asarray(p.lo), np.asarray(p.hi)
@@ -919,6 +1963,18 @@ def _sample_surfaces(geom: _Geometry, patches: list[_Planar], density: float,
     for k, s in enumerate(room.blobs):
         for dens, region in passes:
             add_curved(_blob_candidates(s, dens, gen), region, geom.first_blob + k)
+    for k, ow in enumerate(geom.oblique):  # the 45-degree wall: a vertical rectangle
+        n = int(gen.poisson(density * ow.length * room.height))
+        chunks.add(*_oblique_samples(ow, (0.0, 1.0), (0.0, room.height), n, gen), LABEL_WALL,
+                   -2 - k, -1)
+        for r_lo, r_hi, factor in regions:
+            span = _clip_segment(np.asarray(ow.p0), np.asarray(ow.p1), r_lo[:2], r_hi[:2])
+            z0, z1 = max(0.0, float(r_lo[2])), min(room.height, float(r_hi[2]))
+            if span is None or z1 <= z0:
+                continue
+            area = (span[1] - span[0]) * ow.length * (z1 - z0)
+            n = int(gen.poisson(density * (factor - 1) * area))
+            chunks.add(*_oblique_samples(ow, span, (z0, z1), n, gen), LABEL_WALL, -2 - k, -1)
 
     pts, normals, labels, elements, walls = chunks.concat()
     keep = geom.free(pts + _PROBE_M * normals)
@@ -926,6 +1982,8 @@ def _sample_surfaces(geom: _Geometry, patches: list[_Planar], density: float,
         on = np.flatnonzero(walls == i)
         s = pts[on, 1 - w.axis_index]
         keep[on[geom.in_opening(i, s, pts[on, 2])]] = False
+    if keep_filter is not None:
+        keep &= keep_filter(pts, labels, elements)
     return pts[keep], labels[keep], elements[keep]
 
 
@@ -965,6 +2023,183 @@ def _random_pose(gen: np.random.Generator) -> tuple[FloatArray, FloatArray]:
     return input_from_world, translation
 
 
+def _signed_permutations() -> list[FloatArray]:
+    """The 24 proper rotations that map the axes onto the axes."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[range(3), perm] = signs
+            if np.linalg.det(m) > 0:
+                out.append(m)
+    return out
+
+
+def _family_pose(pose: str, gen: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    """input_from_world and a translation for the poses "upright", "tilted", "permuted"."""
+    if pose == "upright":
+        return np.eye(3), gen.uniform(-5.0, 5.0, 3)
+    if pose == "tilted":
+        yaw = Rotation.from_euler("z", gen.uniform(0.0, 360.0), degrees=True)
+        phi = gen.uniform(0.0, 2 * np.pi)
+        tilt = np.radians(gen.uniform(*TILT_RANGE_DEG))
+        axis = np.array([np.cos(phi), np.sin(phi), 0.0])
+        rotation = (Rotation.from_rotvec(tilt * axis) * yaw).as_matrix()
+        return rotation, gen.uniform(-5.0, 5.0, 3)
+    if pose == "permuted":
+        # up (world z) becomes +-x, +-y or -z of the input: exactly, or within 3 degrees
+        options = [m for m in _signed_permutations() if m[2, 2] != 1.0]
+        rotation = options[int(gen.integers(len(options)))]
+        if gen.random() < 0.5:
+            axis = gen.standard_normal(3)
+            axis /= np.linalg.norm(axis)
+            angle = np.radians(gen.uniform(0.0, PERMUTED_PERTURBATION_MAX_DEG))
+            rotation = Rotation.from_rotvec(angle * axis).as_matrix() @ rotation
+        return rotation, gen.uniform(-5.0, 5.0, 3)
+    raise InvalidInput(f"unknown pose {pose!r}; known: {', '.join(CLOUD_POSES)}")
+
+
+class _Adjacent(NamedTuple):
+    """The space beyond an open outer door: floor and walls, no truth element.
+
+    Along the wall's axis it reaches from the wall plane ``depth`` m outward;
+    along the wall it spans ``lo``..``hi``.
+    """
+
+    door: Opening
+    wall: WallTruth
+    depth: float
+    lo: float
+    hi: float
+
+    def rect(self) -> tuple[FloatArray, FloatArray]:
+        a, b = self.wall.axis_index, 1 - self.wall.axis_index
+        lo, hi = np.zeros(2), np.zeros(2)
+        lo[a], hi[a] = sorted((self.wall.offset, self.wall.offset - self.wall.inward * self.depth))
+        lo[b], hi[b] = self.lo, self.hi
+        return lo, hi
+
+
+def _make_adjacent(room: Room, gen: np.random.Generator) -> list[_Adjacent]:
+    """An adjacent space behind every outer door, where it does not overlap the room."""
+    poly = np.asarray(room.footprint, dtype=np.float64)
+    out = []
+    for o in room.openings:
+        if o.kind != "door":
+            continue
+        wall = room.walls[o.wall]
+        depth_m = gen.uniform(*ADJACENT_DEPTH_RANGE_M)
+        margins = gen.uniform(0.5, 2.5, 2)
+        for shrink in (1.0, 0.3):
+            space = _Adjacent(o, wall, max(depth_m * shrink, ADJACENT_DEPTH_RANGE_M[0] * shrink),
+                              o.start - margins[0] * shrink, o.end + margins[1] * shrink)
+            lo, hi = space.rect()
+            gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 25), np.linspace(lo[1], hi[1], 25))
+            a = wall.axis_index
+            probe = np.stack([gx.ravel(), gy.ravel()], axis=1)
+            probe = probe[np.abs(probe[:, a] - wall.offset) > 0.02]
+            if not _inside_polygon(probe[:, 0], probe[:, 1], poly).any():
+                out.append(space)
+                break
+    return out
+
+
+def _sample_adjacent(geom: _Geometry, n: int, gen: np.random.Generator
+                     ) -> tuple[FloatArray, NDArray[np.uint8]]:
+    """Samples of the adjacent spaces as a scanner inside sees them through the doors."""
+    spaces = geom.adjacent
+    if n == 0 or not spaces:
+        return np.zeros((0, 3)), np.zeros(0, np.uint8)
+    area = np.array([(s.door.end - s.door.start) * (s.door.top - s.door.bottom) for s in spaces])
+    counts = gen.multinomial(n, area / area.sum())
+    pts_out, labels_out = [], []
+    h = geom.height
+    for space, count in zip(spaces, counts, strict=True):
+        o, wall = space.door, space.wall
+        a, b = wall.axis_index, 1 - wall.axis_index
+        m = 4 * int(count) + 32
+        aperture = np.empty((m, 3))
+        aperture[:, a] = wall.offset
+        aperture[:, b] = gen.uniform(o.start, o.end, m)
+        aperture[:, 2] = gen.uniform(o.bottom, o.top, m)
+        view = np.empty((m, 3))
+        view[:, a] = wall.offset + wall.inward * gen.uniform(0.8, 3.0, m)
+        view[:, b] = (o.start + o.end) / 2 + gen.uniform(-1.5, 1.5, m)
+        view[:, 2] = gen.uniform(1.0, 1.7, m)
+        inside = _inside_polygon(view[:, 0], view[:, 1], geom.poly)
+        ray = aperture - view
+        with np.errstate(divide="ignore", invalid="ignore"):
+            far = wall.offset - wall.inward * space.depth
+            hits = np.stack([
+                np.where(ray[:, 2] < 0, -view[:, 2] / ray[:, 2], np.inf),  # floor
+                (far - view[:, a]) / ray[:, a],  # far wall
+                (space.lo - view[:, b]) / ray[:, b],  # side walls
+                (space.hi - view[:, b]) / ray[:, b],
+            ], axis=1)
+        hits = np.where(hits > 1.0 + 1e-9, hits, np.inf)
+        which = np.argmin(hits, axis=1)
+        s_hit = hits[np.arange(m), which]
+        p = view + s_hit[:, None] * ray
+        ok = inside & np.isfinite(s_hit) & (p[:, 2] >= 0.0) & (p[:, 2] <= h)
+        p, which = p[ok][: int(count)], which[ok][: int(count)]
+        p[which == 0, 2] = 0.0
+        pts_out.append(p)
+        labels_out.append(np.where(which == 0, LABEL_FLOOR, LABEL_WALL).astype(np.uint8))
+    return np.concatenate(pts_out), np.concatenate(labels_out)
+
+
+def _ceiling_patches(geom: _Geometry, gen: np.random.Generator
+                     ) -> tuple[list[tuple[FloatArray, FloatArray]], float]:
+    """Random rectangles covering 3-30 % of the ceiling, and the fraction they cover."""
+    cell = 0.05
+    lo, hi = geom.poly.min(axis=0), geom.poly.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(lo[0] + cell / 2, hi[0], cell),
+                         np.arange(lo[1] + cell / 2, hi[1], cell))
+    region = _inside_polygon(gx, gy, geom.poly)
+    for s_lo, s_hi in geom.strips():
+        region &= ~((gx > s_lo[0]) & (gx < s_hi[0]) & (gy > s_lo[1]) & (gy < s_hi[1]))
+    target = gen.uniform(0.03, 0.30)
+    k = int(gen.integers(1, 5))
+    areas = target * region.sum() * cell**2 * gen.dirichlet(np.ones(k))
+    cells = np.flatnonzero(region.ravel())
+    rects = []
+    covered = np.zeros_like(region)
+    for a in areas:
+        aspect = gen.uniform(0.5, 2.0)
+        size = np.array([math.sqrt(a * aspect), math.sqrt(a / aspect)])
+        c = int(cells[int(gen.integers(len(cells)))])
+        centre = np.array([gx.ravel()[c], gy.ravel()[c]])
+        r_lo, r_hi = centre - size / 2, centre + size / 2
+        rects.append((r_lo, r_hi))
+        covered |= (gx >= r_lo[0]) & (gx <= r_hi[0]) & (gy >= r_lo[1]) & (gy <= r_hi[1])
+    n_region = max(int(np.count_nonzero(region)), 1)
+    fraction = float(np.count_nonzero(covered & region)) / n_region
+    return rects, fraction
+
+
+def _bend_samples(room: Room, pts: FloatArray, labels: NDArray[np.uint8],
+                  elements: NDArray[np.int32], amplitude: float,
+                  gen: np.random.Generator) -> FloatArray:
+    """Displace floor and wall samples along their normal by a smooth field, |d| <= amplitude.
+
+    The field is the mean of two plane waves of wavelength 1-4 m in random
+    directions (a fused mesh bends like that by 1-3 cm).
+    """
+    normals = np.zeros_like(pts)
+    normals[labels == LABEL_FLOOR, 2] = 1.0
+    for i, w in enumerate(room.walls):
+        normals[elements == 2 + i, w.axis_index] = w.inward
+    for k, ow in enumerate(room.oblique_walls):
+        normals[elements == -2 - k, :2] = ow.normal
+    field_m = np.zeros(len(pts))
+    for _ in range(2):
+        direction = gen.standard_normal(3)
+        direction /= np.linalg.norm(direction)
+        wavenumber = 2 * np.pi / gen.uniform(*BEND_WAVELENGTH_RANGE_M)
+        field_m += 0.5 * np.sin(wavenumber * (pts @ direction) + gen.uniform(0.0, 2 * np.pi))
+    return pts + (amplitude * field_m)[:, None] * normals
+
+
 def sample_cloud(
     room: Room,
     rng: RngLike = None,
@@ -972,7 +2207,15 @@ def sample_cloud(
     noise: float = 0.005,
     uneven: bool = True,
     outliers: bool = True,
-    pose: bool = True,
+    pose: bool | str = True,
+    *,
+    dense_factor: tuple[float, float] = DENSE_FACTOR_RANGE,
+    ceiling: str = "whole",
+    missing_walls: int = 0,
+    duplicates: bool = False,
+    scattered: float = 0.0,
+    bend: float = 0.0,
+    adjacent: bool = False,
 ) -> tuple[PointCloud, GroundTruth]:
     """Sample a whole-room point cloud, as a fused multi-frame scan would give it.
 
@@ -992,9 +2235,34 @@ def sample_cloud(
         Sample 2-4 regions 10-30x denser, like a scanner that lingered.
     outliers : bool
         Add 0.5-2 % of points seen through the windows, 0.2-3 m beyond them.
-    pose : bool
-        Apply a uniformly random rotation and a translation (up to 5 m per
-        axis); otherwise the input frame is the world frame.
+    pose : bool or str
+        True or "arbitrary": a uniformly random rotation and a translation
+        (up to 5 m per axis); False or "identity": the world frame;
+        "upright": a translation only; "tilted": up tilted by 1-15 degrees
+        about a random horizontal axis after a random yaw; "permuted": a
+        signed permutation of the axes with up on +-x, +-y or -z (half the
+        time perturbed by up to 3 degrees), then a translation.
+    dense_factor : (float, float)
+        Density multiplier range of the dense regions (10-30 by default; up to 50).
+    ceiling : {"whole", "partial", "missing"}
+        "partial" keeps the ceiling only in 1-4 random rectangles covering
+        3-30 % of it (``truth.ceiling_observed_fraction``).
+    missing_walls : {0, 1}
+        Leave this many outer walls (not partition faces) without a sample;
+        they stay truth walls (``truth.missing_walls``).
+    duplicates : bool
+        Misregistration: copy the samples within 1-2.5 m of a random sample,
+        shifted by 1-30 cm, and subsample back (the copies keep their labels).
+    scattered : float
+        Fraction (0-0.1) of the points spread uniformly over the room's
+        bounding box grown by 0.5 m, labelled outliers.
+    bend : float
+        Amplitude, m (up to 0.03), of a smooth displacement of the floor and
+        wall samples along their normal, wavelengths 1-4 m.
+    adjacent : bool
+        Open outer doors show the space beyond: its floor (at floor height,
+        1-3 m deep) and walls, labelled floor and wall of no element (-1),
+        0.5-1.5 % of the points per door.
 
     Returns
     -------
@@ -1007,30 +2275,66 @@ def sample_cloud(
         raise InvalidInput(f"n_points must be >= 100, got {n_points}")
     if noise < 0:
         raise InvalidInput(f"noise must be >= 0 m, got {noise}")
+    if ceiling not in ("whole", "partial", "missing"):
+        raise InvalidInput(f"ceiling must be 'whole', 'partial' or 'missing', got {ceiling!r}")
+    if not 0.0 <= scattered <= 0.5:
+        raise InvalidInput(f"scattered must be a fraction in [0, 0.5], got {scattered}")
     gen = _generator(rng)
     geom = _Geometry(room)
     patches = _planar_patches(geom)
     has_windows = any(o.kind == "window" for o in room.openings)
     n_out = round(gen.uniform(0.005, 0.02) * n_points) if outliers and has_windows else 0
-    n_surface = n_points - n_out
+
+    # Scan conditions (no random draw unless asked, so the defaults keep their bytes).
+    missing: tuple[int, ...] = ()
+    if missing_walls:
+        lengths = np.array([w.end - w.start for w in geom.outer_walls])
+        weights = np.where(lengths >= 1.0, lengths, 0.0)
+        missing = tuple(sorted(int(i) for i in gen.choice(
+            len(lengths), size=min(missing_walls, int(np.count_nonzero(weights))),
+            replace=False, p=weights / weights.sum())))
+        patches = [p for p in patches if not (p.label == LABEL_WALL and p.wall in missing)]
+    ceiling_fraction = 1.0
+    keep_filter: SampleFilter | None = None
+    if ceiling == "missing":
+        patches = [p for p in patches if p.label != LABEL_CEILING]
+        ceiling_fraction = 0.0
+    elif ceiling == "partial":
+        rects, ceiling_fraction = _ceiling_patches(geom, gen)
+
+        def keep_filter(q: FloatArray, lab: NDArray[np.uint8],
+                        el: NDArray[np.int32]) -> BoolArray:
+            seen = np.zeros(len(q), dtype=bool)
+            for r_lo, r_hi in rects:
+                seen |= np.all((q[:, :2] >= r_lo) & (q[:, :2] <= r_hi), axis=1)
+            return (lab != LABEL_CEILING) | seen
+
+    n_adj = 0
+    if adjacent:
+        geom.adjacent = _make_adjacent(room, gen)
+        if geom.adjacent:
+            n_adj = round(float(gen.uniform(0.005, 0.015, len(geom.adjacent)).sum()) * n_points)
+    n_scatter = round(scattered * n_points)
+    n_surface = n_points - n_out - n_adj - n_scatter
 
     # Pilot: a sparse uniform sample sets the density and seeds the dense regions.
     nominal = sum(float(np.prod(np.subtract(p.hi, p.lo))) for p in patches)
     pilot_density = 20_000.0 / nominal
-    pilot, _, _ = _sample_surfaces(geom, patches, pilot_density, [], gen)
+    pilot, _, _ = _sample_surfaces(geom, patches, pilot_density, [], gen, keep_filter)
     regions: list[_Region] = []
     weight = np.ones(len(pilot))
     if uneven:
         for _ in range(int(gen.integers(2, 5))):
             centre = pilot[int(gen.integers(len(pilot)))]
             half = gen.uniform(0.25, 0.6)
-            factor = gen.uniform(*DENSE_FACTOR_RANGE)
+            factor = gen.uniform(*dense_factor)
             regions.append((centre - half, centre + half, factor))
             inside = np.all(np.abs(pilot - centre) <= half, axis=1)
             weight += (factor - 1) * inside
     density = pilot_density * n_surface / weight.sum() * 1.05
     for _ in range(8):
-        pts, labels, elements = _sample_surfaces(geom, patches, density, regions, gen)
+        pts, labels, elements = _sample_surfaces(geom, patches, density, regions, gen,
+                                                 keep_filter)
         if len(pts) >= n_surface:
             break
         density *= 1.1 * n_surface / max(len(pts), 1)
@@ -1038,26 +2342,55 @@ def sample_cloud(
         raise RuntimeError("could not reach the requested number of points")
     pick = np.sort(gen.choice(len(pts), n_surface, replace=False))
     pts, labels, elements = pts[pick], labels[pick], elements[pick]
+    if duplicates:  # a misregistered region: shifted copies, then back to n_surface samples
+        centre = pts[int(gen.integers(len(pts)))]
+        radius = gen.uniform(*DUPLICATE_RADIUS_RANGE_M)
+        direction = gen.standard_normal(3)
+        shift_m = direction / np.linalg.norm(direction) * gen.uniform(*DUPLICATE_SHIFT_RANGE_M)
+        ball = np.linalg.norm(pts - centre, axis=1) < radius
+        pts = np.concatenate([pts, pts[ball] + shift_m])
+        labels = np.concatenate([labels, labels[ball]])
+        elements = np.concatenate([elements, elements[ball]])
+        pick = np.sort(gen.choice(len(pts), n_surface, replace=False))
+        pts, labels, elements = pts[pick], labels[pick], elements[pick]
 
     out_pts = _sample_outliers(geom, n_out, gen)
     pts_world = np.concatenate([pts, out_pts])
     labels = np.concatenate([labels, np.full(len(out_pts), LABEL_OUTLIER, np.uint8)])
     elements = np.concatenate([elements, np.full(len(out_pts), -1, np.int32)])
+    if n_adj:
+        adj_pts, adj_labels = _sample_adjacent(geom, n_adj, gen)
+        if len(adj_pts) < n_adj:  # doors too small to fill: top up with scattered outliers
+            n_scatter += n_adj - len(adj_pts)
+        pts_world = np.concatenate([pts_world, adj_pts])
+        labels = np.concatenate([labels, adj_labels])
+        elements = np.concatenate([elements, np.full(len(adj_pts), -1, np.int32)])
+    if n_scatter:
+        lo = np.append(geom.poly.min(axis=0), 0.0) - SCATTER_MARGIN_M
+        hi = np.append(geom.poly.max(axis=0), room.height) + SCATTER_MARGIN_M
+        pts_world = np.concatenate([pts_world, gen.uniform(lo, hi, (n_scatter, 3))])
+        labels = np.concatenate([labels, np.full(n_scatter, LABEL_OUTLIER, np.uint8)])
+        elements = np.concatenate([elements, np.full(n_scatter, -1, np.int32)])
+    if bend > 0:
+        pts_world = _bend_samples(room, pts_world, labels, elements, bend, gen)
     if noise > 0:
         pts_world = pts_world + gen.normal(0.0, noise, pts_world.shape)
     order = gen.permutation(len(pts_world))
     pts_world, labels, elements = pts_world[order], labels[order], elements[order]
 
-    if pose:
+    if pose is True or pose == "arbitrary":
         input_from_world, translation = _random_pose(gen)
-    else:
+    elif pose is False or pose == "identity":
         input_from_world, translation = np.eye(3), np.zeros(3)
+    else:
+        input_from_world, translation = _family_pose(str(pose), gen)
     points_input = pts_world @ input_from_world.T + translation
     aligned_from_input = input_from_world.T
     # aligned = R p_input = p_world + R t: the truth's positions shift by R t.
     shift = aligned_from_input @ translation
-    truth = _truth(room, aligned_from_input, shift, labels, elements,
-                   tuple(range(len(room.walls))))
+    visible = tuple(i for i in range(len(room.walls)) if i not in missing)
+    truth = _truth(room, aligned_from_input, shift, labels, elements, visible,
+                   ceiling_fraction=ceiling_fraction, missing=missing)
     return PointCloud(points_input, source=f"synthetic {room.kind} cloud"), truth
 
 
@@ -1065,17 +2398,33 @@ def sample_cloud(
 
 
 class _Backdrop(NamedTuple):
-    """An outside surface seen through an opening: plane p[axis] == offset."""
+    """An outside surface seen through an opening: plane p[axis] == offset.
+
+    Outliers by default; an adjacent space's walls are walls of no element.
+    """
 
     axis: int
     offset: float
     start: float
     end: float
+    label: int = LABEL_OUTLIER
+    top: float = math.inf
 
 
-def _make_backdrops(room: Room, gen: np.random.Generator) -> list[_Backdrop]:
+def _make_backdrops(room: Room, gen: np.random.Generator,
+                    adjacent: list[_Adjacent] | None = None) -> list[_Backdrop]:
     out = []
+    for space in adjacent or ():
+        a, b = space.wall.axis_index, 1 - space.wall.axis_index
+        far = space.wall.offset - space.wall.inward * space.depth
+        near = sorted((space.wall.offset, far))
+        out += [_Backdrop(a, far, space.lo, space.hi, LABEL_WALL, room.height),
+                _Backdrop(b, space.lo, near[0], near[1], LABEL_WALL, room.height),
+                _Backdrop(b, space.hi, near[0], near[1], LABEL_WALL, room.height)]
+    open_doors = {id(space.door) for space in adjacent or ()}
     for o in room.openings:
+        if id(o) in open_doors:
+            continue  # its adjacent space is there instead
         if o.kind == "window" and gen.random() < 0.25:
             continue  # open sky: no return through this window
         wall = room.walls[o.wall]
@@ -1127,8 +2476,28 @@ def _raycast(geom: _Geometry, backdrops: list[_Backdrop], origin: FloatArray,
             inside[hit] = _inside_polygon(px[hit], py[hit], geom.poly)
             offer(t, hit & inside, code, index)
             if code == LABEL_FLOOR:
-                offer(t, hit & ~inside, LABEL_OUTLIER, -1)
-        for i, w in enumerate(geom.walls):
+                beyond = np.zeros(m, dtype=bool)  # the floor of an adjacent space
+                for space in geom.adjacent:
+                    a_lo, a_hi = space.rect()
+                    beyond |= (px >= a_lo[0]) & (px <= a_hi[0]) & (py >= a_lo[1]) & \
+                        (py <= a_hi[1])
+                if geom.adjacent:
+                    offer(t, hit & ~inside & beyond, LABEL_FLOOR, -1)
+                    offer(t, hit & ~inside & ~beyond, LABEL_OUTLIER, -1)
+                else:
+                    offer(t, hit & ~inside, LABEL_OUTLIER, -1)
+        for k, ow in enumerate(geom.oblique):  # 45-degree walls: seen from the inside only
+            nx, ny = ow.normal
+            facing = d[:, 0] * nx + d[:, 1] * ny
+            t = (ow.offset - origin[0] * nx - origin[1] * ny) / facing
+            px = origin[0] + t * d[:, 0] - ow.p0[0]
+            py = origin[1] + t * d[:, 1] - ow.p0[1]
+            along = (px * (ow.p1[0] - ow.p0[0]) + py * (ow.p1[1] - ow.p0[1])) / ow.length
+            pz = origin[2] + t * d[:, 2]
+            hit = (t > 0) & (facing < 0) & (along >= 0) & (along <= ow.length) & (pz >= 0) & \
+                (pz <= h)
+            offer(t, hit, LABEL_WALL, -2 - k)
+        for i, w in enumerate(geom.outer_walls):
             a, b = w.axis_index, 1 - w.axis_index
             t = (w.offset - origin[a]) / d[:, a]
             ps = origin[b] + t * d[:, b]
@@ -1138,13 +2507,19 @@ def _raycast(geom: _Geometry, backdrops: list[_Backdrop], origin: FloatArray,
             front = d[:, a] * w.inward < 0  # travelling against inward: the room side
             offer(t, hit & front, LABEL_WALL, 2 + i)
             offer(t, hit & ~front, LABEL_OUTLIER, -1)  # a wall's outer face, through an opening
-        inv = 1.0 / d
+        inv = np.ascontiguousarray((1.0 / d).T)  # (3, M): one row per axis, fast to slice
         for j, (lo, hi) in enumerate(zip(geom.box_lo, geom.box_hi, strict=True)):
-            t1 = (lo - origin) * inv
-            t2 = (hi - origin) * inv
-            t_near = np.minimum(t1, t2).max(axis=1)
-            t_far = np.maximum(t1, t2).min(axis=1)
+            t_near, t_far, _ = _slab_test(origin, inv, lo, hi)
             offer(t_near, t_near <= t_far, geom.box_label[j], geom.first_box + j)
+        for lo, hi, faces in zip(geom.piece_lo, geom.piece_hi, geom.piece_element, strict=True):
+            t_near, t_far, axis = _slab_test(origin, inv, lo, hi)
+            better = (t_near <= t_far) & (t_near > _RAY_EPS_M) & (t_near < t_best)
+            rows = np.flatnonzero(better)
+            enter = axis[rows]  # the face a ray enters through: moving to -axis, the hi face
+            side = (d[rows, enter] < 0).astype(np.intp)
+            t_best[rows] = t_near[rows]
+            label[rows] = LABEL_WALL
+            element[rows] = faces[enter, side]
         for k, c in enumerate(geom.room.cylinders):
             ox, oy = origin[0] - c.center[0], origin[1] - c.center[1]
             qa = d[:, 0] ** 2 + d[:, 1] ** 2
@@ -1174,12 +2549,36 @@ def _raycast(geom: _Geometry, backdrops: list[_Backdrop], origin: FloatArray,
             ps = origin[1 - bd.axis] + t * d[:, 1 - bd.axis]
             pz = origin[2] + t * d[:, 2]
             hit = (t > 0) & (t < t_best) & (ps >= bd.start) & (ps <= bd.end) & (pz >= 0)
-            hit &= pz <= h + 1.0
+            hit &= pz <= min(h + 1.0, bd.top)
             idx = np.flatnonzero(hit)
             p = origin + t[idx, None] * d[idx]
             hit[idx] = ~_inside_polygon(p[:, 0], p[:, 1], geom.poly)
-            offer(t, hit, LABEL_OUTLIER, -1)
+            offer(t, hit, bd.label, -1)
     return t_best, label, element
+
+
+def _slab_test(origin: FloatArray, inv: FloatArray, lo: FloatArray, hi: FloatArray
+               ) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """Ray-box slab test: entry and exit parameters, and the axis of the entry face.
+
+    ``inv`` (3, M) holds the reciprocal ray directions, one row per axis.
+    Column by column (max and min are exact, so this equals the (M, 3)
+    reductions, faster).
+    """
+    t_near = t_far = axis = None
+    for k in range(3):
+        t1 = (lo[k] - origin[k]) * inv[k]
+        t2 = (hi[k] - origin[k]) * inv[k]
+        enter, leave = np.minimum(t1, t2), np.maximum(t1, t2)
+        if t_near is None or t_far is None or axis is None:
+            t_near, t_far, axis = enter, leave, np.zeros(len(enter), dtype=np.intp)
+        else:
+            later = enter > t_near
+            axis = np.where(later, k, axis)
+            t_near = np.maximum(t_near, enter)
+            t_far = np.minimum(t_far, leave)
+    assert t_near is not None and t_far is not None and axis is not None
+    return t_near, t_far, axis
 
 
 def _pixel_rays(intrinsics: Intrinsics, height: int, width: int, stride: int = 1) -> FloatArray:
@@ -1196,17 +2595,25 @@ def _image_size(intrinsics: Intrinsics) -> tuple[int, int]:
 
 
 def _random_camera(geom: _Geometry, backdrops: list[_Backdrop], intrinsics: Intrinsics,
-                   gen: np.random.Generator) -> CameraPose:
-    """A camera inside the room that sees floor, walls and mostly valid range."""
+                   gen: np.random.Generator, wall_margin: float = 0.5,
+                   object_gap: float = 0.4) -> CameraPose:
+    """A camera inside the room that sees floor, walls and mostly valid range.
+
+    It stands ``wall_margin`` from the walls and ``object_gap`` from furniture;
+    when no spot is that free (a narrow corridor with wardrobes) it tries again
+    at half the distances.
+    """
     h, w = _image_size(intrinsics)
     rays = _pixel_rays(intrinsics, h, w, stride=max(h // 30, 1)).reshape(-1, 3)
     lo, hi = geom.poly.min(axis=0), geom.poly.max(axis=0)
     objects = [(np.asarray(o.center[:2]) - np.asarray(o.size[:2]) / 2,
                 np.asarray(o.center[:2]) + np.asarray(o.size[:2]) / 2) for o in geom.room.objects]
+    objects += geom.strips()
     best: tuple[float, CameraPose] | None = None
     for _ in range(400):
         xy = gen.uniform(lo, hi)
-        if not _rect_inside(xy, xy, geom.poly, 0.5) or _overlaps(xy, xy, objects, 0.4):
+        if not _rect_inside(xy, xy, geom.poly, wall_margin) or \
+                _overlaps(xy, xy, objects, object_gap):
             continue
         pose = CameraPose(
             (float(xy[0]), float(xy[1]), float(gen.uniform(*CAMERA_HEIGHT_RANGE_M))),
@@ -1226,8 +2633,208 @@ def _random_camera(geom: _Geometry, backdrops: list[_Backdrop], intrinsics: Intr
         if best is None or score > best[0]:
             best = (score, pose)
     if best is None:
+        if wall_margin > 0.25:
+            return _random_camera(geom, backdrops, intrinsics, gen, wall_margin / 2,
+                                  object_gap / 2)
         raise InvalidInput("no free camera position in this room")
     return best[1]
+
+
+Score = Callable[[CameraPose, FloatArray, NDArray[np.uint8], FloatArray], float]
+
+
+def _search_camera(geom: _Geometry, backdrops: list[_Backdrop], intrinsics: Intrinsics,
+                   propose: Callable[[], CameraPose | None], score: Score,
+                   tries: int = 300) -> CameraPose | None:
+    """The first proposed pose whose coarse ray cast scores >= 1, else the best one."""
+    h, w = _image_size(intrinsics)
+    rays = _pixel_rays(intrinsics, h, w, stride=max(h // 30, 1)).reshape(-1, 3)
+    best: tuple[float, CameraPose] | None = None
+    for _ in range(tries):
+        pose = propose()
+        if pose is None:
+            continue
+        dirs = rays @ pose.world_from_cam().T
+        t, label, _ = _raycast(geom, backdrops, np.asarray(pose.position), dirs)
+        value = score(pose, t, label, dirs)
+        if value >= 1.0:
+            return pose
+        if best is None or value > best[0]:
+            best = (value, pose)
+    return None if best is None else best[1]
+
+
+def _keepouts(geom: _Geometry) -> list[tuple[FloatArray, FloatArray]]:
+    out = [(np.asarray(o.center[:2]) - np.asarray(o.size[:2]) / 2,
+            np.asarray(o.center[:2]) + np.asarray(o.size[:2]) / 2) for o in geom.room.objects]
+    return out + geom.strips()
+
+
+def _free_spot(geom: _Geometry, xy: FloatArray, keepouts: list[tuple[FloatArray, FloatArray]],
+               wall_margin: float, object_gap: float = 0.3) -> bool:
+    return _rect_inside(xy, xy, geom.poly, wall_margin) and \
+        not _overlaps(xy, xy, keepouts, object_gap)
+
+
+def _valid(t: FloatArray) -> BoolArray:
+    return (t >= DEPTH_MIN_M) & (t <= DEPTH_MAX_M)
+
+
+def _sees_floor(t: FloatArray, label: NDArray[np.uint8]) -> bool:
+    # a little beyond the range: noise may bring a far floor pixel back in
+    return bool(np.any((label == LABEL_FLOOR) & (t <= DEPTH_MAX_M + 0.05)))
+
+
+def _yaw_towards(frm: FloatArray, to: FloatArray) -> float:
+    return float(np.degrees(np.arctan2(to[1] - frm[1], to[0] - frm[0])))
+
+
+def _family_camera(geom: _Geometry, backdrops: list[_Backdrop], intrinsics: Intrinsics,
+                   family: str, gen: np.random.Generator, slack: float = 1.0) -> CameraPose:
+    """A camera of one of the families other than "standard" (see render_depth).
+
+    Its distances to walls and furniture are scaled by ``slack``; when no
+    spot is free it tries again at half of them.
+    """
+    lo, hi = geom.poly.min(axis=0), geom.poly.max(axis=0)
+    keepouts = _keepouts(geom)
+    h = geom.height
+
+    def level_height() -> float:
+        return float(gen.uniform(CAMERA_HEIGHT_RANGE_M[0], min(CAMERA_HEIGHT_RANGE_M[1], h - 0.3)))
+
+    if family == "tilted":
+        def propose() -> CameraPose | None:
+            xy = gen.uniform(lo, hi)
+            if not _free_spot(geom, xy, keepouts, 0.5 * slack, 0.4 * slack):
+                return None
+            return CameraPose((float(xy[0]), float(xy[1]), level_height()),
+                              float(gen.uniform(0.0, 360.0)), float(gen.uniform(-45.0, 15.0)),
+                              float(gen.uniform(-20.0, 20.0)))
+
+        def score(pose: CameraPose, t: FloatArray, label: NDArray[np.uint8],
+                  dirs: FloatArray) -> float:
+            valid = _valid(t)
+            return min(valid.mean() / 0.7, np.mean(label == LABEL_WALL) / 0.2,
+                       float(np.median(t[valid])) / 1.3 if valid.any() else 0.0,
+                       0.12 / max(float(np.mean(label == LABEL_OUTLIER)), 1e-9))
+
+    elif family == "floor_only":
+        def propose() -> CameraPose | None:
+            xy = gen.uniform(lo, hi)
+            if not _free_spot(geom, xy, keepouts, 0.8 * slack, 0.3 * slack):
+                return None
+            # A low camera (a robot's) pitched down sees only floor within its
+            # range. (A camera pointed straight down at a bare floor sees what
+            # one pointed at a bare wall sees: nothing tells which is up.)
+            return CameraPose((float(xy[0]), float(xy[1]), float(gen.uniform(0.3, 1.2))),
+                              float(gen.uniform(0.0, 360.0)), float(gen.uniform(-55.0, -25.0)),
+                              float(gen.uniform(-CAMERA_ROLL_MAX_DEG, CAMERA_ROLL_MAX_DEG)))
+
+        def score(pose: CameraPose, t: FloatArray, label: NDArray[np.uint8],
+                  dirs: FloatArray) -> float:
+            walls = float(np.mean(label == LABEL_WALL))
+            return min(_valid(t).mean() / 0.7, 1.0) * (1.0 if walls == 0 else 0.9 - walls)
+
+    elif family == "no_floor":
+        walls = [w for w in geom.walls if w.end - w.start >= 1.0]
+        lengths = np.array([w.end - w.start for w in walls])
+        tall = [(np.asarray(b.lo), np.asarray(b.hi)) for b in geom.room.boxes
+                if b.hi[2] >= 1.5 and b.kind == "box"]
+
+        def propose() -> CameraPose | None:
+            normal = np.zeros(2)
+            foot = np.zeros(2)
+            if tall and gen.random() < 0.6:  # in front of a wardrobe or a shelf
+                b_lo, b_hi = tall[int(gen.integers(len(tall)))]
+                a = int(gen.integers(2))
+                side = 1 if gen.random() < 0.5 else -1
+                normal[a] = side
+                foot[a] = b_hi[a] if side > 0 else b_lo[a]
+                foot[1 - a] = gen.uniform(b_lo[1 - a], b_hi[1 - a])
+                distance = gen.uniform(0.6, 1.2)
+            else:  # in front of a wall
+                w = walls[int(gen.choice(len(walls), p=lengths / lengths.sum()))]
+                normal[w.axis_index] = w.inward
+                foot[w.axis_index] = w.offset
+                foot[1 - w.axis_index] = gen.uniform(w.start + 0.3, w.end - 0.3)
+                distance = gen.uniform(0.6, 2.0)
+            xy = foot + distance * normal
+            if not _free_spot(geom, xy, keepouts, 0.3 * slack, 0.3 * slack):
+                return None
+            yaw = _yaw_towards(xy, foot) + gen.uniform(-35.0, 35.0)
+            return CameraPose((float(xy[0]), float(xy[1]), level_height()), float(yaw),
+                              float(gen.uniform(0.0, 25.0)),
+                              float(gen.uniform(-CAMERA_ROLL_MAX_DEG, CAMERA_ROLL_MAX_DEG)))
+
+        def score(pose: CameraPose, t: FloatArray, label: NDArray[np.uint8],
+                  dirs: FloatArray) -> float:
+            if _sees_floor(t, label):
+                return 0.0
+            return min(_valid(t).mean() / 0.5, 1.0)
+
+    elif family == "through_door":
+        gaps = [(part, o) for part in geom.room.partitions for o in part.openings]
+        if not gaps:
+            raise InvalidInput("a through_door camera needs a room with partitions")
+
+        def propose() -> CameraPose | None:
+            part, o = gaps[int(gen.integers(len(gaps)))]
+            a, b = part.axis_index, 1 - part.axis_index
+            side = 1 if gen.random() < 0.5 else -1
+            xy, gap_centre = np.zeros(2), np.zeros(2)
+            xy[a] = (part.hi if side < 0 else part.lo) - side * gen.uniform(0.8, 2.5)
+            xy[b] = (o.start + o.end) / 2 + gen.uniform(-0.6, 0.6)
+            gap_centre[a], gap_centre[b] = (part.lo + part.hi) / 2, (o.start + o.end) / 2
+            if not _free_spot(geom, xy, keepouts, 0.4 * slack, 0.3 * slack):
+                return None
+            return CameraPose((float(xy[0]), float(xy[1]), level_height()),
+                              _yaw_towards(xy, gap_centre) + float(gen.uniform(-20.0, 20.0)),
+                              float(gen.uniform(-20.0, -3.0)),
+                              float(gen.uniform(-CAMERA_ROLL_MAX_DEG, CAMERA_ROLL_MAX_DEG)))
+
+        strips = geom.strips()
+
+        def score(pose: CameraPose, t: FloatArray, label: NDArray[np.uint8],
+                  dirs: FloatArray) -> float:
+            valid = _valid(t)
+            if not valid.any():
+                return 0.0
+            origin = np.asarray(pose.position)
+            p = origin + t[valid, None] * dirs[valid]
+            beyond = np.zeros(len(p), dtype=bool)
+            for part, (s_lo, s_hi) in zip(geom.room.partitions, strips, strict=True):
+                a = part.axis_index
+                mid = (s_lo[a] + s_hi[a]) / 2
+                beyond |= np.sign(p[:, a] - mid) != np.sign(origin[a] - mid)
+            # the next room's walls in range, not only its floor
+            far_walls = beyond & (label[valid] == LABEL_WALL)
+            return min(valid.mean() / 0.6, beyond.mean() / 0.1, far_walls.mean() / 0.04)
+
+    else:
+        raise InvalidInput(f"unknown camera family {family!r}; known: {', '.join(CAMERA_FAMILIES)}")
+    pose = _search_camera(geom, backdrops, intrinsics, propose, score)
+    if pose is None:
+        if slack > 0.5:
+            return _family_camera(geom, backdrops, intrinsics, family, gen, slack / 2)
+        raise InvalidInput(f"no free {family} camera position in this room")
+    return pose
+
+
+def _no_floor_fallback(geom: _Geometry) -> CameraPose:
+    """A camera that cannot see the floor: 0.8 m before the longest wall, pitched up 25 deg.
+
+    With roll 0 and a pitch above the half vertical field of view (24.6 deg
+    for the Kinect), no ray descends.
+    """
+    wall = max(geom.walls, key=lambda w: w.end - w.start)
+    xy = np.zeros(2)
+    xy[wall.axis_index] = wall.offset + 0.8 * wall.inward
+    xy[1 - wall.axis_index] = (wall.start + wall.end) / 2
+    foot = xy.copy()
+    foot[wall.axis_index] = wall.offset
+    return CameraPose((float(xy[0]), float(xy[1]), min(1.2, geom.height - 0.3)),
+                      _yaw_towards(xy, foot), 26.0, 0.0)
 
 
 def _depth_edges(depth: FloatArray) -> BoolArray:
@@ -1254,6 +2861,10 @@ def render_depth(
     camera: CameraPose | None = None,
     noise: bool = True,
     intrinsics: Intrinsics | None = None,
+    *,
+    camera_family: str = "standard",
+    bend: bool = False,
+    adjacent: bool = False,
 ) -> tuple[DepthFrame, GroundTruth]:
     """Ray-cast one depth frame from a Kinect-like camera inside the room.
 
@@ -1270,6 +2881,20 @@ def render_depth(
         random dropouts). The 0.5-4.5 m range applies either way.
     intrinsics : Intrinsics, optional
         Defaults to ``KINECT_INTRINSICS`` (640x480, f = 525 px).
+    camera_family : str
+        Where a random camera goes (ignored with ``camera``): "standard" (as
+        above); "no_floor" (0.6-2 m before a wall, or 0.6-1.2 m before a
+        wardrobe or shelf, level or pitched up 0-25 deg: no floor pixel, which
+        is checked); "floor_only" (0.3-1.2 m high, pitched -25..-55 deg, away from
+        walls: at most 1 % wall pixels, checked); "tilted" (pitch -45..+15
+        deg, roll up to 20 deg); "through_door" (1-3 m before a door or
+        passage of a partition, looking through it).
+    bend : bool
+        A smooth depth bias: ``depth *= (1 + k r^2) (1 + s)`` with ``r`` the
+        image radius normalised to 1 at the corners, ``|k| <= 0.01`` and a
+        scale error ``|s| <= 0.005``, before the sensor noise.
+    adjacent : bool
+        Open outer doors show an adjacent space (floor and walls of no element).
 
     Returns
     -------
@@ -1282,18 +2907,51 @@ def render_depth(
     intr = intrinsics or KINECT_INTRINSICS
     h, w = _image_size(intr)
     geom = _Geometry(room)
-    backdrops = _make_backdrops(room, gen)
-    pose = camera or _random_camera(geom, backdrops, intr, gen)
-    world_from_cam = pose.world_from_cam()
-    origin = np.asarray(pose.position, dtype=np.float64)
+    if adjacent:
+        geom.adjacent = _make_adjacent(room, gen)
+    backdrops = _make_backdrops(room, gen, geom.adjacent)
     rays_cam = _pixel_rays(intr, h, w).reshape(-1, 3)
-    rays_world = rays_cam @ world_from_cam.T
-    t, label, element = _raycast(geom, backdrops, origin, rays_world)
+    if camera is not None or camera_family == "standard":
+        pose = camera or _random_camera(geom, backdrops, intr, gen)
+        world_from_cam = pose.world_from_cam()
+        origin = np.asarray(pose.position, dtype=np.float64)
+        rays_world = rays_cam @ world_from_cam.T
+        t, label, element = _raycast(geom, backdrops, origin, rays_world)
+    else:
+        best: tuple[float, CameraPose] | None = None
+        for _attempt in range(6):  # the coarse search may miss a few pixels: check them all
+            pose = cast_pose = _family_camera(geom, backdrops, intr, camera_family, gen)
+            t, label, element = _raycast(geom, backdrops, np.asarray(pose.position),
+                                         rays_cam @ pose.world_from_cam().T)
+            if camera_family == "no_floor" and _sees_floor(t, label):
+                continue
+            wall_fraction = float(np.mean(label == LABEL_WALL))
+            if camera_family == "floor_only" and wall_fraction > FLOOR_ONLY_MAX_WALL_FRACTION:
+                if best is None or wall_fraction < best[0]:
+                    best = (wall_fraction, pose)
+                continue
+            break
+        else:
+            if camera_family == "no_floor":
+                pose = _no_floor_fallback(geom)
+            elif best is not None:
+                pose = best[1]
+        world_from_cam = pose.world_from_cam()
+        origin = np.asarray(pose.position, dtype=np.float64)
+        rays_world = rays_cam @ world_from_cam.T
+        if pose is not cast_pose:
+            t, label, element = _raycast(geom, backdrops, origin, rays_world)
 
     depth_true = t.reshape(h, w)
     finite = np.isfinite(depth_true)
     z = np.where(finite, depth_true, 0.0)
     keep = finite.copy()
+    if bend:
+        k_radial = gen.uniform(-DEPTH_BEND_MAX, DEPTH_BEND_MAX)
+        scale = gen.uniform(-DEPTH_SCALE_ERROR_MAX, DEPTH_SCALE_ERROR_MAX)
+        v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+        r2 = ((u - intr.cx) ** 2 + (v - intr.cy) ** 2) / (intr.cx**2 + intr.cy**2)
+        z = z * (1.0 + k_radial * r2) * (1.0 + scale)
     if noise:
         keep &= ~(_depth_edges(depth_true) & (gen.random((h, w)) < EDGE_DROP_PROBABILITY))
         z = z + gen.standard_normal((h, w)) * axial_noise_sigma(z)
@@ -1317,6 +2975,17 @@ def render_depth(
     truth = _truth(room, world_from_cam, -origin, labels, elements, tuple(visible))
     frame = DepthFrame(depth, intr, source=f"synthetic {room.kind} depth")
     return frame, truth
+
+
+def organised_cloud(frame: DepthFrame) -> PointCloud:
+    """A depth frame as an organised point cloud in its camera frame.
+
+    ``points_input`` (H*W, 3), row ``k`` the pixel ``(k // W, k % W)``, NaN
+    rows for invalid pixels; ``organised_shape`` (H, W).
+    """
+    points = backproject(frame.depth_m, frame.intrinsics).reshape(-1, 3)
+    return PointCloud(points, source=frame.source.replace("depth", "organised cloud"),
+                      organised_shape=frame.shape)
 
 
 # --------------------------------------------------------------------------- benchmark set
@@ -1382,3 +3051,229 @@ def benchmark_cases(seed: int = 0, quick: bool = False, *,
                                     intrinsics=QUICK_INTRINSICS if quick else KINECT_INTRINSICS)
         cases.append(Case(f"d{i + 1:02d}-{_SHORT[kind]}", "depth", frame, truth, room))
     return cases
+
+
+# --------------------------------------------------------------------------- the family
+
+#: Version of the family's generator: bump it when a case's bytes change (cache key).
+FAMILY_VERSION = 2
+FAMILY_ROOM_KINDS = ROOM_KINDS
+FAMILY_POSES = ("upright", "tilted", "arbitrary", "permuted")
+#: Second element of a family case's seed: ``default_rng((seed, offset, index))``.
+_FAMILY_OFFSET = {"cloud": 1, "depth": 2}
+#: Rooms of floor_only frames: big ones, half of them halls.
+_FLOOR_ONLY_KINDS = ("hall", "rectangular", "hall", "t_shaped", "hall", "u_shaped", "hall",
+                     "three_rooms")
+
+_Drawn = tuple[tuple[str, tuple[str, ...], tuple[float, ...]], ...]
+#: Attributes drawn at random (name, values, probabilities); the room kind
+#: and the pose (clouds) or camera family (frames) are cycled instead.
+_ROOM_ATTRIBUTES: _Drawn = (
+    ("height", ("default", "2.1", "4.5"), (0.8, 0.1, 0.1)),
+    ("chamfer", ("no", "yes"), (0.8, 0.2)),
+    ("inset", ("none", "recess", "pillar"), (0.7, 0.15, 0.15)),
+    ("furniture", FURNITURE_LEVELS, (0.1, 0.15, 0.25, 0.2, 0.15, 0.15)),
+    ("windows", ("0", "1", "2"), (0.2, 0.4, 0.4)),
+    ("doors", ("none", "door", "open"), (0.4, 0.3, 0.3)),
+)
+_CLOUD_ATTRIBUTES: _Drawn = (
+    *_ROOM_ATTRIBUTES,
+    ("ceiling", ("whole", "partial", "missing"), (0.6, 0.2, 0.2)),
+    ("outliers", ("no", "yes"), (0.7, 0.3)),
+    ("missing_wall", ("no", "yes"), (0.75, 0.25)),
+    ("duplicates", ("no", "yes"), (0.7, 0.3)),
+    ("bending", ("no", "yes"), (0.7, 0.3)),
+    ("noise", ("0-5mm", "5-10mm", "10-20mm"), (0.4, 0.3, 0.3)),
+    ("density", ("even", "x10-30", "x30-50"), (0.2, 0.4, 0.4)),
+    ("points", ("100-200k", "200-300k", "300-400k"), (1 / 3, 1 / 3, 1 / 3)),
+)
+_DEPTH_ATTRIBUTES: _Drawn = (
+    *_ROOM_ATTRIBUTES,
+    ("delivery", ("depth", "organised"), (0.75, 0.25)),
+    ("bending", ("no", "yes"), (0.7, 0.3)),
+)
+#: Continuous ranges inside an attribute value: noise sigma (m), points, the
+#: dense regions' factor, the scattered outlier fraction, the bending amplitude (m).
+_NOISE_M = {"0-5mm": (0.0, 0.005), "5-10mm": (0.005, 0.01), "10-20mm": (0.01, 0.02)}
+_POINTS = {"100-200k": (100_000, 200_000), "200-300k": (200_000, 300_000),
+           "300-400k": (300_000, 400_000)}
+_DENSE = {"x10-30": (10.0, 30.0), "x30-50": (30.0, 50.0)}
+_SCATTER_RANGE = (0.01, 0.10)
+_BEND_RANGE_M = (0.005, 0.03)
+_SHORT_KIND = {"rectangular": "rect", "l_shaped": "L", "alcove": "alcove", "t_shaped": "T",
+               "u_shaped": "U", "corridor": "corridor", "hall": "hall", "two_rooms": "2rooms",
+               "three_rooms": "3rooms", "corridor_rooms": "corr+rooms", "l_split": "Lsplit"}
+
+
+def family_values(kind: Literal["cloud", "depth"]) -> dict[str, tuple[str, ...]]:
+    """Every attribute of the family's ``kind`` cases and its possible values."""
+    out: dict[str, tuple[str, ...]] = {"room": ROOM_KINDS}
+    if kind == "cloud":
+        out["pose"] = FAMILY_POSES
+        drawn = _CLOUD_ATTRIBUTES
+    else:
+        out["camera"] = CAMERA_FAMILIES
+        drawn = _DEPTH_ATTRIBUTES
+    out.update({name: values for name, values, _ in drawn})
+    return out
+
+
+def _draw_family(kind: str, index: int, gen: np.random.Generator
+                 ) -> tuple[dict[str, str], FloatArray]:
+    """The attribute values of case ``index`` and one uniform per attribute for its ranges.
+
+    Always the same number of draws, so the rest of the case does not depend
+    on the values.
+    """
+    drawn = _CLOUD_ATTRIBUTES if kind == "cloud" else _DEPTH_ATTRIBUTES
+    pick, within = gen.random(len(drawn)), gen.random(len(drawn))
+    family: dict[str, str] = {}
+    if kind == "cloud":
+        family["room"] = ROOM_KINDS[index % len(ROOM_KINDS)]
+        family["pose"] = FAMILY_POSES[index % len(FAMILY_POSES)]
+    else:
+        camera = CAMERA_FAMILIES[index % len(CAMERA_FAMILIES)]
+        q = index // len(CAMERA_FAMILIES)
+        kinds = {"through_door": MULTI_ROOM_KINDS, "floor_only": _FLOOR_ONLY_KINDS}.get(
+            camera, ROOM_KINDS)
+        family["room"] = kinds[q % len(kinds)]
+        family["camera"] = camera
+    for (name, values, probs), u in zip(drawn, pick, strict=True):
+        family[name] = values[min(int(np.searchsorted(np.cumsum(probs), u, side="right")),
+                                  len(values) - 1)]
+    if family.get("camera") == "no_floor" and family["height"] == "4.5":
+        family["furniture"] = "wardrobes"  # a tall room, looking at its wardrobes
+    return family, within
+
+
+def family_attributes(seed: int, kind: Literal["cloud", "depth"], index: int) -> dict[str, str]:
+    """The attribute values of one family case, without making it (cheap)."""
+    gen = np.random.default_rng((seed, _FAMILY_OFFSET[kind], index))
+    return _draw_family(kind, index, gen)[0]
+
+
+def _family_name(kind: str, index: int, f: dict[str, str]) -> str:
+    parts = [f"{'fc' if kind == 'cloud' else 'fd'}{index:03d}", _SHORT_KIND[f["room"]],
+             f["pose"] if kind == "cloud" else f["camera"], f["furniture"]]
+    if f["height"] != "default":
+        parts.append(f"h{f['height']}")
+    flags = {"chamfer": "cham", "duplicates": "dup", "bending": "bend", "outliers": "out",
+             "missing_wall": "nowall"}
+    parts += [short for key, short in flags.items() if f.get(key) == "yes"]
+    if f["inset"] != "none":
+        parts.append(f["inset"])
+    if f["doors"] == "open":
+        parts.append("opendoor")
+    if f.get("ceiling", "whole") != "whole":
+        parts.append(f"ceil-{f['ceiling']}")
+    if f.get("delivery") == "organised":
+        parts.append("org")
+    return "-".join(parts)
+
+
+def _within(bounds: tuple[float, float], u: float) -> float:
+    return float(bounds[0] + u * (bounds[1] - bounds[0]))
+
+
+def family_case(seed: int, kind: Literal["cloud", "depth"], index: int, *,
+                points_scale: float = 1.0, half_res: bool = False) -> Case:
+    """Case ``index`` of the family's clouds or depth frames.
+
+    It comes from ``np.random.default_rng((seed, 1 or 2, index))`` alone, so
+    any case can be made on its own: ``family_case(0, "cloud", 17)``.
+
+    Parameters
+    ----------
+    seed : int
+    kind : "cloud" or "depth"
+    index : int
+    points_scale : float
+        Scale the cloud's 100k-400k points (small clouds for tests).
+    half_res : bool
+        Render depth frames at 320x240 (``QUICK_INTRINSICS``) instead of 640x480.
+
+    Returns
+    -------
+    Case
+        ``family`` holds the attribute values (see :func:`family_values`).
+    """
+    if kind not in _FAMILY_OFFSET:
+        raise InvalidInput(f"kind must be 'cloud' or 'depth', got {kind!r}")
+    gen = np.random.default_rng((seed, _FAMILY_OFFSET[kind], index))
+    family, within = _draw_family(kind, index, gen)
+    drawn = _CLOUD_ATTRIBUTES if kind == "cloud" else _DEPTH_ATTRIBUTES
+    u = {name: float(v) for (name, _, _), v in zip(drawn, within, strict=True)}
+    height = {"default": None, "2.1": 2.1, "4.5": 4.5}[family["height"]]
+    room = make_room(family["room"], gen, height=height, windows=int(family["windows"]),
+                     doors=0 if family["doors"] == "none" else 1, furniture=family["furniture"],
+                     chamfer=family["chamfer"] == "yes",
+                     inset=None if family["inset"] == "none" else family["inset"])
+    name = _family_name(kind, index, family)
+    if kind == "cloud":
+        n_points = round(_within(_POINTS[family["points"]], u["points"]) * points_scale)
+        cloud, truth = sample_cloud(
+            room, gen, n_points=max(n_points, 2_000), noise=_within(_NOISE_M[family["noise"]],
+                                                                    u["noise"]),
+            uneven=family["density"] != "even", outliers=True, pose=family["pose"],
+            dense_factor=_DENSE.get(family["density"], DENSE_FACTOR_RANGE),
+            ceiling=family["ceiling"], missing_walls=int(family["missing_wall"] == "yes"),
+            duplicates=family["duplicates"] == "yes",
+            scattered=_within(_SCATTER_RANGE, u["outliers"]) if family["outliers"] == "yes"
+            else 0.0,
+            bend=_within(_BEND_RANGE_M, u["bending"]) if family["bending"] == "yes" else 0.0,
+            adjacent=family["doors"] == "open")
+        return Case(name, "cloud", cloud, truth, room, family)
+    frame, truth = render_depth(room, gen, intrinsics=QUICK_INTRINSICS if half_res
+                                else KINECT_INTRINSICS, camera_family=family["camera"],
+                                bend=family["bending"] == "yes",
+                                adjacent=family["doors"] == "open")
+    data: DepthFrame | PointCloud = organised_cloud(frame) if family["delivery"] == "organised" \
+        else frame
+    return Case(name, "depth", data, truth, room, family)
+
+
+def _matches(family: Mapping[str, str], kind: str, index: int,
+             only: Mapping[str, str | Collection[str]]) -> bool:
+    """Whether a case passes the filter: every key matches one of its values."""
+    have = {**family, "kind": kind, "index": str(index)}
+    for key, wanted in only.items():
+        values = {wanted} if isinstance(wanted, str) else {str(v) for v in wanted}
+        if have.get(key) not in values:
+            return False
+    return True
+
+
+def family_cases(seed: int = 0, n_clouds: int = 200, n_frames: int = 200, *,
+                 only: Mapping[str, str | Collection[str]] | None = None,
+                 points_scale: float = 1.0, half_res: bool = False) -> Iterator[Case]:
+    """The randomised benchmark family: ``n_clouds`` clouds, then ``n_frames`` depth frames.
+
+    Cases are made lazily, one at a time, each from its own seed
+    (:func:`family_case`). Clouds cycle through the room kinds (period 11)
+    and the poses (period 4); frames through the camera families (period 5)
+    and, within each, the room kinds (multi-room plans for through_door, big
+    rooms for floor_only). Every other attribute is drawn with fixed
+    probabilities (:func:`family_values` lists them).
+
+    Parameters
+    ----------
+    seed : int
+    n_clouds, n_frames : int
+    only : mapping, optional
+        Keep the cases whose attributes match: ``{"pose": "tilted"}``,
+        ``{"room": ["hall", "corridor"], "kind": "cloud"}``; the keys "kind"
+        and "index" match those too.
+    points_scale, half_res
+        As in :func:`family_case`.
+
+    Yields
+    ------
+    Case
+    """
+    plan: tuple[tuple[Literal["cloud", "depth"], int], ...] = (("cloud", n_clouds),
+                                                               ("depth", n_frames))
+    for kind, count in plan:
+        for i in range(count):
+            if only and not _matches(family_attributes(seed, kind, i), kind, i, only):
+                continue
+            yield family_case(seed, kind, i, points_scale=points_scale, half_res=half_res)
