@@ -204,3 +204,56 @@ def project(points_cam: NDArray[np.floating], intrinsics: Intrinsics) -> NDArray
     u = p[..., 0] / p[..., 2] * intrinsics.fx + intrinsics.cx
     v = p[..., 1] / p[..., 2] * intrinsics.fy + intrinsics.cy
     return np.stack([u, v], axis=-1)
+
+
+#: An organised cloud is a pinhole camera's when its points reproject onto
+#: their own pixels within this many pixels (the worst 1 % excepted).
+PINHOLE_FIT_PX = 0.5
+#: Least valid points to fit the intrinsics of an organised cloud.
+PINHOLE_MIN_POINTS = 100
+
+
+def fit_pinhole(
+    points_cam: NDArray[np.floating], shape: tuple[int, int]
+) -> Intrinsics | None:
+    """The pinhole intrinsics of an organised cloud, or None when it is not a camera's.
+
+    An organised cloud (a PCD with HEIGHT > 1) lists a camera's pixels row by
+    row. When it is in that camera's frame (x right, y down, z forward), each
+    pixel's column is ``u = fx x / z + cx`` and its row ``v = fy y / z + cy``:
+    two straight-line fits. A cloud in another frame (already registered, or
+    a spinning lidar's rings) does not fit and gives None.
+
+    Parameters
+    ----------
+    points_cam : (H * W, 3) float, metres, NaN for missing pixels
+    shape : (H, W)
+
+    Returns
+    -------
+    Intrinsics or None
+        With the image size set; None when fewer than ``PINHOLE_MIN_POINTS``
+        points are valid or the fit misses by more than ``PINHOLE_FIT_PX``.
+    """
+    height, width = shape
+    p = np.asarray(points_cam, dtype=np.float64).reshape(height * width, 3)
+    index = np.arange(height * width)
+    ok = np.isfinite(p).all(axis=1) & (p[:, 2] > 1e-6)
+    if int(ok.sum()) < PINHOLE_MIN_POINTS:
+        return None
+    u = (index % width)[ok].astype(np.float64)
+    v = (index // width)[ok].astype(np.float64)
+    x, y = p[ok, 0] / p[ok, 2], p[ok, 1] / p[ok, 2]
+    fits = []
+    for ratio, pixel in ((x, u), (y, v)):
+        if float(np.ptp(ratio)) <= 0:
+            return None
+        slope, intercept = np.polyfit(ratio, pixel, 1)
+        residual = np.abs(slope * ratio + intercept - pixel)
+        if slope <= 0 or float(np.percentile(residual, 99)) > PINHOLE_FIT_PX:
+            return None
+        fits.append((float(slope), float(intercept)))
+    (fx, cx), (fy, cy) = fits
+    if not (0 <= cx < width and 0 <= cy < height):
+        return None
+    return Intrinsics(fx, fy, cx, cy, width, height)

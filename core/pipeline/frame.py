@@ -7,8 +7,6 @@ gravity).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -22,17 +20,15 @@ from core.pipeline.directions import (
     kmeans_em_directions,
 )
 from core.pipeline.planes import PlaneHypothesis
+from core.pipeline.up import UpDecision, decide_up
 
-#: Camera "up" in the camera frame (x right, y down, z forward).
-UP_CAM = np.array([0.0, -1.0, 0.0])
+__all__ = ["UpDecision", "decide_up"]
 #: Cell of the in-plane grid that splits a hypothesis into connected patches, m.
 PATCH_CELL = 0.1
 #: Plane fits keep samples within this distance of the fitted plane (plus
 #: 2.5 sigma of depth noise), m; and refit this many times.
 FIT_BAND = 0.012
 FIT_ITERATIONS = 3
-#: A gravity hint further than this from every axis is reported.
-GRAVITY_WARN_DEG = 15.0
 
 
 def axis_inliers(
@@ -76,9 +72,9 @@ def candidate_frames(
     modes, _ = direction_modes(normals, weights, max_modes=6)
     out: list[NDArray[np.float64]] = []
     for first in modes[:3]:
-        horizontal, support = horizontal_pair(first, normals, weights)
-        if support <= 0:
-            continue
+        # With nothing perpendicular to it (one flat wall in view), the pair is
+        # arbitrary: the caller turns it toward the prior up.
+        horizontal, _ = horizontal_pair(first, normals, weights)
         rows = np.stack([horizontal, np.cross(first, horizontal), first])
         out.append(closest_rotation(rows))
     if use_em or not out:
@@ -265,133 +261,6 @@ def validate_frame(
     patch_normals = vectors[:, :, 0]
     agree = axis_inliers(aligned_from_input, patch_normals, params.validation_angle_deg) >= 0
     return float(agree.mean()), int(planar.sum())
-
-
-@dataclass(frozen=True, slots=True)
-class UpDecision:
-    """Which axis is up and why."""
-
-    axis: int
-    sign: int
-    scores: tuple[float, ...]
-    source: str
-    warning: str | None = None
-
-
-def _on_big_planes(
-    aligned: NDArray[np.float64],
-    planes: list[list[PlaneHypothesis]],
-    min_support: float,
-) -> NDArray[np.bool_]:
-    """Samples within tolerance of any big hypothesis plane (walls, floor, ceiling, ...)."""
-    on = np.zeros(len(aligned), dtype=bool)
-    for axis, axis_planes in enumerate(planes):
-        for plane in axis_planes:
-            if plane.support >= min_support:
-                on |= np.abs(aligned[:, axis] - plane.offset) <= plane.tolerance
-    return on
-
-
-#: Distance from the room's bounds inside which samples count as contents, m.
-SHELL_MARGIN = 0.15
-
-
-def _room_bounds(
-    coords: NDArray[np.float64], axis_planes: list[PlaneHypothesis], min_support: float
-) -> tuple[float, float]:
-    """The room's extent along one axis: its outermost big planes when they are a
-    room apart, else the 2-98 % range of the samples (the data's own extent is
-    stretched by whatever was seen through openings)."""
-    big = [p for p in axis_planes if p.support >= min_support]
-    if len(big) >= 2 and big[-1].offset - big[0].offset >= 1.5:
-        return big[0].offset, big[-1].offset
-    lo, hi = np.percentile(coords, [2, 98])
-    return float(lo), float(hi)
-
-
-def decide_up(
-    aligned_from_input: NDArray[np.float64],
-    points: NDArray[np.float64],
-    weights: NDArray[np.float64],
-    planes: list[list[PlaneHypothesis]],
-    *,
-    kind: str,
-    gravity: NDArray[np.float64] | None,
-    min_support: float,
-    normals: NDArray[np.float64] | None = None,
-) -> UpDecision:
-    """Decide which signed axis is up (METHOD step 7: *up*, not just the vertical).
-
-    With a gravity hint, the axis nearest to it. Otherwise each of the six
-    signed axes is scored by the gravity evidence in the scene: things rest
-    on the floor, so what is not the room shell sits low between the two
-    outermost planes of the vertical axis (mass asymmetry); the floor is a
-    large plane with (almost) nothing below it; and, for depth frames, a
-    camera is held roughly upright (its -y) and sees horizontal surfaces
-    mostly from above (``normals`` oriented toward the sensor).
-    """
-    if gravity is not None:
-        g = gravity / np.linalg.norm(gravity)
-        dots = aligned_from_input @ g
-        axis = int(np.argmax(np.abs(dots)))
-        angle = float(np.degrees(np.arccos(min(1.0, abs(float(dots[axis]))))))
-        warning = None
-        if angle > GRAVITY_WARN_DEG:
-            warning = (
-                f"gravity hint is {angle:.1f} deg from the nearest Manhattan axis; "
-                "used that axis as up"
-            )
-        return UpDecision(axis, int(np.sign(dots[axis])), (), "gravity_hint", warning)
-
-    aligned = points @ aligned_from_input.T
-    bounds = [_room_bounds(aligned[:, axis], planes[axis], min_support) for axis in range(3)]
-    # The room's contents: off every big plane, and away from the shell (a
-    # complete ceiling's fringe must not outweigh the furniture).
-    interior = np.ones(len(aligned), dtype=bool)
-    for axis, (lo_b, hi_b) in enumerate(bounds):
-        coords = aligned[:, axis]
-        interior &= (coords > lo_b + SHELL_MARGIN) & (coords < hi_b - SHELL_MARGIN)
-    free_w = np.where(interior & ~_on_big_planes(aligned, planes, min_support), weights, 0.0)
-    scores = np.zeros(6)
-    facing = np.zeros(3)
-    if normals is not None:
-        dots = normals @ aligned_from_input.T
-        for axis in range(3):
-            along = np.abs(dots[:, axis]) >= np.cos(np.radians(20.0))
-            w_along = weights[along]
-            if w_along.sum() > 0:
-                facing[axis] = float(np.sign(dots[along, axis]) @ w_along / w_along.sum())
-    largest_pair = max(
-        (sum(sorted(p.support for p in ps)[-2:]) for ps in planes), default=1.0
-    ) or 1.0
-    for axis in range(3):
-        coords = aligned[:, axis]
-        big = [p for p in planes[axis] if p.support >= min_support]
-        lo, hi = bounds[axis]
-        span = max(hi - lo, 1e-6)
-        t = np.clip((coords - lo) / span, 0.0, 1.0)
-        total = free_w.sum()
-        low_minus_high = float(free_w[t < 0.5].sum() - free_w[t >= 0.5].sum()) / max(total, 1e-12)
-        for sign in (1, -1):
-            asym = low_minus_high * sign
-            # Depth frames: asymmetry is weak evidence (the view cuts the room).
-            score = (0.5 if kind == "depth" else 2.0) * asym
-            if big:
-                floor = big[0] if sign == 1 else big[-1]
-                below = (coords - floor.offset) * sign < -2 * floor.tolerance
-                below_frac = float(weights[below].sum() / max(weights.sum(), 1e-12))
-                score += 0.5 * (below_frac < 0.05)
-                # Floor and ceiling are the largest planes of most rooms.
-                score += 0.5 * sum(sorted(p.support for p in big)[-2:]) / largest_pair
-            if kind == "depth":
-                up_cam = float((sign * aligned_from_input[axis]) @ UP_CAM)
-                score += 1.5 * up_cam
-                # Normals face the camera; horizontal surfaces are mostly seen
-                # from above (floor, tables, counters), so theirs point up.
-                score += 1.0 * sign * facing[axis]
-            scores[2 * axis + (0 if sign == 1 else 1)] = score
-    best = int(np.argmax(scores))
-    return UpDecision(best // 2, 1 if best % 2 == 0 else -1, tuple(scores.tolist()), "estimated")
 
 
 def with_up(aligned_from_input: NDArray[np.float64], decision: UpDecision) -> NDArray[np.float64]:

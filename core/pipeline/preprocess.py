@@ -57,9 +57,10 @@ class Samples:
     full_index : (K,) int64
         Flat index of each valid sample in the input (pixel or point order).
     full_sigma : (K,) float64, m
-        Expected noise of each valid sample (depth model; 0 for clouds).
+        Expected noise of each valid sample (depth: the sensor model; clouds:
+        the noise measured in the scan, :func:`cloud_noise`).
     sigma : (M,) float64, m
-        Expected noise of each down-sampled sample (depth model; 0 for clouds).
+        Expected noise of each down-sampled sample (the same models).
     at_border : (M,) bool
         The sample lies at the edge of the sensor's view (depth maps: within
         two strides of the image border); a surface there may go on unseen.
@@ -298,8 +299,61 @@ def knn_normals(
     return normals, curvature
 
 
-#: Above this surface variation a cloud normal is not used for the frame.
+#: Least raw points in a cell for its scatter to measure the scan's noise.
+NOISE_CELL_POINTS = 8
+#: The noise is this percentile of the cells' scatter across their surface
+#: (most cells lie on flat surfaces; corners and clutter scatter more).
+NOISE_PERCENTILE = 50
+#: Cells of the noise measurement, in density-control cells: wide enough to
+#: hold the noise of a 2 cm scan, small enough for surfaces to be flat in them.
+NOISE_CELL_FACTOR = 3.0
+
+
+def cloud_noise(
+    points: NDArray[np.float64], cell_of_point: NDArray[np.int64], n_cells: int
+) -> float:
+    """The noise of a scan, m: the scatter of raw points across the surface they sample.
+
+    Within a small cell (a few centimetres) a surface is flat, so the
+    smallest principal spread of the cell's raw points is the noise along
+    the surface normal. The scatter of every cell with at least
+    ``NOISE_CELL_POINTS`` points comes from one set of bincounts (no loop over
+    cells); the ``NOISE_PERCENTILE``-th percentile is returned (0 when too
+    few cells are dense enough: a sparse scan has its noise averaged away).
+
+    Parameters
+    ----------
+    points : (N, 3) float64, input frame, m
+    cell_of_point : (N,) int64, the cell of each point (:func:`cell_grid`)
+    """
+    counts = np.bincount(cell_of_point, minlength=n_cells).astype(np.float64)
+    dense = counts >= NOISE_CELL_POINTS
+    if int(dense.sum()) < 50:
+        return 0.0
+    centred = points - points.mean(axis=0)
+    moments = np.empty((n_cells, 3, 3))
+    means = np.stack([np.bincount(cell_of_point, weights=centred[:, i], minlength=n_cells)
+                      for i in range(3)], axis=1) / np.maximum(counts, 1.0)[:, None]
+    for i in range(3):
+        for j in range(i, 3):
+            m = np.bincount(cell_of_point, weights=centred[:, i] * centred[:, j],
+                            minlength=n_cells) / np.maximum(counts, 1.0)
+            moments[:, i, j] = moments[:, j, i] = m
+    covariance = moments[dense] - means[dense][:, :, None] * means[dense][:, None, :]
+    smallest = np.linalg.eigvalsh(covariance)[:, 0]
+    n = counts[dense]
+    spread = np.sqrt(np.maximum(smallest, 0.0) * n / (n - 1.0))
+    return float(np.percentile(spread, NOISE_PERCENTILE))
+
+
+#: Above this surface variation a cloud normal is not used for the frame; a
+#: noisy scan raises the bar to three times its quartile of surface variation
+#: (the flat surfaces' own noise), up to the second bound (isotropic scatter,
+#: outliers, is 1/3).
 MAX_PLANAR_CURVATURE = 0.03
+MAX_NOISY_CURVATURE = 0.15
+#: A quartile of surface variation above this is scatter, not noisy surfaces.
+NOISY_QUARTILE = 0.1
 
 
 def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Samples:
@@ -331,17 +385,24 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
             "it is too small or too sparse for a room"
         )
     normals, curvature = knn_normals(cell_points, params.normal_neighbours)
+    # A noisy scan of surfaces has a quartile of surface variation well below
+    # isotropic scatter's; scattered points without surfaces do not.
+    quartile = float(np.percentile(curvature, 25))
+    flat = (float(np.clip(3.0 * quartile, MAX_PLANAR_CURVATURE, MAX_NOISY_CURVATURE))
+            if quartile <= NOISY_QUARTILE else MAX_PLANAR_CURVATURE)
+    _, noise_cell, noise_counts = cell_grid(full_points, NOISE_CELL_FACTOR * cell_size)
+    noise = cloud_noise(full_points, noise_cell, len(noise_counts))
     return Samples(
         kind="points",
         points_input=cell_points,
         normals_input=normals,
         weights=np.full(len(cell_points), cell_size * cell_size),
-        planar=curvature < MAX_PLANAR_CURVATURE,
+        planar=curvature < flat,
         full_points_input=full_points,
         full_normals_input=normals[cell_of_point],
         full_index=full_index,
-        full_sigma=np.zeros(len(full_points)),
-        sigma=np.zeros(len(cell_points)),
+        full_sigma=np.full(len(full_points), noise),
+        sigma=np.full(len(cell_points), noise),
         at_border=np.zeros(len(cell_points), dtype=bool),
         full_at_border=np.zeros(len(full_points), dtype=bool),
         n_input=cloud.n_samples,

@@ -11,11 +11,13 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
+from core.camera import fit_pinhole
 from core.errors import InvalidInput, ReconstructionFailed
 from core.inputs import DepthFrame, InputData, PointCloud
 from core.params import Parameters
@@ -36,13 +38,19 @@ from core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
 from core.pipeline.structure import (
     WALL_RASTER,
+    FloorInference,
     Footprint,
+    ObliqueLine,
     WallLine,
+    behind_walls,
     build_footprint,
     find_ceiling,
     find_floor,
+    find_oblique_walls,
     find_walls,
+    infer_floor,
     seen_through,
+    split_rooms,
 )
 from core.scene import (
     LABEL_CEILING,
@@ -57,7 +65,9 @@ from core.scene import (
     Floor,
     InputInfo,
     ManhattanFrame,
+    ObliqueWall,
     Reconstruction,
+    RoomOutline,
     Scene,
     Wall,
 )
@@ -70,6 +80,9 @@ Progress = Callable[[str, float], None]
 #: structure plane to be labelled as it (looser than the frame's: labels
 #: see every sample, edges included).
 LABEL_NORMAL_DEG = 35.0
+#: What stands on the floor below this height covers floor (m); above it only
+#: level surfaces do (a wardrobe's top), not what a scan saw through an opening.
+STANDING_HEIGHT = 1.2
 #: Points taken along each camera ray as free-space evidence of the floor plan.
 RAY_EVIDENCE_STEPS = 20
 #: Samples with no normal may join a plane only this close to it, in units of
@@ -111,21 +124,58 @@ def _plane_tolerance(samples: Samples, params: Parameters) -> float:
             np.percentile(samples.points_input[:, 2], 75) - 0.4
         ) ** 2
         return float(params.plane_tolerance + 2.0 * sigma)
-    return float(params.plane_tolerance)
+    # Clouds: the noise measured in the scan (``preprocess.cloud_noise``).
+    return float(params.plane_tolerance + 2.0 * np.median(samples.sigma))
 
 
 def _planes(
     r: NDArray[np.float64], samples: Samples, params: Parameters, tolerance: float
 ) -> list[list[PlaneHypothesis]]:
+    # Only reliable normals make planes: scattered outliers and noise do not.
     return hypothesis_planes(
         samples.points_input @ r.T,
         samples.normals_input @ r.T,
-        samples.weights,
+        np.where(samples.planar, samples.weights, 0.0),
         inlier_angle_deg=params.axis_inlier_angle_deg,
         bandwidth=max(params.plane_bandwidth, tolerance / 2),
         tolerance=tolerance,
         min_support=params.min_plane_area * 0.25,
     )
+
+
+#: Priors for an axis the scene leaves free: a camera's up (its -y), a cloud's +z.
+UP_CAM = np.array([0.0, -1.0, 0.0])
+UP_INPUT = np.array([0.0, 0.0, 1.0])
+#: An axis with less than this share of the normals is not seen in the scene.
+MIN_AXIS_SHARE = 0.02
+
+
+def _settle_free_axes(
+    aligned_from_input: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    angle_deg: float,
+    prior_up: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Turn the axes the scene does not determine toward the prior up.
+
+    A view of one flat wall fixes one axis (its normal); the rotation about
+    it is then arbitrary. When exactly one axis holds almost all the
+    normals, the other two are turned about it so that one of them lies as
+    close as it can to ``prior_up`` (input frame), the camera's or the
+    cloud's usual up, which the up decision then weighs like any prior.
+    """
+    label = axis_inliers(aligned_from_input, normals, angle_deg)
+    share = np.array([weights[label == k].sum() for k in range(3)]) / max(weights.sum(), 1e-12)
+    seen = share >= MIN_AXIS_SHARE
+    if int(seen.sum()) != 1:
+        return aligned_from_input
+    fixed = aligned_from_input[int(np.argmax(seen))]
+    up = prior_up - (prior_up @ fixed) * fixed
+    if np.linalg.norm(up) < 1e-6:
+        return aligned_from_input
+    up /= np.linalg.norm(up)
+    return np.stack([fixed, np.cross(up, fixed), up])
 
 
 def estimate_frame(
@@ -158,6 +208,8 @@ def estimate_frame(
                                               + params.refine_inlier_angle_deg),
          params.refine_inlier_angle_deg),
     )
+    r = _settle_free_axes(r, normals, weights, params.axis_inlier_angle_deg,
+                          UP_CAM if samples.kind == "depth" else UP_INPUT)
     agreement, n_patches = validate_frame(r, points, normals, params, rng)
     validated = n_patches > 0 and agreement >= params.validation_min_agreement
 
@@ -166,7 +218,7 @@ def estimate_frame(
     up = decide_up(
         r, samples.points_input, samples.weights, planes,
         kind=samples.kind, gravity=gravity, min_support=params.min_plane_area,
-        normals=samples.normals_input if samples.kind == "depth" else None,
+        normals=samples.normals_input, planar=samples.planar,
     )
     r = canonical_horizontal(with_up(r, up))
     for _ in range(2):
@@ -187,6 +239,7 @@ def _label_samples(
     walls: tuple[Wall, ...],
     footprint: Footprint,
     params: Parameters,
+    oblique_walls: tuple[ObliqueWall, ...] = (),
 ) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
     """Label every valid sample (contract codes) and the element it belongs to."""
     aligned = samples.full_points_input @ r.T
@@ -224,6 +277,26 @@ def _label_samples(
         in_height = (z >= floor.height - margin) & (z <= top + margin)
         claim(np.abs(aligned[:, axis] - wall.offset), axis, in_span & in_height, LABEL_WALL,
               next_index + k)
+    for k, wall in enumerate(walls):
+        layer = _wall_layer(aligned, normals, has_normal, labels == LABEL_CLUTTER, wall,
+                            floor.height, top, tol, params)
+        labels[layer] = LABEL_WALL
+        element[layer] = next_index + k
+    next_index += len(walls)
+    for k, oblique in enumerate(oblique_walls):
+        normal = np.asarray(oblique.normal)
+        start = np.asarray(oblique.start)
+        unit = (np.asarray(oblique.end) - start) / oblique.length
+        t = (aligned[:, :2] - start) @ unit
+        dist = np.abs(aligned[:, :2] @ normal - oblique.offset)
+        agrees = np.where(has_normal, np.abs(np.nan_to_num(normals[:, :2]) @ normal) >= cos_label,
+                          dist <= tol * NO_NORMAL_FACTOR)
+        margin = params.outlier_margin
+        hit = ((t >= -margin) & (t <= oblique.length + margin) & (z >= floor.height - margin)
+               & (z <= top + margin) & agrees & (dist <= tol) & (dist < best_dist))
+        best_dist[hit] = dist[hit]
+        labels[hit] = LABEL_WALL
+        element[hit] = next_index + k
     unclaimed = labels == LABEL_CLUTTER
     outside = ~footprint.contains(aligned[:, :2], margin=params.outlier_margin + tol.mean())
     below = z < floor.height - np.maximum(params.outlier_margin, tol)
@@ -234,6 +307,77 @@ def _label_samples(
     )
     labels[unclaimed & (outside | below | above)] = LABEL_OUTLIER
     return labels, element
+
+
+#: A wall's surface may stand off its plane by this much, m: a dado, a window
+#: recess, a misregistered pass of the scan, a fused mesh that bends.
+LAYER_DEPTH = 0.15
+#: Raster cell of a wall's layers (along the wall, height), m; least area of a
+#: layer, m^2; a layer reaches the floor or the top within this, m, or runs along
+#: this share of the wall.
+LAYER_CELL = 0.1
+MIN_LAYER_AREA = 0.5
+#: Patches of a layer this many cells apart are joined.
+LAYER_JOIN = 2
+LAYER_REACH = 0.25
+LAYER_SPAN = 0.6
+
+
+def _wall_layer(
+    aligned: NDArray[np.float64],
+    normals_aligned: NDArray[np.float64],
+    has_normal: NDArray[np.bool_],
+    free: NDArray[np.bool_],
+    wall: Wall,
+    floor_z: float,
+    top_z: float,
+    tol: NDArray[np.float64],
+    params: Parameters,
+) -> NDArray[np.bool_]:
+    """Samples of a wall's surface that stand off its plane (real walls are not flat).
+
+    Samples facing along the wall's axis within ``LAYER_DEPTH`` of its plane
+    (beyond its tolerance), unclaimed so far, are rasterised over the wall
+    (along it, height); a connected sheet of them of at least
+    ``MIN_LAYER_AREA`` that reaches the floor or the top, or runs along most
+    of the wall, is part of the wall's surface: the lower panel of a wall, a
+    window's recess, a bent or misregistered scan of it. A picture or a
+    cabinet front does none of these (and a cabinet stands further off).
+    """
+    axis = wall.axis_index
+    d = aligned[:, axis] - wall.offset
+    t = aligned[:, 1 - axis]
+    z = aligned[:, 2]
+    cos_label = np.cos(np.radians(LABEL_NORMAL_DEG))
+    facing = np.where(has_normal, np.abs(np.nan_to_num(normals_aligned[:, axis])) >= cos_label,
+                      False)
+    candidate = (free & facing & (np.abs(d) > tol) & (np.abs(d) <= LAYER_DEPTH)
+                 & (t >= wall.start) & (t <= wall.end) & (z >= floor_z) & (z <= top_z))
+    index = np.flatnonzero(candidate)
+    out = np.zeros(len(aligned), dtype=bool)
+    if len(index) < 10:
+        return out
+    it = ((t[index] - wall.start) / LAYER_CELL).astype(np.int64)
+    iz = ((z[index] - floor_z) / LAYER_CELL).astype(np.int64)
+    grid = np.zeros((int(it.max()) + 1, int(iz.max()) + 1), dtype=bool)
+    grid[it, iz] = True
+    # Patches seen between the things standing before the wall are one layer.
+    joined = ndimage.binary_dilation(grid, iterations=LAYER_JOIN)
+    labelled, count = ndimage.label(joined, structure=np.ones((3, 3), dtype=bool))
+    if count == 0:
+        return out
+    of_sample = labelled[it, iz]
+    cells = np.bincount(labelled[grid], minlength=count + 1)[1:]
+    z_lo = ndimage.minimum(z[index], of_sample, index=np.arange(1, count + 1))
+    z_hi = ndimage.maximum(z[index], of_sample, index=np.arange(1, count + 1))
+    t_lo = ndimage.minimum(t[index], of_sample, index=np.arange(1, count + 1))
+    t_hi = ndimage.maximum(t[index], of_sample, index=np.arange(1, count + 1))
+    reaches = ((np.asarray(z_lo) <= floor_z + LAYER_REACH)
+               | (np.asarray(z_hi) >= top_z - LAYER_REACH))
+    spans = np.asarray(t_hi) - np.asarray(t_lo) >= LAYER_SPAN * wall.length
+    keep = (cells * LAYER_CELL**2 >= MIN_LAYER_AREA) & (reaches | spans)
+    out[index[keep[of_sample - 1]]] = True
+    return out
 
 
 def _wall_values(
@@ -289,36 +433,83 @@ def _wall_values(
     return tuple(walls)
 
 
-def _structure(
-    samples: Samples, frame: FrameResult, params: Parameters
-) -> tuple[Floor, Ceiling | None, tuple[Wall, ...], Footprint]:
+@dataclass(frozen=True, slots=True)
+class Structure:
+    """Floor, ceiling, walls and footprint, and the notes for the user."""
+
+    floor: Floor
+    ceiling: Ceiling | None
+    walls: tuple[Wall, ...]
+    footprint: Footprint
+    warnings: tuple[str, ...] = ()
+    rooms: tuple[RoomOutline, ...] = ()
+    oblique_walls: tuple[ObliqueWall, ...] = ()
+
+
+def _structure(samples: Samples, frame: FrameResult, params: Parameters) -> Structure:
     r = frame.aligned_from_input
     aligned = samples.points_input @ r.T
     normals = samples.normals_input @ r.T
     z = aligned[:, 2]
+    notes: list[str] = []
+    cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
+    tolerance = _plane_tolerance(samples, params)
     floor_plane = find_floor(frame.planes[2], z, samples.weights, params)
-    ceiling_plane = find_ceiling(frame.planes[2], z, samples.weights, floor_plane, params)
-    top_z = (
-        ceiling_plane.offset if ceiling_plane is not None else float(np.percentile(z, 99.5))
-    )
     # A depth camera sits at the origin of the input frame, so of the aligned one.
     viewpoint = (0.0, 0.0) if samples.kind == "depth" else None
-    lines = find_walls(
-        frame.planes, aligned, normals, samples.weights, floor_plane.offset, top_z, params,
-        viewpoint, samples.planar, samples.at_border,
-    )
-    cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
-    on_floor = (np.abs(z - floor_plane.offset) <= floor_plane.tolerance) & (
-        np.abs(normals[:, 2]) >= cos_in
-    )
+    # The top of what was seen; scattered samples (outliers) are not surfaces.
+    provisional_top = float(np.percentile(z[samples.planar] if samples.planar.any() else z, 99.5))
+    if floor_plane is not None:
+        floor_z, floor_tolerance = floor_plane.offset, floor_plane.tolerance
+        lines = find_walls(
+            frame.planes, aligned, normals, samples.weights, floor_z, provisional_top, params,
+            viewpoint, samples.planar, samples.at_border,
+        )
+        inferred_from: FloorInference | None = None
+    else:
+        # No floor in view: walls and things stand on a floor below them all.
+        floor_z, floor_tolerance = float(np.percentile(z, 0.5)), tolerance
+        lines = find_walls(
+            frame.planes, aligned, normals, samples.weights, floor_z, provisional_top, params,
+            viewpoint, samples.planar, samples.at_border,
+        )
+        on_walls = np.zeros(len(z), dtype=bool)
+        for line in lines:
+            on_walls |= (np.abs(aligned[:, line.axis] - line.offset) <= line.tolerance) & (
+                line.covers(aligned[:, 1 - line.axis])
+            )
+        floor_z, inferred_from = infer_floor(
+            z, on_walls, samples.at_border, samples.full_points_input @ r[2])
+        what = {"walls": "the bottoms of the walls",
+                "objects": "the bottoms of the things standing in it",
+                "samples": "the lowest samples, cut by the border of the view; it is lower "
+                           "still by an unknown amount"}[inferred_from]
+        notes.append(
+            f"no floor in view: the floor (observed: false) is put at {floor_z:.3f} m "
+            f"(aligned z), at {what}"
+        )
+    wall_top = max((line.heights[1] for line in lines), default=None)
+    ceiling_plane = find_ceiling(frame.planes[2], z, samples.weights, floor_z, wall_top, params)
+    if floor_plane is None and ceiling_plane is None and not lines:
+        raise ReconstructionFailed(_no_structure(frame.planes, len(z), params))
+    top_z = ceiling_plane.offset if ceiling_plane is not None else provisional_top
+    obliques = find_oblique_walls(aligned, normals, samples.weights, samples.planar, floor_z,
+                                  top_z, tolerance, params, viewpoint)
+    on_floor = (np.abs(z - floor_z) <= floor_tolerance) & (np.abs(normals[:, 2]) >= cos_in)
     # Floor-level evidence: the floor itself and what stands on it (seen from
     # above, furniture covers floor that the sensor could not see).
-    standing = (z > floor_plane.offset + floor_plane.tolerance) & (z < floor_plane.offset + 1.2)
-    inside_walls = np.ones(len(z), dtype=bool)
+    # Scattered samples (outliers, noise) are no evidence of anything; the
+    # walls' own samples lie on the plan's boundary, not inside it. A tall
+    # wardrobe's top covers the floor it stands on, as a table's does.
+    on_walls = np.zeros(len(z), dtype=bool)
     for line in lines:
-        d = (aligned[:, line.axis] - line.offset) * line.inward
-        inside_walls &= ~(line.covers(aligned[:, 1 - line.axis]) & (d < -2 * line.tolerance))
-    evidence = aligned[(on_floor | standing) & inside_walls, :2]
+        on_walls |= np.abs(aligned[:, line.axis] - line.offset) <= 2 * line.tolerance
+    level = np.abs(normals[:, 2]) >= cos_in
+    standing = ((z > floor_z + floor_tolerance) & samples.planar & ~on_walls
+                & ((z < floor_z + STANDING_HEIGHT) | (level & (z < top_z - 2 * tolerance))))
+    candidate = on_floor | standing
+    inside_walls = ~behind_walls(aligned[candidate, :2], lines)
+    evidence = aligned[candidate, :2][inside_walls]
     if viewpoint is not None:
         # Every ray from the camera to what it saw crossed free space inside
         # the room: its trace on the floor plan is evidence too (a far wall
@@ -330,32 +521,121 @@ def _structure(
         for line in lines:
             keep &= ~seen_through(evidence, line, lines, viewpoint)
         evidence = evidence[keep]
-    footprint = build_footprint(lines, evidence, params, viewpoint)
-    walls = _wall_values(footprint, lines, aligned, normals, floor_plane.offset, top_z, params)
+    footprint = build_footprint(lines, evidence, params, viewpoint, obliques)
+    walls = _wall_values(footprint, lines, aligned, normals, floor_z, top_z, params)
+    oblique_walls = _oblique_values(obliques, footprint, aligned, normals, floor_z, top_z)
+    for wall in oblique_walls:
+        notes.append(
+            f"{wall.id}: a vertical plane {wall.angle_deg:.0f} deg off the Manhattan axes, "
+            f"{wall.length:.2f} m wide, is a wall outside the contract's axis walls; its "
+            "samples are labelled wall (element " + wall.id + "), and the rectilinear "
+            "footprint follows it in steps"
+        )
 
-    floor_inliers = on_floor & footprint.contains(aligned[:, :2])
-    residual_floor = (
-        float(np.median(np.abs(z[floor_inliers] - floor_plane.offset)))
-        if floor_inliers.any() else 0.0
-    )
     res = params.footprint_resolution
-    if floor_inliers.any():
+    area = max(footprint.area, 1e-9)
+    floor_inliers = on_floor & footprint.contains(aligned[:, :2])
+    observed_fraction = 0.0
+    residual_floor = 0.0
+    if floor_plane is not None and floor_inliers.any():
+        residual_floor = float(np.median(np.abs(z[floor_inliers] - floor_z)))
         cells = np.unique(np.floor(aligned[floor_inliers, :2] / res).astype(np.int64), axis=0)
-        observed_fraction = min(1.0, len(cells) * res * res / max(footprint.area, 1e-9))
-    else:
-        observed_fraction = 0.0
-    floor = Floor(float(floor_plane.offset), round(observed_fraction, 4), residual_floor)
+        observed_fraction = min(1.0, len(cells) * res * res / area)
+    floor = Floor(float(floor_z), round(observed_fraction, 4), residual_floor,
+                  observed=floor_plane is not None, inferred_from=inferred_from)
     ceiling = None
     if ceiling_plane is not None:
         on_ceiling = (np.abs(z - ceiling_plane.offset) <= ceiling_plane.tolerance) & (
             np.abs(normals[:, 2]) >= cos_in
         )
+        seen = on_ceiling & footprint.contains(aligned[:, :2])
+        cells = np.unique(np.floor(aligned[seen, :2] / res).astype(np.int64), axis=0)
         ceiling = Ceiling(
             float(ceiling_plane.offset), True,
             float(np.median(np.abs(z[on_ceiling] - ceiling_plane.offset)))
             if on_ceiling.any() else None,
+            observed_fraction=round(min(1.0, len(cells) * res * res / area), 4),
         )
-    return floor, ceiling, walls, footprint
+    return Structure(floor, ceiling, walls, footprint, tuple(notes),
+                     _rooms(footprint, walls), oblique_walls)
+
+
+def _no_structure(planes: list[list[PlaneHypothesis]], n_samples: int,
+                  params: Parameters) -> str:
+    """What was seen in an input with no floor, wall or ceiling, for the error."""
+    def largest(axes: tuple[int, ...]) -> str:
+        sizes = sorted((p.support for a in axes for p in planes[a]), reverse=True)[:3]
+        return ", ".join(f"{v:.2f}" for v in sizes) or "none"
+
+    return (
+        f"no structure plane in {n_samples} samples: expected a floor, a wall (a vertical "
+        f"plane rising {params.wall_min_height} m above the rest) or a ceiling of at least "
+        f"{params.min_plane_area} m^2; the largest horizontal planes seen are "
+        f"{largest((2,))} m^2, the largest vertical ones {largest((0, 1))} m^2"
+    )
+
+
+def _oblique_values(
+    lines: list[ObliqueLine],
+    footprint: Footprint,
+    aligned: NDArray[np.float64],
+    normals_aligned: NDArray[np.float64],
+    floor_z: float,
+    top_z: float,
+) -> tuple[ObliqueWall, ...]:
+    """The oblique walls of the scene, with their observed fraction and residual.
+
+    An oblique wall is kept where it stands inside the footprint (a plane
+    seen outside it, through an opening, is not one of the room's walls).
+    """
+    out: list[ObliqueWall] = []
+    for line in lines:
+        mid = 0.5 * np.add(line.start, line.end) + 0.05 * np.asarray(line.normal)
+        if not footprint.contains(mid[None, :])[0]:
+            continue
+        d = line.distance(aligned[:, :2])
+        t = line.along(aligned[:, :2])
+        sel = ((np.abs(d) <= line.tolerance)
+               & (np.abs(normals_aligned[:, :2] @ np.asarray(line.normal))
+                  >= np.cos(np.radians(15.0)))
+               & (t >= 0) & (t <= line.length) & (aligned[:, 2] >= floor_z)
+               & (aligned[:, 2] <= top_z))
+        observed = 0.0
+        residual: float | None = None
+        if sel.any():
+            nt = max(1, math.ceil(line.length / WALL_RASTER))
+            nz = max(1, math.ceil((top_z - floor_z) / WALL_RASTER))
+            it = np.clip((t[sel] / WALL_RASTER).astype(np.int64), 0, nt - 1)
+            iz = np.clip(((aligned[sel, 2] - floor_z) / WALL_RASTER).astype(np.int64), 0, nz - 1)
+            observed = float(len(np.unique(it * nz + iz))) / (nt * nz)
+            residual = float(np.median(np.abs(d[sel])))
+        out.append(ObliqueWall(
+            f"oblique_wall_{len(out)}", line.normal, line.offset, line.start, line.end,
+            float(floor_z), float(top_z), round(min(observed, 1.0), 4), residual,
+        ))
+    return tuple(out)
+
+
+def _rooms(footprint: Footprint, walls: tuple[Wall, ...]) -> tuple[RoomOutline, ...]:
+    """The footprint's rooms (``structure.split_rooms``) with the walls around each."""
+    cells = split_rooms(footprint)
+    out = []
+    for k, room in enumerate(cells):
+        around = []
+        polygon = room.polygon
+        for wall in walls:
+            for (x0, y0), (x1, y1) in zip(polygon, polygon[1:] + polygon[:1], strict=True):
+                on_x = wall.axis == "x" and x0 == x1 and abs(x0 - wall.offset) < 1e-9
+                on_y = wall.axis == "y" and y0 == y1 and abs(y0 - wall.offset) < 1e-9
+                if not (on_x or on_y):
+                    continue
+                a, b = sorted((y0, y1) if on_x else (x0, x1))
+                if min(b, wall.end) - max(a, wall.start) > 1e-6:
+                    around.append(wall.id)
+                    break
+        out.append(RoomOutline(f"room_{k}", polygon, tuple(around),
+                               tuple(f"room_{j}" for j in room.neighbours)))
+    return tuple(out)
 
 
 def _objects(
@@ -367,6 +647,7 @@ def _objects(
     params: Parameters,
     labels: NDArray[np.uint8],
     element: NDArray[np.int32],
+    n_oblique: int = 0,
 ) -> tuple[Cuboid, ...]:
     """Step 11: cuboids for what is left; samples inside one become label 4 (in place)."""
     aligned = samples.full_points_input @ r.T
@@ -388,17 +669,58 @@ def _objects(
         aligned, normals, samples.full_sigma, (labels == LABEL_CLUTTER) & clear, room, params,
         at_border=samples.full_at_border,
     )
-    first = 1 + (ceiling is not None) + len(walls)
+    first = 1 + (ceiling is not None) + len(walls) + n_oblique
     claim = (inside >= 0) & (labels == LABEL_CLUTTER)
     labels[claim] = LABEL_OBJECT
     element[claim] = first + inside[claim]
     return cuboids
 
 
+def _runner_up(
+    aligned_from_input: NDArray[np.float64], up: UpDecision
+) -> tuple[float, float, float] | None:
+    """The runner-up's up direction in the input frame (unit), or None.
+
+    ``aligned_from_input`` is the final rotation (row 2 the chosen up); the
+    runner-up was one of the six signed axes of the frame, so it is the
+    signed row of the final rotation nearest to the one it was.
+    """
+    if up.runner_up is None or up.candidate_frame is None:
+        return None
+    axis, sign = up.runner_up
+    direction = sign * up.candidate_frame[axis]
+    rows = aligned_from_input
+    k = int(np.argmax(np.abs(rows @ direction)))
+    v = np.sign(float(rows[k] @ direction)) * rows[k]
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def _prepare(data: InputData, params: Parameters, step: float) -> Samples:
     if isinstance(data, DepthFrame):
         return prepare_depth(data, params, int(step))
     return prepare_cloud(data, params, float(step))
+
+
+def _organised_as_depth(cloud: PointCloud) -> DepthFrame | None:
+    """An organised cloud in a pinhole camera's frame, as that camera's depth frame.
+
+    Its grid and its frame are a depth camera's (``core.camera.fit_pinhole``
+    recovers the intrinsics), so the depth pipeline applies whole: image-grid
+    normals, the camera's viewpoint, the border of its view, its -y as the
+    prior for up. None when the cloud is not a pinhole camera's.
+    """
+    if cloud.organised_shape is None:
+        return None
+    intrinsics = fit_pinhole(cloud.points_input, cloud.organised_shape)
+    if intrinsics is None:
+        log.info("%s: organised, but not a pinhole camera's frame; read as a point cloud",
+                 cloud.source)
+        return None
+    depth = cloud.points_input[:, 2].reshape(cloud.organised_shape)
+    log.info("%s: an organised cloud in a camera frame (fx %.1f, fy %.1f, cx %.1f, cy %.1f "
+             "px, fitted): reconstructed as that camera's depth frame", cloud.source,
+             intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
+    return DepthFrame(np.where(depth > 0, depth, np.nan), intrinsics, source=cloud.source)
 
 
 def reconstruct(
@@ -409,6 +731,10 @@ def reconstruct(
     progress: Progress | None = None,
 ) -> Reconstruction:
     """Reconstruct the room in a depth frame or a point cloud.
+
+    An organised cloud (``PointCloud.organised_shape``) in a pinhole camera's
+    frame is reconstructed as that camera's depth frame; its results are
+    given per point, in input order, like any cloud's.
 
     Parameters
     ----------
@@ -429,6 +755,27 @@ def reconstruct(
     params = params or Parameters()
     if not isinstance(data, DepthFrame | PointCloud):
         raise InvalidInput(f"expected a DepthFrame or PointCloud, got {type(data).__name__}")
+    if isinstance(data, PointCloud):
+        as_depth = _organised_as_depth(data)
+        if as_depth is not None:
+            rec = _reconstruct(as_depth, params, gravity, progress)
+            return Reconstruction(
+                scene=replace(rec.scene, input=replace(
+                    rec.scene.input, kind="points", points_in=data.n_samples, image_size=None)),
+                labels=rec.labels.reshape(-1),
+                element_index=rec.element_index.reshape(-1),
+                points_input=np.where(np.isfinite(rec.points_input.reshape(-1, 3)),
+                                      data.points_input, np.nan),
+            )
+    return _reconstruct(data, params, gravity, progress)
+
+
+def _reconstruct(
+    data: InputData,
+    params: Parameters,
+    gravity: tuple[float, float, float] | NDArray[np.float64] | None,
+    progress: Progress | None,
+) -> Reconstruction:
     gravity_input: NDArray[np.float64] | None = None
     if gravity is not None:
         gravity_input = np.asarray(gravity, dtype=np.float64).reshape(-1)
@@ -471,14 +818,18 @@ def reconstruct(
         warnings.append(frame.up.warning)
 
     with timer.stage("structure", 0.7):
-        floor, ceiling, walls, footprint = _structure(samples, frame, params)
+        structure = _structure(samples, frame, params)
+    floor, ceiling, walls, footprint = (structure.floor, structure.ceiling, structure.walls,
+                                        structure.footprint)
+    warnings.extend(structure.warnings)
     with timer.stage("labels", 0.8):
         labels_valid, element_valid = _label_samples(
-            samples, frame.aligned_from_input, floor, ceiling, walls, footprint, params
+            samples, frame.aligned_from_input, floor, ceiling, walls, footprint, params,
+            structure.oblique_walls,
         )
     with timer.stage("objects", 0.9):
         objects = _objects(samples, frame.aligned_from_input, floor, ceiling, walls, params,
-                           labels_valid, element_valid)
+                           labels_valid, element_valid, len(structure.oblique_walls))
     shape = data.depth_m.shape if isinstance(data, DepthFrame) else (data.n_samples,)
     labels = np.full(int(np.prod(shape)), LABEL_UNUSED, dtype=np.uint8)
     element = np.full(int(np.prod(shape)), -1, dtype=np.int32)
@@ -503,11 +854,17 @@ def reconstruct(
             downsample_step=float(step),
             downsample_unit="px" if isinstance(data, DepthFrame) else "m",
             up_source="gravity_hint" if gravity_input is not None else "estimated",
+            up_confidence=round(frame.up.confidence, 4),
+            up_runner_up=_runner_up(r, frame.up),
+            up_runner_up_confidence=None if frame.up.runner_up is None
+            else round(float(frame.up.runner_up_confidence or 0.0), 4),
         ),
         floor=floor,
         ceiling=ceiling,
         walls=walls,
         footprint=footprint.polygon,
+        rooms=structure.rooms,
+        oblique_walls=structure.oblique_walls,
         objects=objects,
         timings_ms=tuple((k, round(v, 2)) for k, v in timer.timings.items()),
         warnings=tuple(warnings),

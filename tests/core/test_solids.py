@@ -310,8 +310,13 @@ def test_build_solids_on_a_pipeline_result(room_case: Reconstruction) -> None:
     ]
     assert [s.element_id for s in solids.cuboids] == [c.id for c in scene.objects]
     assert outline_gap(scene) == pytest.approx(0.0, abs=1e-9)
-    assert {s.element_id for s in solids.details} <= {c.id for c in scene.objects}
-    assert len(solids.details) >= len(scene.objects) - 1
+    # Every object with samples enough to wrap (20) gets its detail mesh.
+    index = room_case.element_index.ravel()
+    finite = np.isfinite(room_case.points_input.reshape(-1, 3)).all(axis=1)
+    wrappable = [c.id for k, c in enumerate(scene.objects)
+                 if (finite & (index == scene.first_object_index + k)).sum() >= 20]
+    assert len(wrappable) >= len(scene.objects) // 2
+    assert [s.element_id for s in solids.details] == wrappable
     for solid in solids.structure + solids.cuboids + solids.details:
         assert solid.mesh.is_watertight(), solid.element_id
     again = build_solids(room_case, detail=True)

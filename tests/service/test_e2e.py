@@ -298,10 +298,10 @@ def test_concurrent_uploads_from_several_clients(server: LiveServer, clouds: lis
 
 def test_a_failed_job_says_why_and_the_log_stays_structured(server: LiveServer,
                                                             tmp_path: Path) -> None:
-    # A floor alone: readable, so accepted, but no room in it.
+    # Scattered points: readable, so accepted, but no surface in them.
     rng = np.random.default_rng(0)
-    floor_only = tmp_path / "floor-only.npy"
-    np.save(floor_only, np.c_[rng.uniform(-2.0, 2.0, (5000, 2)), np.zeros(5000)])
+    floor_only = tmp_path / "scattered.npy"
+    np.save(floor_only, rng.uniform(-2.0, 2.0, (5000, 3)))
     with server.client() as client:
         response = upload(client, floor_only,
                           headers={"Prefer": "wait=60", "X-Request-ID": "robot-7-scan-42"})
@@ -310,7 +310,7 @@ def test_a_failed_job_says_why_and_the_log_stays_structured(server: LiveServer,
         assert job["status"] == "failed" and job["scene"] is None
         error = job["error"]
         assert error["status"] == 422 and error["type"].endswith(":reconstruction_failed")
-        assert "no floor found" in error["detail"]
+        assert "planar samples to find the Manhattan frame" in error["detail"]
         export = client.get(f"{job['links']['self']}/exports/glb")
         assert export.status_code == 409
         assert export.headers["content-type"] == "application/problem+json"
@@ -325,7 +325,8 @@ def test_a_failed_job_says_why_and_the_log_stays_structured(server: LiveServer,
     # The worker's own lines (its warnings too) are JSON like the server's.
     line = server.wait_for_log(lambda e: e["logger"] == "service.worker"
                                and job["id"] in e["msg"])
-    assert line["level"] == "warning" and "no floor found" in line["msg"]
+    assert line["level"] == "warning"
+    assert "planar samples to find the Manhattan frame" in line["msg"]
     # ... and carry the id of the upload that made the job.
     assert line["request_id"] == "robot-7-scan-42"
     lines = [text for text in server.log_text().splitlines() if text.strip()]

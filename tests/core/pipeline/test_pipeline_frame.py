@@ -43,7 +43,12 @@ def test_cloud_frame_is_recovered_under_a_random_pose(runs: Runs, kind: str) -> 
     assert errors.frame_deg < FRAME_TOLERANCE_DEG
     assert errors.up_correct and errors.up_deg < FRAME_TOLERANCE_DEG
     assert frame.up_source == "estimated" and frame.validated
-    assert run.rec.scene.warnings == ()
+    # The only warning a clean room may get is weak evidence for up, and only
+    # when the confidence says so (up_confidence is calibrated on the family).
+    assert frame.up_confidence is not None and frame.up_confidence > 0.5
+    expected = 1 if frame.up_confidence < 0.9 else 0
+    assert len(run.rec.scene.warnings) == expected
+    assert all(w.startswith("weak evidence for up") for w in run.rec.scene.warnings)
 
 
 @pytest.mark.parametrize("kind", KINDS)

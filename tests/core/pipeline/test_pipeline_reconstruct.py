@@ -11,10 +11,10 @@ import pytest
 from bench.metrics import evaluate
 from core.contract import scene_to_dict, validate_scene_dict
 from core.errors import InvalidInput, ReconstructionFailed
-from core.inputs import DepthFrame
+from core.inputs import DepthFrame, PointCloud
 from core.params import Parameters
 from core.pipeline import reconstruct
-from core.scene import Reconstruction
+from core.scene import LABEL_WALL, Reconstruction
 from core.synthetic import QUICK_INTRINSICS, Case, benchmark_cases
 
 if TYPE_CHECKING:
@@ -98,17 +98,58 @@ def test_reconstruct_rejects_an_unusable_gravity_hint(runs: Runs, gravity: tuple
         reconstruct(runs.cloud("rectangular").data, gravity=gravity)
 
 
-def test_a_view_of_a_single_wall_fails_for_want_of_a_floor() -> None:
-    """A camera looking straight at a flat wall: valid input, but no room in it."""
+def _single_wall_frame() -> DepthFrame:
+    """A camera looking at a flat wall 2 m ahead, pitched 10 degrees down at it."""
     intr = QUICK_INTRINSICS
     u, v = np.meshgrid(np.arange(320.0), np.arange(240.0))
     rays = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1)
     normal = np.array([0.0, np.sin(np.radians(10.0)), -np.cos(np.radians(10.0))])
     depth = -2.0 / (rays @ normal)
     depth = np.round(depth + np.random.default_rng(0).normal(0.0, 0.002, depth.shape), 3)
+    return DepthFrame(depth, intr)
 
-    with pytest.raises(ReconstructionFailed, match="floor"):
-        reconstruct(DepthFrame(depth, intr))
+
+def test_a_view_of_a_single_wall_gives_the_wall_and_an_inferred_floor() -> None:
+    """Partial views give what was seen: one wall, and a floor below it all, inferred."""
+    rec = reconstruct(_single_wall_frame())
+
+    scene = rec.scene
+    validate_scene_dict(scene_to_dict(scene))
+    # Up is the camera's -y, turned 10 degrees with the wall it looks at.
+    up_true = np.array([0.0, -np.cos(np.radians(10.0)), -np.sin(np.radians(10.0))])
+    assert scene.frame.matrix[2] @ up_true > np.cos(np.radians(1.0))
+    observed = [w for w in scene.walls if w.observed_fraction > 0]
+    assert len(observed) == 1 and observed[0].observed_fraction > 0.9
+    assert abs(abs(observed[0].offset) - 2.0) < 0.02
+    assert not scene.floor.observed and scene.floor.inferred_from == "samples"
+    assert any("no floor in view" in w for w in scene.warnings)
+    # The floor is at or below (almost) everything seen.
+    aligned = rec.points_input.reshape(-1, 3) @ scene.frame.matrix.T
+    assert scene.floor.height <= np.nanpercentile(aligned[:, 2], 0.5)
+    assert float(np.mean(rec.labels == LABEL_WALL)) > 0.95
+
+
+def test_input_without_any_structure_plane_says_what_was_seen() -> None:
+    """Scattered points (no surface at all), and a small cabinet alone (no structure)."""
+    blob = np.random.default_rng(0).normal(size=(50_000, 3)) * [2.0, 2.0, 1.0]
+    with pytest.raises(ReconstructionFailed, match="0 samples have a reliable normal"):
+        reconstruct(PointCloud(blob))
+
+    rng = np.random.default_rng(1)
+    # Its top (0.36 m^2) is too small for a floor, its sides too low for walls.
+    u, v = rng.uniform(0.0, 1.0, (2, 40_000))
+    face = rng.integers(0, 5, 40_000)
+    size = np.array([0.6, 0.6, 0.8])
+    cabinet = np.select(
+        [face[:, None] == k for k in range(5)],
+        [np.column_stack([u, v, np.ones_like(u)]), np.column_stack([np.zeros_like(u), u, v]),
+         np.column_stack([np.ones_like(u), u, v]), np.column_stack([u, np.zeros_like(u), v]),
+         np.column_stack([u, np.ones_like(u), v])],
+    ) * size + rng.normal(0.0, 0.002, (40_000, 3))
+    with pytest.raises(ReconstructionFailed, match="no structure plane") as failure:
+        reconstruct(PointCloud(cabinet))
+    message = str(failure.value)
+    assert "expected a floor, a wall" in message and "the largest vertical ones 0.3" in message
 
 
 @pytest.mark.parametrize("kind", ["cloud", "depth"])
@@ -131,14 +172,7 @@ def test_timings_name_the_stages_and_progress_reports_them(again: dict, kind: st
 
 
 _QUICK_CASES = benchmark_cases(seed=0, quick=True)
-_KNOWN_MISSES = {
-    "d02-L": (
-        "the L's inner-corner wall (truth x = -1.165 m, 9,881 visible pixels, the largest "
-        "visible wall) is rejected by find_walls (debug log: 'not a wall, z 0.03-1.00, "
-        "width 0.40': seen up to 1.00 m above the floor over 0.40 m); wall recall 2/3, "
-        "structure F1 0.856"
-    ),
-}
+_KNOWN_MISSES: dict[str, str] = {}
 
 
 def _case_param(case: Case) -> object:

@@ -135,11 +135,7 @@ def test_outliers_behind_windows_do_not_move_the_walls(runs: Runs) -> None:
     "seed",
     [
         1,
-        pytest.param(2, marks=pytest.mark.xfail(strict=True, reason=(
-            "the visible wall with a door (x = 2.137 m) is rejected, 'plane x=2.137: "
-            "0.58 m^2 behind its 1.93 m^2' (> MAX_BEYOND_RATIO 0.25): what is seen through "
-            "the door counts as behind the wall; the backdrop 1.52 m beyond it (x = 3.661 m) "
-            "becomes the wall: recall 1/2, 1 spurious"))),
+        2,
         3,
         4,
     ],
