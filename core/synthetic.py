@@ -1252,22 +1252,7 @@ def make_room(
 
     if items:
         for table in tables:
-            on_top: list[tuple[FloatArray, FloatArray]] = []
-            t_lo, t_hi = np.asarray(table.lo[:2]), np.asarray(table.hi[:2])
-            for _ in range(int(gen.integers(1, 4))):
-                for _attempt in range(20):
-                    size = gen.uniform(0.1, 0.35, 2)
-                    item_h = gen.uniform(0.05, 0.3)
-                    if np.any(size > t_hi - t_lo - 0.06):
-                        continue
-                    lo = gen.uniform(t_lo + 0.03, t_hi - 0.03 - size)
-                    hi = lo + size
-                    if _overlaps(lo, hi, on_top, 0.02):
-                        continue
-                    on_top.append((lo, hi))
-                    top = table.hi[2]
-                    boxes.append(Box((lo[0], lo[1], top), (hi[0], hi[1], top + item_h), "item"))
-                    break
+            boxes.extend(_items_on(gen, table))
 
     cylinders: list[Cylinder] = []
     blobs: list[Blob] = []
