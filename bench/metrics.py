@@ -26,7 +26,6 @@ so older scenes still score): ``scene.rooms`` (each with a ``polygon``),
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -52,7 +51,7 @@ from core.scene import (
     Scene,
     Wall,
 )
-from core.synthetic import GroundTruth
+from core.synthetic import GroundTruth, signed_permutations
 
 FloatArray = NDArray[np.float64]
 
@@ -90,19 +89,8 @@ def _rotation_z(quarter_turns: int) -> FloatArray:
 Z_QUARTER_TURNS: tuple[FloatArray, ...] = tuple(_rotation_z(k) for k in range(4))
 
 
-def _cube_rotations() -> tuple[FloatArray, ...]:
-    out = []
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1.0, -1.0), repeat=3):
-            m = np.zeros((3, 3))
-            m[range(3), perm] = signs
-            if np.linalg.det(m) > 0:
-                out.append(m)
-    return tuple(out)
-
-
 #: The 24 proper rotations mapping the coordinate axes onto themselves.
-CUBE_ROTATIONS: tuple[FloatArray, ...] = _cube_rotations()
+CUBE_ROTATIONS: tuple[FloatArray, ...] = tuple(signed_permutations())
 
 
 def snap_to_group(r_rel: FloatArray, group: Sequence[FloatArray]) -> FloatArray:

@@ -2008,8 +2008,8 @@ def _random_pose(gen: np.random.Generator) -> tuple[FloatArray, FloatArray]:
     return input_from_world, translation
 
 
-def _signed_permutations() -> list[FloatArray]:
-    """The 24 proper rotations that map the axes onto the axes."""
+def signed_permutations() -> list[FloatArray]:
+    """The 24 proper rotations that map the axes onto the axes (the cube's rotations)."""
     out = []
     for perm in itertools.permutations(range(3)):
         for signs in itertools.product((1.0, -1.0), repeat=3):
@@ -2033,7 +2033,7 @@ def _family_pose(pose: str, gen: np.random.Generator) -> tuple[FloatArray, Float
         return rotation, gen.uniform(-5.0, 5.0, 3)
     if pose == "permuted":
         # up (world z) becomes +-x, +-y or -z of the input: exactly, or within 3 degrees
-        options = [m for m in _signed_permutations() if m[2, 2] != 1.0]
+        options = [m for m in signed_permutations() if m[2, 2] != 1.0]
         rotation = options[int(gen.integers(len(options)))]
         if gen.random() < 0.5:
             axis = gen.standard_normal(3)
