@@ -563,15 +563,17 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters) -> Stru
 def _no_structure(planes: list[list[PlaneHypothesis]], n_samples: int,
                   params: Parameters) -> str:
     """What was seen in an input with no floor, wall or ceiling, for the error."""
-    def largest(axes: tuple[int, ...]) -> str:
+    def largest(axes: tuple[int, ...], what: str) -> str:
         sizes = sorted((p.support for a in axes for p in planes[a]), reverse=True)[:3]
-        return ", ".join(f"{v:.2f}" for v in sizes) or "none"
+        if not sizes:
+            return f"no {what} plane"
+        return f"the largest {what} ones " + ", ".join(f"{v:.2f}" for v in sizes) + " m^2"
 
     return (
         f"no structure plane in {n_samples} samples: expected a floor, a wall (a vertical "
         f"plane rising {params.wall_min_height} m above the rest) or a ceiling of at least "
-        f"{params.min_plane_area} m^2; the largest horizontal planes seen are "
-        f"{largest((2,))} m^2, the largest vertical ones {largest((0, 1))} m^2"
+        f"{params.min_plane_area} m^2; seen: {largest((2,), 'horizontal')}, "
+        f"{largest((0, 1), 'vertical')}"
     )
 
 
