@@ -665,11 +665,16 @@ def _judge_piece(
         # wall (what is seen through doors, windows and alcove mouths does not).
         inward = 1 if scene.viewpoint[axis] > plane.offset else -1
         beyond_side = in_span & (d * inward < -2 * plane.tolerance)
-        beyond = _behind_observed(
-            aligned[sel][:, [other, 2]],
-            _crossings(aligned[beyond_side], axis, plane.offset, scene.viewpoint),
-            np.where(scene.usable, scene.weights, 0.0)[beyond_side],
-        )
+        crossing = _crossings(aligned[beyond_side], axis, plane.offset, scene.viewpoint)
+        beyond_w = np.where(scene.usable, scene.weights, 0.0)[beyond_side]
+        wall_tz = aligned[sel][:, [other, 2]]
+        beyond = _behind_observed(wall_tz, crossing, beyond_w)
+        # What the camera saw over its top, standing behind where it was seen
+        # (the room's wall behind a cabinet's front), makes it a thing in the
+        # room; a wall reaches the top, and nothing is seen over it.
+        over = crossing[:, 1] > z_hi + plane.tolerance
+        beyond = max(beyond, _behind_observed(
+            wall_tz, aligned[beyond_side][over][:, [other, 2]], beyond_w[over]))
         if beyond > MAX_BEYOND_RATIO * float(scene.weights[sel].sum()):
             log.debug("%s: %.2f m^2 behind it", name, beyond)
             return None
