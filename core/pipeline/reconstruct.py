@@ -231,6 +231,12 @@ def estimate_frame(
     return FrameResult(r, agreement, validated, up, planes)
 
 
+#: How many robust sigmas of the floor's own scatter its label reaches above it,
+#: and at least how far (m); the scatter needs this many samples below the floor.
+FLOOR_SIGMAS = 2.5
+MIN_FLOOR_REACH = 0.005
+MIN_SCATTER_SAMPLES = 200
+
 def _label_samples(
     samples: Samples,
     r: NDArray[np.float64],
@@ -240,8 +246,16 @@ def _label_samples(
     footprint: Footprint,
     params: Parameters,
     oblique_walls: tuple[ObliqueWall, ...] = (),
+    floor_scatter: bool = False,
 ) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
-    """Label every valid sample (contract codes) and the element it belongs to."""
+    """Label every valid sample (contract codes) and the element it belongs to.
+
+    With ``floor_scatter`` (a cloud, whose noise is alike everywhere) the
+    floor's band reaches above the floor only as far as its own scatter
+    does, measured below it, where nothing else lies (``FLOOR_SIGMAS``
+    robust sigmas): the base of a chair 1-2 cm above a floor scanned to
+    half a centimetre is not floor.
+    """
     aligned = samples.full_points_input @ r.T
     normals = samples.full_normals_input @ r.T
     has_normal = np.isfinite(normals[:, 0])
@@ -263,7 +277,15 @@ def _label_samples(
         element[hit] = index
 
     z = aligned[:, 2]
-    claim(np.abs(z - floor.height), 2, inside, LABEL_FLOOR, 0)
+    floor_mask = inside
+    if floor_scatter:
+        below = inside & (z < floor.height) & (z >= floor.height - tol)
+        if below.sum() >= MIN_SCATTER_SAMPLES:
+            # Half-normal below the plane: sigma = 1.4826 * median |residual|.
+            sigma = 1.4826 * float(np.median(floor.height - z[below]))
+            reach = np.maximum(FLOOR_SIGMAS * sigma, MIN_FLOOR_REACH)
+            floor_mask = inside & (z - floor.height <= reach)
+    claim(np.abs(z - floor.height), 2, floor_mask, LABEL_FLOOR, 0)
     top = ceiling.height if ceiling is not None else float(np.percentile(z, 99.5))
     next_index = 1
     if ceiling is not None:
@@ -827,7 +849,7 @@ def _reconstruct(
     with timer.stage("labels", 0.8):
         labels_valid, element_valid = _label_samples(
             samples, frame.aligned_from_input, floor, ceiling, walls, footprint, params,
-            structure.oblique_walls,
+            structure.oblique_walls, floor_scatter=not isinstance(data, DepthFrame),
         )
     with timer.stage("objects", 0.9):
         objects = _objects(samples, frame.aligned_from_input, floor, ceiling, walls, params,

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from bench.metrics import label_scores
 from core.inputs import PointCloud
@@ -175,3 +176,32 @@ def test_inferred_walls_claim_no_samples(runs: Runs, kind: str) -> None:
     assert inferred  # a single frame always closes the room with inferred walls
     claims = {rec.scene.elements[k].id: int((rec.element_index == k).sum()) for k in inferred}
     assert sum(claims.values()) == 0, claims
+
+
+def test_a_low_plate_on_the_floor_is_not_floor() -> None:
+    """A chair's base 1.5 cm above a floor scanned to 3 mm is not floor (S3DIS's chairs)."""
+    from core.synthetic import make_room, sample_cloud
+
+    room = make_room("rectangular", 5)
+    cloud, truth = sample_cloud(room, 5, n_points=60_000, noise=0.003, outliers=False)
+    rng = np.random.default_rng(5)
+    # A 0.6 m disc 1.5 cm above the floor, where the floor is clear (farthest
+    # from walls and things), about as dense as the floor.
+    aligned = cloud.points_input @ truth.aligned_from_input.T
+    on_floor = truth.labels == LABEL_FLOOR
+    standing = ~np.isin(truth.labels, [LABEL_FLOOR, LABEL_CEILING])
+    distance, _ = cKDTree(aligned[standing, :2]).query(aligned[on_floor, :2])
+    middle = aligned[on_floor][int(np.argmax(distance)), :2]
+    assert distance.max() > 0.4
+    n = 1500
+    radius = 0.3 * np.sqrt(rng.uniform(0.0, 1.0, n))
+    angle = rng.uniform(0.0, 2 * np.pi, n)
+    plate_aligned = np.c_[middle[0] + radius * np.cos(angle), middle[1] + radius * np.sin(angle),
+                          np.full(n, truth.floor_height + 0.015) + rng.normal(0.0, 0.003, n)]
+    # aligned = R @ input, R a rotation: input = R.T @ aligned.
+    plate_input = plate_aligned @ truth.aligned_from_input
+    rec = reconstruct(PointCloud(np.vstack([cloud.points_input, plate_input])))
+
+    labels = rec.labels
+    assert np.mean(labels[: len(on_floor)][on_floor] == LABEL_FLOOR) > 0.97
+    assert np.mean(labels[len(on_floor):] == LABEL_FLOOR) < 0.1
