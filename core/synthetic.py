@@ -1530,6 +1530,19 @@ def _furnish(level: str, gen: np.random.Generator, poly: FloatArray,
         if box is not None:
             boxes.append(box)
 
+    def table_and_bin() -> None:
+        # Half the time a free table (with items), and a round bin.
+        if gen.random() < 0.5:
+            table = _free_box(gen, poly, taken, table=True)
+            if table is not None:
+                boxes.append(table)
+                if items:
+                    boxes.extend(_items_on(gen, table))
+        if round_objects:
+            bin_ = _bin(gen, poly, taken)
+            if bin_ is not None:
+                cylinders.append(bin_)
+
     if level == "none":
         return [], [], []
     if level == "sparse":
@@ -1574,31 +1587,13 @@ def _furnish(level: str, gen: np.random.Generator, poly: FloatArray,
                 boxes += _fill_wall(gen, walls, int(i), openings, poly, taken, h)
         for _ in range(int(gen.integers(1, 4))):
             add(_against_box(gen, walls, openings, poly, taken, h, (0.5, 2.0), (0.35, 0.65)))
-        if gen.random() < 0.5:
-            table = _free_box(gen, poly, taken, table=True)
-            if table is not None:
-                boxes.append(table)
-                if items:
-                    boxes += _items_on(gen, table)
-        if round_objects:
-            bin_ = _bin(gen, poly, taken)
-            if bin_ is not None:
-                cylinders.append(bin_)
+        table_and_bin()
         return boxes, cylinders, []
     # wardrobes
     for _ in range(int(gen.integers(2, 5))):
         add(_against_box(gen, walls, openings, poly, taken, h, (1.0, 2.4), (0.55, 0.65),
                          (1.9, 2.2)))
-    if gen.random() < 0.5:
-        table = _free_box(gen, poly, taken, table=True)
-        if table is not None:
-            boxes.append(table)
-            if items:
-                boxes += _items_on(gen, table)
-    if round_objects:
-        bin_ = _bin(gen, poly, taken)
-        if bin_ is not None:
-            cylinders.append(bin_)
+    table_and_bin()
     return boxes, cylinders, []
 
 
