@@ -77,11 +77,14 @@ MIN_CAMERA_HEIGHT = 0.25
 #: [-1, 1] or [0, 1]; the camera prior is a log-likelihood already). The
 #: whole-room cues describe a room a scan went all around; a depth frame's
 #: view cuts the room, so there they count little, and the camera's pose
-#: and the floor under it count most.
+#: and the floor under it count most. The clouds' weights minimise the
+#: log-loss of the true up on 200 family clouds of seed 1 (the axes prior
+#: held at 1.5 or less, every weight at most 6); on seed 0's 200 they give
+#: 12 wrong (16 before) and no wrong answer at 0.9 confidence or more.
 CUE_WEIGHTS: dict[str, dict[str, float]] = {
     "points": {
-        "support": 3.0, "mass": 1.5, "tops": 1.5, "pair": 2.0, "height": 3.0,
-        "beyond": 1.5, "axes": 1.5,
+        "support": 6.0, "mass": 1.0, "tops": 1.3, "pair": 3.4, "height": 6.0,
+        "beyond": 6.0, "axes": 1.5,
     },
     "depth": {
         "mass": 2.0, "pair": 4.0, "beyond": 4.0, "camera": 4.0, "facing": 1.0,
