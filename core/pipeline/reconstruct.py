@@ -483,18 +483,15 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters) -> Stru
     provisional_top = float(np.percentile(z[samples.planar] if samples.planar.any() else z, 99.5))
     if floor_plane is not None:
         floor_z, floor_tolerance = floor_plane.offset, floor_plane.tolerance
-        lines = find_walls(
-            frame.planes, aligned, normals, samples.weights, floor_z, provisional_top, params,
-            viewpoint, samples.planar, samples.at_border,
-        )
-        inferred_from: FloorInference | None = None
     else:
         # No floor in view: walls and things stand on a floor below them all.
         floor_z, floor_tolerance = float(np.percentile(z, 0.5)), tolerance
-        lines = find_walls(
-            frame.planes, aligned, normals, samples.weights, floor_z, provisional_top, params,
-            viewpoint, samples.planar, samples.at_border,
-        )
+    lines = find_walls(
+        frame.planes, aligned, normals, samples.weights, floor_z, provisional_top, params,
+        viewpoint, samples.planar, samples.at_border,
+    )
+    inferred_from: FloorInference | None = None
+    if floor_plane is None:
         on_walls = np.zeros(len(z), dtype=bool)
         for line in lines:
             on_walls |= (np.abs(aligned[:, line.axis] - line.offset) <= line.tolerance) & (

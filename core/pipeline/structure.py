@@ -759,8 +759,9 @@ def find_walls(
                                          <= plane.tolerance)
             if on_plane.sum() < 10:
                 continue
-            pieces = [piece for a, b in _segments(t_all[on_plane])
-                      for piece in _split_low_ends(t_all[on_plane], z[on_plane], a, b, floor_z)]
+            t_on, z_on = t_all[on_plane], z[on_plane]
+            pieces = [piece for a, b in _segments(t_on)
+                      for piece in _split_low_ends(t_on, z_on, a, b, floor_z)]
             for a, b in pieces:
                 sel = on_plane & (t_all >= a - SEGMENT_BIN) & (t_all <= b + SEGMENT_BIN)
                 if sel.sum() < 10:
