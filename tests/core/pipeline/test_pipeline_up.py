@@ -1,0 +1,102 @@
+"""Which way is up: the cues that tell the floor from the ceiling in rooms with little in them."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+
+from core.inputs import PointCloud
+from core.pipeline import up as up_module
+from core.synthetic import Box, make_room, sample_cloud
+
+#: Lay the room on its side (-90 degrees about y): up is then the input's -x,
+#: an axis neither of the input-axes priors (+z, +y) favours over +x.
+ON_ITS_SIDE = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
+@pytest.fixture()
+def decisions(monkeypatch: pytest.MonkeyPatch) -> list[up_module.UpDecision]:
+    """Every up decision the pipeline takes while the test runs."""
+    import sys
+
+    import core.pipeline.reconstruct  # noqa: F401  (the module, not the function)
+
+    module = sys.modules["core.pipeline.reconstruct"]
+    taken: list[up_module.UpDecision] = []
+    original = module.decide_up
+
+    def spy(*args: Any, **kwargs: Any) -> up_module.UpDecision:
+        decision = original(*args, **kwargs)
+        taken.append(decision)
+        return decision
+
+    monkeypatch.setattr(module, "decide_up", spy)
+    return taken
+
+
+def _reconstruct(cloud: PointCloud) -> Any:
+    from core.pipeline import reconstruct
+
+    return reconstruct(cloud)
+
+
+def _candidate_index(decision: up_module.UpDecision, up_input: np.ndarray) -> int:
+    """The candidate (0+, 0-, 1+, 1-, 2+, 2-) nearest to ``up_input``."""
+    assert decision.candidate_frame is not None
+    candidates = np.array([s * decision.candidate_frame[a] for a in range(3) for s in (1, -1)])
+    return int(np.argmax(candidates @ up_input))
+
+
+def test_doors_tell_the_floor_from_the_ceiling_in_an_empty_room(
+    decisions: list[up_module.UpDecision],
+) -> None:
+    room = make_room("rectangular", 5, furniture="none", windows=0, doors=2)
+    cloud, _ = sample_cloud(room, np.random.default_rng(5), n_points=60_000, pose=False,
+                            outliers=False)
+    turned = PointCloud(cloud.points_input @ ON_ITS_SIDE.T, source="room on its side")
+    up_input = ON_ITS_SIDE @ np.array([0.0, 0.0, 1.0])
+    result = _reconstruct(turned)
+    decision = decisions[-1]
+    truth = _candidate_index(decision, up_input)
+    openings = np.array(decision.cues["openings"])
+    # The doors reach the floor: the flipped reading (floor at the ceiling) loses.
+    assert openings[truth] == 0.0
+    assert openings[truth ^ 1] < -0.5
+    # Nothing else in an empty room tells the two apart.
+    assert result.scene.frame.matrix[2] @ up_input > 0.999
+
+
+def test_an_alcove_wall_is_not_a_table_top(decisions: list[up_module.UpDecision]) -> None:
+    # Lying on its side, an alcove's back wall is a big flat surface about a
+    # metre above the wall it faces: it must not read as furniture tops.
+    room = make_room("alcove", 2, furniture="none", windows=0, doors=0)
+    cloud, _ = sample_cloud(room, np.random.default_rng(2), n_points=60_000, pose=False,
+                            outliers=False)
+    _reconstruct(cloud)
+    decision = decisions[-1]
+    truth = _candidate_index(decision, np.array([0.0, 0.0, 1.0]))
+    tops = np.array(decision.cues["tops"])
+    horizontal = [k for k in range(6) if k // 2 != truth // 2]
+    assert tops[horizontal].max() < 0.2
+    assert decision.axis * 2 + (0 if decision.sign > 0 else 1) == truth
+
+
+def test_a_stool_in_an_empty_room_is_weak_evidence(decisions: list[up_module.UpDecision]) -> None:
+    # The contents cues count by how much there is: one stool's 0.09 m^2 top is
+    # not the full "tops" a furnished room gives, and its side faces alone do
+    # not make "support" certain.
+    empty = make_room("rectangular", 7, furniture="none", windows=0, doors=0)
+    x, y = (float(v) for v in np.mean(np.asarray(empty.footprint), axis=0))
+    room = dataclasses.replace(
+        empty, boxes=(Box((x - 0.15, y - 0.15, 0.0), (x + 0.15, y + 0.15, 0.45)),))
+    cloud, _ = sample_cloud(room, np.random.default_rng(7), n_points=60_000, pose=False,
+                            outliers=False)
+    _reconstruct(cloud)
+    decision = decisions[-1]
+    truth = _candidate_index(decision, np.array([0.0, 0.0, 1.0]))
+    tops = np.array(decision.cues["tops"])
+    assert 0.0 < tops[truth] == tops.max() <= 0.3
+    assert abs(decision.cues["support"][truth]) <= 0.5
