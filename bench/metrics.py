@@ -598,6 +598,103 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
     }
 
 
+#: A cuboid holds an object when this share of the object's samples lies in it
+#: (grown by ``HOLD_MARGIN_M``): a cuboid holding two objects merged them.
+HOLDS_MOST = 0.5
+#: A cuboid holds a piece of an object from this share of its samples.
+HOLDS_PIECE = 0.2
+HOLD_MARGIN_M = 0.02
+#: Failure modes of object detection, true side and predicted side.
+TRUE_MODES = ("matched", "merged", "split", "poor_fit", "missed")
+PRED_MODES = ("matched", "merged", "fragment", "false")
+
+
+def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray,
+                     true_points: Sequence[FloatArray]) -> dict[str, Any]:
+    """Class-agnostic detection of objects given by their samples, with failure modes.
+
+    Parameters
+    ----------
+    pred_lo, pred_hi : (P, 3) float, the cuboids' corners, aligned frame, m
+    true_points : per true object its (n_i, 3) samples, the same aligned frame, m;
+        its true box is their axis-aligned bounds
+
+    Returns
+    -------
+    dict
+        Cuboids are assigned one-to-one to the true boxes by the Hungarian
+        method on 3-D IoU. ``recall25/50``, ``precision25/50`` and ``f1_25/50``
+        count assignments with IoU >= 0.25 / 0.5; ``mean_best_iou`` is the
+        mean over true objects of the best IoU any cuboid reaches. Failure
+        modes, from which samples each cuboid holds (``HOLDS_MOST``,
+        ``HOLDS_PIECE``): a true object unmatched at 0.25 is ``merged`` when
+        a cuboid holding most of it also holds most of another, ``split``
+        when two or more cuboids hold pieces of it, ``missed`` when none
+        does, else ``poor_fit``; an unmatched cuboid is ``merged`` (it holds
+        most of two or more objects), a ``fragment`` (it holds a piece of
+        one) or ``false`` (it holds no piece of any object). ``true_modes``
+        and ``pred_modes`` count them.
+    """
+    lo_p = np.asarray(pred_lo, dtype=np.float64).reshape(-1, 3)
+    hi_p = np.asarray(pred_hi, dtype=np.float64).reshape(-1, 3)
+    pts = [np.asarray(q, dtype=np.float64).reshape(-1, 3) for q in true_points]
+    n_true, n_pred = len(pts), len(lo_p)
+    lo_t = np.array([q.min(axis=0) for q in pts]).reshape(-1, 3)
+    hi_t = np.array([q.max(axis=0) for q in pts]).reshape(-1, 3)
+    iou = box_iou_matrix(lo_p, hi_p, lo_t, hi_t)  # (pred, true)
+    assigned = np.zeros((n_pred, n_true), dtype=bool)
+    if n_pred and n_true:
+        rows, cols = linear_sum_assignment(iou, maximize=True)
+        assigned[rows, cols] = True
+    # held[p, t]: share of true object t's samples inside cuboid p.
+    held = np.zeros((n_pred, n_true))
+    for t, q in enumerate(pts):
+        inside = ((q[None] >= lo_p[:, None] - HOLD_MARGIN_M)
+                  & (q[None] <= hi_p[:, None] + HOLD_MARGIN_M)).all(axis=-1)
+        held[:, t] = inside.mean(axis=1) if len(q) else 0.0
+    out: dict[str, Any] = {"n_true": n_true, "n_pred": n_pred}
+    for name, threshold in (("25", OBJECT_IOU_LOOSE), ("50", OBJECT_IOU_STRICT)):
+        hit = assigned & (iou >= threshold)
+        recall = float(hit.any(axis=0).mean()) if n_true else float("nan")
+        precision = float(hit.any(axis=1).mean()) if n_pred else float("nan")
+        out[f"recall{name}"], out[f"precision{name}"] = recall, precision
+        out[f"f1_{name}"] = (2 * recall * precision / (recall + precision)
+                             if n_true and n_pred and recall + precision > 0 else 0.0)
+    out["mean_best_iou"] = float(iou.max(axis=0).mean()) if n_true and n_pred else 0.0
+    matched = assigned & (iou >= OBJECT_IOU_LOOSE)
+    matched_t: NDArray[np.bool_] = np.asarray(matched.any(axis=0), dtype=bool)
+    matched_p: NDArray[np.bool_] = np.asarray(matched.any(axis=1), dtype=bool)
+    holds_most = held >= HOLDS_MOST
+    merging = holds_most.sum(axis=1) >= 2  # cuboids holding most of two objects or more
+    pieces = held >= HOLDS_PIECE
+    true_modes = dict.fromkeys(TRUE_MODES, 0)
+    for t in range(n_true):
+        if matched_t[t]:
+            mode = "matched"
+        elif (holds_most[:, t] & merging).any():
+            mode = "merged"
+        elif pieces[:, t].sum() >= 2:
+            mode = "split"
+        elif not pieces[:, t].any():
+            mode = "missed"
+        else:
+            mode = "poor_fit"
+        true_modes[mode] += 1
+    pred_modes = dict.fromkeys(PRED_MODES, 0)
+    for p in range(n_pred):
+        if matched_p[p]:
+            mode = "matched"
+        elif merging[p]:
+            mode = "merged"
+        elif pieces[p].any():
+            mode = "fragment"
+        else:
+            mode = "false"
+        pred_modes[mode] += 1
+    out["true_modes"], out["pred_modes"] = true_modes, pred_modes
+    return out
+
+
 # --------------------------------------------------------------------------- one case
 
 

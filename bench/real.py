@@ -62,7 +62,14 @@ from bench.accuracy import (  # noqa: E402
     load_baseline,
     load_project,
 )
-from bench.metrics import STRUCTURE_LABELS, UP_CORRECT_DEG, label_scores  # noqa: E402
+from bench.metrics import (  # noqa: E402
+    PRED_MODES,
+    STRUCTURE_LABELS,
+    TRUE_MODES,
+    UP_CORRECT_DEG,
+    detection_scores,
+    label_scores,
+)
 from core.scene import (  # noqa: E402
     LABEL_CEILING,
     LABEL_CLUTTER,
@@ -130,6 +137,11 @@ S3DIS_TARGETS: tuple[tuple[str, float], ...] = (
     ("f1_ceiling", 0.80),
     ("f1_structure", 0.88),
 )
+
+#: The S3DIS classes scored as objects (the furniture pieces and the board).
+S3DIS_OBJECT_CLASSES: tuple[str, ...] = ("table", "chair", "sofa", "bookcase", "board")
+#: Object targets on S3DIS (class-agnostic F1 at IoU 0.25 and 0.5).
+S3DIS_OBJECT_TARGETS: tuple[tuple[str, float], ...] = (("f1_25", 0.6), ("f1_50", 0.4))
 
 # --------------------------------------------------------------------------- checks
 
@@ -598,8 +610,34 @@ _S3DIS_PR_COLUMNS = (
 )
 
 
+def score_s3dis_objects(scene: Any, points_input: FloatArray, s3dis_labels: NDArray[np.integer],
+                        instances: NDArray[np.integer]) -> dict[str, Any]:
+    """The scene's cuboids against the S3DIS furniture instances (``S3DIS_OBJECT_CLASSES``).
+
+    Both are compared in the scene's aligned frame: a true box is the
+    axis-aligned bounds of its instance's samples there
+    (``bench.metrics.detection_scores``, with its failure modes).
+
+    Parameters
+    ----------
+    points_input : (N, 3) float, input frame, m
+    s3dis_labels, instances : (N,) int, S3DIS class and instance of each sample
+    """
+    matrix = np.asarray(scene.frame.matrix, dtype=np.float64)
+    aligned = np.asarray(points_input, dtype=np.float64) @ matrix.T
+    codes = [S3DIS_CLASSES.index(c) for c in S3DIS_OBJECT_CLASSES]
+    is_object = np.isin(s3dis_labels, codes)
+    ids = np.unique(np.asarray(instances)[is_object])
+    true_points = [aligned[is_object & (instances == i)] for i in ids]
+    cuboids = tuple(scene.objects)
+    centers = np.array([c.center for c in cuboids], dtype=np.float64).reshape(-1, 3)
+    sizes = np.array([c.size for c in cuboids], dtype=np.float64).reshape(-1, 3)
+    return detection_scores(centers - sizes / 2, centers + sizes / 2, true_points)
+
+
 def score_s3dis_run(outcome: Outcome, points_input: FloatArray, s3dis_labels: NDArray[np.integer],
-                    rotation: FloatArray) -> dict[str, Any]:
+                    rotation: FloatArray,
+                    instances: NDArray[np.integer] | None = None) -> dict[str, Any]:
     """Every number of one S3DIS run.
 
     Parameters
@@ -642,6 +680,8 @@ def score_s3dis_run(outcome: Outcome, points_input: FloatArray, s3dis_labels: ND
     row["ceiling_cm"] = None if scene.ceiling is None else 100 * (row["ceiling_m"] - ceiling_true)
     counts = confusion_counts(s3dis_labels, labels)
     row["confusion"] = {name: counts[c].tolist() for c, name in enumerate(S3DIS_CLASSES)}
+    if instances is not None:
+        row["objects"] = score_s3dis_objects(scene, points_input, s3dis_labels, instances)
     return row
 
 
@@ -694,6 +734,47 @@ def s3dis_summary_table(summaries: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+_S3DIS_OBJECT_COLUMNS = (
+    Column("method", "", "method", "s", 7),
+    Column("run", "", "run", "s", 7),
+    Column("true", "", "n_true", "d", 5),
+    Column("boxes", "", "n_pred", "d", 6),
+    Column("R", "@.25", "recall25", ".3f", 7),
+    Column("P", "@.25", "precision25", ".3f", 7),
+    Column("F1", "@.25", "f1_25", ".3f", 7),
+    Column("R", "@.5", "recall50", ".3f", 7),
+    Column("P", "@.5", "precision50", ".3f", 7),
+    Column("F1", "@.5", "f1_50", ".3f", 7),
+    Column("best", "IoU", "mean_best_iou", ".3f", 7),
+    *(Column(m[:6], "true", f"t_{m}", "d", 7) for m in TRUE_MODES[1:]),
+    *(Column(m[:6], "boxes", f"p_{m}", "d", 7) for m in PRED_MODES[1:]),
+)
+
+
+def s3dis_objects_table(rows: Sequence[dict[str, Any]]) -> str:
+    """Per run: detection of the furniture instances and its failure modes; the targets."""
+    flat = []
+    for r in rows:
+        o = r.get("objects")
+        if o is None:
+            continue
+        flat.append({"method": r["method"], "run": r["run"], **o,
+                     **{f"t_{m}": n for m, n in o["true_modes"].items()},
+                     **{f"p_{m}": n for m, n in o["pred_modes"].items()}})
+    title = ("S3DIS objects: cuboids against the " + ", ".join(S3DIS_OBJECT_CLASSES)
+             + " instances (class-agnostic, aligned frame); failure modes: true objects "
+             "merged / split / poor fit / missed, boxes merged / fragment / false")
+    lines = [table(title, _S3DIS_OBJECT_COLUMNS, flat)]
+    for method in dict.fromkeys(r["method"] for r in flat):
+        mine = [r for r in flat if r["method"] == method]
+        for key, target in S3DIS_OBJECT_TARGETS:
+            values = np.array([r[key] for r in mine], dtype=np.float64)
+            lines.append(f"  {method:<8} {key.replace('f1_', 'F1 @.'):<8} >= {target:.2f}: "
+                         f"mean {values.mean():.3f}, min {values.min():.3f}  "
+                         f"{'PASS' if values.min() >= target else 'MISS'}")
+    return "\n".join(lines)
+
+
 def plane_oracle(points_up: FloatArray, s3dis_labels: NDArray[np.integer],
                  band_m: float = PLANE_BAND_M) -> dict[str, Any]:
     """What labelling by height alone can reach: every sample near the floor's / ceiling's plane.
@@ -739,6 +820,7 @@ def run_s3dis(runner: Runner, rotations: int, seed: int) -> tuple[str, dict[str,
     with np.load(path) as npz:
         xyz = np.asarray(npz["xyz"], dtype=np.float64)
         s3dis = np.asarray(npz["label"], dtype=np.int64)
+        instances = np.asarray(npz["instance"], dtype=np.int64)
     runs = [("given", np.eye(3))] + [
         (f"rot{k + 1}", r) for k, r in enumerate(random_rotations(rotations, seed))]
     results: dict[str, list[dict[str, Any]]] = {}
@@ -746,7 +828,7 @@ def run_s3dis(runner: Runner, rotations: int, seed: int) -> tuple[str, dict[str,
         for name, rotation in runs:
             points = xyz @ rotation.T
             outcome = runner.run(label, f"s3dis/{name}", PointCloud(points, source=S3DIS_FILE))
-            row = score_s3dis_run(outcome, points, s3dis, rotation)
+            row = score_s3dis_run(outcome, points, s3dis, rotation, instances)
             row.update(method=label, run=name)
             results.setdefault(label, []).append(row)
     rows = [r for label in results for r in results[label]]
@@ -764,6 +846,7 @@ def run_s3dis(runner: Runner, rotations: int, seed: int) -> tuple[str, dict[str,
             parts.append(confusion_table(
                 f"S3DIS: where each class's samples went, {label}, as given", given["confusion"]))
     parts.append(s3dis_summary_table(summaries))
+    parts.append(s3dis_objects_table(rows))
     oracle = plane_oracle(xyz, s3dis)
     parts.append("\n".join(
         f"data: labelling every sample within {100 * PLANE_BAND_M:g} cm of the {name}'s median "

@@ -17,6 +17,7 @@ from bench.metrics import (
     Z_QUARTER_TURNS,
     PlainWall,
     box_iou_matrix,
+    detection_scores,
     evaluate,
     failed_metrics,
     frame_errors,
@@ -394,3 +395,50 @@ def test_open3d_baseline_runs(cloud_case: tuple[PointCloud, GroundTruth],
         assert np.all(rec.labels[on_objects] == LABEL_OBJECT)
         assert np.all(rec.element_index[rec.labels == LABEL_OBJECT] >= first)
         assert np.isfinite(m["obj_iou"]) and m["obj_pred"] == len(ids)
+
+
+def _grid_box(lo: tuple[float, float, float], hi: tuple[float, float, float],
+              n: int = 6) -> np.ndarray:
+    axes = [np.linspace(a, b, n) for a, b in zip(lo, hi, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def test_detection_scores_name_each_failure() -> None:
+    # Five true objects: a table found well, two chairs one box swallows,
+    # a sofa cut in two, a bookcase nobody boxed. Plus a box on nothing.
+    table = _grid_box((0, 0, 0), (1.2, 0.8, 0.75))
+    chair_a = _grid_box((3, 0, 0), (3.5, 0.5, 0.9))
+    chair_b = _grid_box((3.6, 0, 0), (4.1, 0.5, 0.9))
+    sofa = _grid_box((0, 3, 0), (2, 3.9, 0.8))
+    bookcase = _grid_box((5, 5, 0), (5.4, 6, 2))
+    boxes = np.array([
+        [[0, 0, 0], [1.2, 0.8, 0.75]],        # the table
+        [[3, 0, 0], [4.1, 0.5, 0.9]],         # both chairs
+        [[0, 3, 0], [0.95, 3.9, 0.8]],        # left half of the sofa
+        [[1.05, 3, 0], [2, 3.9, 0.8]],        # right half
+        [[8, 8, 0], [8.5, 8.5, 0.5]],         # nothing there
+    ])
+    out = detection_scores(boxes[:, 0], boxes[:, 1], [table, chair_a, chair_b, sofa, bookcase])
+    assert out["n_true"] == 5 and out["n_pred"] == 5
+    # The merged box and a sofa half still reach IoU 0.25 with one object each
+    # (the Hungarian assignment gives each true object at most one box): the
+    # other chair is merged, the other sofa half a fragment.
+    assert out["true_modes"] == {"matched": 3, "merged": 1, "split": 0, "poor_fit": 0,
+                                 "missed": 1}
+    assert out["pred_modes"] == {"matched": 3, "merged": 0, "fragment": 1, "false": 1}
+    assert out["recall25"] == pytest.approx(3 / 5)
+    assert out["precision25"] == pytest.approx(3 / 5)
+    assert out["f1_25"] == pytest.approx(3 / 5)
+    assert out["mean_best_iou"] < 0.8
+
+
+def test_detection_scores_of_a_perfect_answer() -> None:
+    objects = [_grid_box((0, 0, 0), (1, 1, 1)), _grid_box((2, 0, 0), (2.5, 1, 0.5))]
+    lo = np.array([o.min(axis=0) for o in objects])
+    hi = np.array([o.max(axis=0) for o in objects])
+    out = detection_scores(lo, hi, objects)
+    assert out["f1_25"] == out["f1_50"] == out["mean_best_iou"] == pytest.approx(1.0)
+    assert out["true_modes"] == {"matched": 2, "merged": 0, "split": 0, "poor_fit": 0,
+                                 "missed": 0}
+    empty = detection_scores(np.zeros((0, 3)), np.zeros((0, 3)), objects)
+    assert empty["true_modes"]["missed"] == 2 and empty["f1_25"] == 0.0
