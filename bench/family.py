@@ -47,7 +47,7 @@ if str(REPO) not in sys.path:  # run as a script: make ``bench`` importable
 import numpy as np  # noqa: E402
 
 from bench.accuracy import _fmt, _jsonable, load_baseline, load_project, run_method  # noqa: E402
-from bench.metrics import wilson_interval  # noqa: E402
+from bench.metrics import PRED_MODES, TRUE_MODES, wilson_interval  # noqa: E402
 from core.camera import Intrinsics  # noqa: E402
 from core.inputs import DepthFrame, PointCloud  # noqa: E402
 from core.synthetic import (  # noqa: E402
@@ -80,6 +80,10 @@ WALL_RECALL_TARGET = 0.98
 SPURIOUS_PER_CASE_TARGET = 0.05
 FOOTPRINT_IOU_TARGET = 0.97
 STRUCTURE_F1_TARGET = 0.985
+#: Object targets (the objects issue): precision at IoU 0.25, mean IoU, label F1.
+OBJECT_PRECISION_TARGET = 0.85
+OBJECT_IOU_TARGET = {"cloud": 0.85, "depth": 0.65}
+OBJECT_F1_TARGET = 0.92
 
 
 def _finite(values: Iterable[Any]) -> list[float]:
@@ -111,6 +115,8 @@ CHECKS: dict[str, Callable[[Mapping[str, Any], str], bool | None]] = {
     "footprint": lambda r, k: None if k != "cloud"
     else _failed_or(r.get("fp_iou"), 0.0) >= FOOTPRINT_IOU_TARGET,
     "structure": lambda r, k: _failed_or(r.get("f1_structure"), 0.0) >= STRUCTURE_F1_TARGET,
+    "objects": lambda r, k: None if not r.get("obj_true") or r.get("obj_pred") is None
+    else r.get("obj_hit25") == r.get("obj_true") and r.get("obj_pred_hit25") == r.get("obj_pred"),
 }
 
 
@@ -150,6 +156,34 @@ def group_summary(rows: Sequence[Mapping[str, Any]], kind: str) -> dict[str, Any
     }
 
 
+def object_summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The objects table's numbers over some cases: pooled counts, failure modes by count."""
+
+    def total(key: str) -> float:
+        return float(sum(_finite(r.get(key) for r in rows)))
+
+    true, pred = total("obj_true"), total("obj_pred")
+    hit25, hit50, pred_hit = total("obj_hit25"), total("obj_hit50"), total("obj_pred_hit25")
+    recall = hit25 / true if true else math.nan
+    precision = pred_hit / pred if pred else math.nan
+    f1 = [_failed_or(r.get("f1_object"), 0.0) for r in rows if r.get("obj_true")]
+    out = {
+        "n": len(rows), "true": int(true), "pred": int(pred),
+        "recall25": recall, "precision25": precision,
+        "precision25_ci": wilson_interval(pred_hit, pred),
+        "f1_25": 2 * recall * precision / (recall + precision)
+        if true and pred and recall + precision > 0 else math.nan,
+        "recall50": hit50 / true if true else math.nan,
+        "mean_iou": total("obj_iou_sum") / true if true else math.nan,
+        "f1_label_median": float(np.median(f1)) if f1 else math.nan,
+    }
+    for mode in TRUE_MODES[1:]:
+        out[f"true_{mode}"] = int(total(f"obj_true_{mode}"))
+    for mode in PRED_MODES[1:]:
+        out[f"pred_{mode}"] = int(total(f"obj_pred_{mode}"))
+    return out
+
+
 def _pct(x: float) -> str:
     return "-" if math.isnan(x) else f"{100 * x:.1f}"
 
@@ -179,18 +213,43 @@ _TABLE: tuple[tuple[str, int, Callable[[dict[str, Any]], str]], ...] = (
     ("time", 6, lambda s: _fmt(s["time_median"], ".2f", 6).strip()),
 )
 _LABEL_WIDTH = 30
+#: (header, width, cell) of the objects table: counts pooled over the cases.
+_OBJECT_TABLE: tuple[tuple[str, int, Callable[[dict[str, Any]], str]], ...] = (
+    ("n", 5, lambda s: str(s["n"])),
+    ("true", 6, lambda s: str(s["true"])),
+    ("boxes", 6, lambda s: str(s["pred"])),
+    ("R.25", 6, lambda s: _fmt(s["recall25"], ".3f", 6).strip()),
+    ("P.25", 6, lambda s: _fmt(s["precision25"], ".3f", 6).strip()),
+    ("95% CI %", 13, lambda s: _ci(s["precision25_ci"])),
+    ("F1.25", 6, lambda s: _fmt(s["f1_25"], ".3f", 6).strip()),
+    ("R.5", 6, lambda s: _fmt(s["recall50"], ".3f", 6).strip()),
+    ("mIoU", 6, lambda s: _fmt(s["mean_iou"], ".3f", 6).strip()),
+    ("F1lab", 6, lambda s: _fmt(s["f1_label_median"], ".3f", 6).strip()),
+    ("merged", 7, lambda s: str(s["true_merged"])),
+    ("split", 6, lambda s: str(s["true_split"])),
+    ("poor", 5, lambda s: str(s["true_poor_fit"])),
+    ("missed", 7, lambda s: str(s["true_missed"])),
+    ("m-box", 6, lambda s: str(s["pred_merged"])),
+    ("frag", 5, lambda s: str(s["pred_fragment"])),
+    ("false", 6, lambda s: str(s["pred_false"])),
+)
 
 
 def family_table(title: str, kind: str, results: Sequence[Mapping[str, Any]],
-                 method: str) -> str:
-    """One row per attribute value (every attribute, every value), after an "all" row."""
-    head = "value".ljust(_LABEL_WIDTH) + "".join(h.rjust(w) for h, w, _ in _TABLE)
+                 method: str, objects: bool = False) -> str:
+    """One row per attribute value (every attribute, every value), after an "all" row.
+
+    ``objects`` prints the objects table (:func:`object_summary`) instead of
+    the structure's (:func:`group_summary`).
+    """
+    columns = _OBJECT_TABLE if objects else _TABLE
+    head = "value".ljust(_LABEL_WIDTH) + "".join(h.rjust(w) for h, w, _ in columns)
     lines = [title, head, "-" * len(head)]
 
     def line(label: str, rows: list[Mapping[str, Any]]) -> str:
-        s = group_summary(rows, kind)
+        s = object_summary(rows) if objects else group_summary(rows, kind)
         return label[:_LABEL_WIDTH].ljust(_LABEL_WIDTH) + "".join(
-            cell(s).rjust(w) for _, w, cell in _TABLE)
+            cell(s).rjust(w) for _, w, cell in columns)
 
     metrics = [r["metrics"][method] for r in results]
     lines.append(line("all", metrics))
@@ -238,6 +297,18 @@ def target_rows(kind: str, results: Sequence[Mapping[str, Any]],
                 "pass": s["f1_median"] >= STRUCTURE_F1_TARGET})
     out.append({"target": "errors", "rule": "none", "value": str(s["errors"]),
                 "pass": s["errors"] == 0})
+    o = object_summary(rows)
+    iou_target = OBJECT_IOU_TARGET[kind]
+    out += [
+        {"target": "object precision", "rule": f">= {OBJECT_PRECISION_TARGET} at IoU 0.25",
+         "value": f"{_fmt(o['precision25'], '.3f', 0)} {_ci(o['precision25_ci'])}",
+         "pass": o["precision25"] >= OBJECT_PRECISION_TARGET},
+        {"target": "object mean IoU", "rule": f">= {iou_target} (pooled)",
+         "value": _fmt(o["mean_iou"], ".3f", 0), "pass": o["mean_iou"] >= iou_target},
+        {"target": "object label F1", "rule": f"median >= {OBJECT_F1_TARGET}",
+         "value": _fmt(o["f1_label_median"], ".3f", 0),
+         "pass": o["f1_label_median"] >= OBJECT_F1_TARGET},
+    ]
     if kind == "depth":
         no_floor = [r["metrics"][method] for r in results
                     if not r["metrics"][method].get("floor_visible_true", True)]
@@ -634,6 +705,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 continue
             title = f"{TITLES[kind]}: {method} ({len(kind_results)} cases)"
             print(family_table(title, kind, kind_results, method) + "\n")
+            print(family_table(
+                f"{TITLES[kind]}: {method}, objects (counts pooled; failure modes: true objects "
+                "merged / split / poor fit / missed, boxes merged / fragment / false)",
+                kind, kind_results, method, objects=True) + "\n")
             rows = target_rows(kind, kind_results, method)
             report["targets"][f"{method}/{kind}"] = rows
             print(targets_table(f"{TITLES[kind]}: {method}, targets", rows) + "\n")

@@ -553,7 +553,8 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
         ``obj_pred_hit25`` its count. ``round_iou`` is the mean IoU of the
         counted round objects that got a cuboid (IoU > 0; ``round_matched`` of
         ``round_true``), outside the targets. ``f1_object`` is the F1 of label
-        4 (object) per valid sample.
+        4 (object) per valid sample. ``obj_true_<mode>`` / ``obj_pred_<mode>``
+        count the failure modes of :func:`_object_modes`.
     """
     nan = float("nan")
     boxes, round_ = object_candidates(truth, kind)
@@ -572,6 +573,7 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
         pred_best[rows] = iou[rows, cols]
     counted = iou_true[boxes]
     n_true, n_pred = len(boxes), len(cuboids)
+    modes = _object_modes(cuboids, truth, boxes + round_, snap)
     hit25 = int(np.count_nonzero(counted >= OBJECT_IOU_LOOSE))
     hit50 = int(np.count_nonzero(counted >= OBJECT_IOU_STRICT))
     pred_hit25 = int(np.count_nonzero(pred_best >= OBJECT_IOU_LOOSE))
@@ -595,7 +597,33 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
         "round_matched": len(round_iou),
         "round_iou": float(round_iou.mean()) if len(round_iou) else nan,
         "f1_object": f1_score(labels[valid] == LABEL_OBJECT, ref[valid] == LABEL_OBJECT),
+        **modes,
     }
+
+
+def _object_modes(cuboids: Sequence[Any], truth: GroundTruth, counted: Sequence[int],
+                  snap: FloatArray | None) -> dict[str, int]:
+    """Failure modes (``detection_scores``) of the cuboids against the counted true objects.
+
+    By volume (the true objects are boxes), in the truth frame; keys
+    ``obj_true_<mode>`` and ``obj_pred_<mode>``. Without comparable frames
+    every object is missed and every cuboid false.
+    """
+    keys = {f"obj_true_{m}": 0 for m in TRUE_MODES} | {f"obj_pred_{m}": 0 for m in PRED_MODES}
+    objects = [truth.objects[k] for k in counted]
+    if snap is None:
+        keys["obj_true_missed"], keys["obj_pred_false"] = len(objects), len(cuboids)
+        return keys
+    g = np.asarray(snap, dtype=np.float64)
+    centers = np.array([c.center for c in cuboids], dtype=np.float64).reshape(-1, 3) @ g
+    sizes = np.array([c.size for c in cuboids], dtype=np.float64).reshape(-1, 3) @ np.abs(g)
+    p_lo, p_hi = _corners(centers, sizes)
+    t_lo, t_hi = _corners(np.array([o.center for o in objects]).reshape(-1, 3),
+                          np.array([o.size for o in objects]).reshape(-1, 3))
+    out = detection_scores(p_lo, p_hi, t_lo, t_hi, held_by_volume(p_lo, p_hi, t_lo, t_hi))
+    keys.update({f"obj_true_{m}": n for m, n in out["true_modes"].items()})
+    keys.update({f"obj_pred_{m}": n for m, n in out["pred_modes"].items()})
+    return keys
 
 
 #: A cuboid holds an object when this share of the object's samples lies in it
@@ -609,15 +637,46 @@ TRUE_MODES = ("matched", "merged", "split", "poor_fit", "missed")
 PRED_MODES = ("matched", "merged", "fragment", "false")
 
 
-def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray,
-                     true_points: Sequence[FloatArray]) -> dict[str, Any]:
-    """Class-agnostic detection of objects given by their samples, with failure modes.
+def held_by_samples(pred_lo: FloatArray, pred_hi: FloatArray,
+                    true_points: Sequence[FloatArray]) -> FloatArray:
+    """(P, T): share of each true object's samples inside each cuboid (grown by ``HOLD_MARGIN_M``).
+
+    ``pred_lo``/``pred_hi`` (P, 3) and each of the ``true_points`` (n_t, 3) are
+    in one aligned frame, m.
+    """
+    lo_p = np.asarray(pred_lo, dtype=np.float64).reshape(-1, 3) - HOLD_MARGIN_M
+    hi_p = np.asarray(pred_hi, dtype=np.float64).reshape(-1, 3) + HOLD_MARGIN_M
+    held = np.zeros((len(lo_p), len(true_points)))
+    for t, q in enumerate(true_points):
+        q = np.asarray(q, dtype=np.float64).reshape(-1, 3)
+        if len(q):
+            inside = ((q[None] >= lo_p[:, None]) & (q[None] <= hi_p[:, None])).all(axis=-1)
+            held[:, t] = inside.mean(axis=1)
+    return held
+
+
+def held_by_volume(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArray,
+                   true_hi: FloatArray) -> FloatArray:
+    """(P, T): share of each true box's volume inside each cuboid (one aligned frame, m)."""
+    lo_p, hi_p, lo_t, hi_t = (np.asarray(v, dtype=np.float64).reshape(-1, 3)
+                              for v in (pred_lo, pred_hi, true_lo, true_hi))
+    edges = np.minimum(hi_p[:, None], hi_t[None]) - np.maximum(lo_p[:, None], lo_t[None])
+    inter = np.prod(np.clip(edges, 0.0, None), axis=-1)
+    volume = np.prod(hi_t - lo_t, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(volume[None] > 0, inter / volume[None], 0.0)
+
+
+def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArray,
+                     true_hi: FloatArray, held: FloatArray) -> dict[str, Any]:
+    """Class-agnostic detection of true boxes by cuboids, with failure modes.
 
     Parameters
     ----------
     pred_lo, pred_hi : (P, 3) float, the cuboids' corners, aligned frame, m
-    true_points : per true object its (n_i, 3) samples, the same aligned frame, m;
-        its true box is their axis-aligned bounds
+    true_lo, true_hi : (T, 3) float, the true boxes' corners, the same frame, m
+    held : (P, T) float: how much of each true object each cuboid holds
+        (:func:`held_by_samples` on real scans, :func:`held_by_volume` on boxes)
 
     Returns
     -------
@@ -626,32 +685,26 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray,
         method on 3-D IoU. ``recall25/50``, ``precision25/50`` and ``f1_25/50``
         count assignments with IoU >= 0.25 / 0.5; ``mean_best_iou`` is the
         mean over true objects of the best IoU any cuboid reaches. Failure
-        modes, from which samples each cuboid holds (``HOLDS_MOST``,
-        ``HOLDS_PIECE``): a true object unmatched at 0.25 is ``merged`` when
-        a cuboid holding most of it also holds most of another, ``split``
-        when two or more cuboids hold pieces of it, ``missed`` when none
-        does, else ``poor_fit``; an unmatched cuboid is ``merged`` (it holds
-        most of two or more objects), a ``fragment`` (it holds a piece of
-        one) or ``false`` (it holds no piece of any object). ``true_modes``
-        and ``pred_modes`` count them.
+        modes, from what each cuboid holds (``HOLDS_MOST``, ``HOLDS_PIECE``):
+        a true object unmatched at 0.25 is ``merged`` when a cuboid holding
+        most of it also holds most of another, ``split`` when two or more
+        cuboids hold pieces of it, ``missed`` when none does, else
+        ``poor_fit``; an unmatched cuboid is ``merged`` (it holds most of two
+        or more objects), a ``fragment`` (it holds a piece of one) or
+        ``false`` (it holds no piece of any object). ``true_modes`` and
+        ``pred_modes`` count them.
     """
     lo_p = np.asarray(pred_lo, dtype=np.float64).reshape(-1, 3)
     hi_p = np.asarray(pred_hi, dtype=np.float64).reshape(-1, 3)
-    pts = [np.asarray(q, dtype=np.float64).reshape(-1, 3) for q in true_points]
-    n_true, n_pred = len(pts), len(lo_p)
-    lo_t = np.array([q.min(axis=0) for q in pts]).reshape(-1, 3)
-    hi_t = np.array([q.max(axis=0) for q in pts]).reshape(-1, 3)
+    lo_t = np.asarray(true_lo, dtype=np.float64).reshape(-1, 3)
+    hi_t = np.asarray(true_hi, dtype=np.float64).reshape(-1, 3)
+    n_true, n_pred = len(lo_t), len(lo_p)
+    held = np.asarray(held, dtype=np.float64).reshape(n_pred, n_true)
     iou = box_iou_matrix(lo_p, hi_p, lo_t, hi_t)  # (pred, true)
     assigned = np.zeros((n_pred, n_true), dtype=bool)
     if n_pred and n_true:
         rows, cols = linear_sum_assignment(iou, maximize=True)
         assigned[rows, cols] = True
-    # held[p, t]: share of true object t's samples inside cuboid p.
-    held = np.zeros((n_pred, n_true))
-    for t, q in enumerate(pts):
-        inside = ((q[None] >= lo_p[:, None] - HOLD_MARGIN_M)
-                  & (q[None] <= hi_p[:, None] + HOLD_MARGIN_M)).all(axis=-1)
-        held[:, t] = inside.mean(axis=1) if len(q) else 0.0
     out: dict[str, Any] = {"n_true": n_true, "n_pred": n_pred}
     for name, threshold in (("25", OBJECT_IOU_LOOSE), ("50", OBJECT_IOU_STRICT)):
         hit = assigned & (iou >= threshold)

@@ -68,6 +68,7 @@ from bench.metrics import (  # noqa: E402
     TRUE_MODES,
     UP_CORRECT_DEG,
     detection_scores,
+    held_by_samples,
     label_scores,
 )
 from core.scene import (  # noqa: E402
@@ -632,7 +633,10 @@ def score_s3dis_objects(scene: Any, points_input: FloatArray, s3dis_labels: NDAr
     cuboids = tuple(scene.objects)
     centers = np.array([c.center for c in cuboids], dtype=np.float64).reshape(-1, 3)
     sizes = np.array([c.size for c in cuboids], dtype=np.float64).reshape(-1, 3)
-    return detection_scores(centers - sizes / 2, centers + sizes / 2, true_points)
+    lo, hi = centers - sizes / 2, centers + sizes / 2
+    return detection_scores(lo, hi, [q.min(axis=0) for q in true_points],
+                            [q.max(axis=0) for q in true_points],
+                            held_by_samples(lo, hi, true_points))
 
 
 def score_s3dis_run(outcome: Outcome, points_input: FloatArray, s3dis_labels: NDArray[np.integer],

@@ -21,6 +21,8 @@ from bench.metrics import (
     evaluate,
     failed_metrics,
     frame_errors,
+    held_by_samples,
+    held_by_volume,
     label_scores,
     match_walls,
     object_candidates,
@@ -418,7 +420,16 @@ def test_detection_scores_name_each_failure() -> None:
         [[1.05, 3, 0], [2, 3.9, 0.8]],        # right half
         [[8, 8, 0], [8.5, 8.5, 0.5]],         # nothing there
     ])
-    out = detection_scores(boxes[:, 0], boxes[:, 1], [table, chair_a, chair_b, sofa, bookcase])
+    objects = [table, chair_a, chair_b, sofa, bookcase]
+    lo = [o.min(axis=0) for o in objects]
+    hi = [o.max(axis=0) for o in objects]
+    out = detection_scores(boxes[:, 0], boxes[:, 1], lo, hi,
+                           held_by_samples(boxes[:, 0], boxes[:, 1], objects))
+    # The boxes are the objects' bounds, so their volumes say the same.
+    by_volume = detection_scores(boxes[:, 0], boxes[:, 1], lo, hi,
+                                 held_by_volume(boxes[:, 0], boxes[:, 1], lo, hi))
+    assert by_volume["true_modes"] == out["true_modes"]
+    assert by_volume["pred_modes"] == out["pred_modes"]
     assert out["n_true"] == 5 and out["n_pred"] == 5
     # The merged box and a sofa half still reach IoU 0.25 with one object each
     # (the Hungarian assignment gives each true object at most one box): the
@@ -436,9 +447,10 @@ def test_detection_scores_of_a_perfect_answer() -> None:
     objects = [_grid_box((0, 0, 0), (1, 1, 1)), _grid_box((2, 0, 0), (2.5, 1, 0.5))]
     lo = np.array([o.min(axis=0) for o in objects])
     hi = np.array([o.max(axis=0) for o in objects])
-    out = detection_scores(lo, hi, objects)
+    out = detection_scores(lo, hi, lo, hi, held_by_samples(lo, hi, objects))
     assert out["f1_25"] == out["f1_50"] == out["mean_best_iou"] == pytest.approx(1.0)
     assert out["true_modes"] == {"matched": 2, "merged": 0, "split": 0, "poor_fit": 0,
                                  "missed": 0}
-    empty = detection_scores(np.zeros((0, 3)), np.zeros((0, 3)), objects)
+    none = np.zeros((0, 3))
+    empty = detection_scores(none, none, lo, hi, held_by_samples(none, none, objects))
     assert empty["true_modes"]["missed"] == 2 and empty["f1_25"] == 0.0
