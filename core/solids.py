@@ -360,8 +360,6 @@ def detail_solid(cuboid: Cuboid, points_aligned: NDArray[np.float64]) -> Solid |
     points_aligned : (K, 3) float64, aligned frame, m
         The object's observed samples.
     """
-    from core.pipeline.objects import complete_object
-
     points_aligned = points_aligned[np.isfinite(points_aligned).all(axis=1)]
     if len(points_aligned) < 20:
         return None
@@ -388,6 +386,71 @@ def detail_solid(cuboid: Cuboid, points_aligned: NDArray[np.float64]) -> Solid |
     return _checked(
         cuboid.id, cuboid.label, "detail", clipped, (0.0, float(np.prod(cuboid.size)))
     )
+
+
+def complete_object(
+    points_aligned: NDArray[np.float64], cuboid: Cuboid, voxel: float
+) -> NDArray[np.float64]:
+    """Voxel-based completion (thesis 5.3): observed detail plus the unseen faces.
+
+    Samples are laid on every face of the cuboid on a grid of ``voxel``;
+    those whose voxel already holds observed samples are dropped, so the
+    observed detail (a handle, a recess) is kept and only what the sensor did
+    not see is filled.
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: the object's observed samples
+    cuboid : Cuboid
+    voxel : float, m: the grid of the laid samples and of the observed voxels
+
+    Returns
+    -------
+    completed : (K + F, 3) float64, aligned frame, m
+    """
+    lo, hi = cuboid.lo, cuboid.hi
+    filled: list[NDArray[np.float64]] = []
+    for axis in range(3):
+        others = [k for k in range(3) if k != axis]
+        n = np.maximum(1, np.ceil((hi[others] - lo[others]) / voxel)).astype(np.int64)
+        u = lo[others[0]] + (np.arange(n[0]) + 0.5) * (hi[others[0]] - lo[others[0]]) / n[0]
+        v = lo[others[1]] + (np.arange(n[1]) + 0.5) * (hi[others[1]] - lo[others[1]]) / n[1]
+        uu, vv = np.meshgrid(u, v, indexing="ij")
+        for plane in (lo[axis], hi[axis]):
+            face = np.empty((uu.size, 3))
+            face[:, axis] = plane
+            face[:, others[0]] = uu.ravel()
+            face[:, others[1]] = vv.ravel()
+            filled.append(face)
+    synthetic = np.vstack(filled)
+    origin = lo - voxel
+    observed_keys = np.unique(
+        _voxel_keys(points_aligned, origin, voxel, hi + voxel)
+    ) if len(points_aligned) else np.empty(0, dtype=np.int64)
+    synthetic_keys = _voxel_keys(synthetic, origin, voxel, hi + voxel)
+    keep = ~np.isin(synthetic_keys, observed_keys)
+    return np.vstack([points_aligned, synthetic[keep]])
+
+
+def _voxel_keys(
+    points: NDArray[np.float64], origin: NDArray[np.float64], voxel: float,
+    top: NDArray[np.float64],
+) -> NDArray[np.int64]:
+    """Flat index of each point's voxel on the grid of ``voxel`` from ``origin``
+    to ``top``; points beyond the grid fall in its border voxels.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, aligned frame, m
+    origin, top : (3,) float64, aligned frame, m: the grid's lowest and highest corners
+
+    Returns
+    -------
+    keys : (N,) int64
+    """
+    dims = np.floor((top - origin) / voxel).astype(np.int64) + 2
+    cells = np.clip(np.floor((points - origin) / voxel).astype(np.int64), 0, dims - 1)
+    return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
 
 
 def _welded(manifold: m3.Manifold, tolerance: float) -> m3.Manifold:
@@ -489,6 +552,7 @@ __all__ = [
     "Solids",
     "TriangleMesh",
     "build_solids",
+    "complete_object",
     "cuboid_solid",
     "detail_solid",
     "outline_gap",

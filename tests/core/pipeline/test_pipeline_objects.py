@@ -22,11 +22,11 @@ from core.pipeline import reconstruct
 from core.pipeline.objects import (
     EDGE_BIN_VOXELS,
     RoomBounds,
-    complete_object,
     density_edges,
     find_objects,
 )
 from core.scene import FACE_NAMES, LABEL_OBJECT, Cuboid, Reconstruction, Wall
+from core.solids import complete_object
 from core.synthetic import Case, benchmark_cases
 
 NOISE_M = 0.003
