@@ -1,0 +1,255 @@
+"""Cutting the room's contents into candidate objects (thesis 5.1, 5.4).
+
+Connected components of a voxel grid are split where one object stands on
+another (an item on a table), where two stand side by side (a stove beside a
+sink, which thesis 5.4 could not separate) and at thin gaps between a small
+thing's samples; eq. 5.1 finds where an object's density starts and ends.
+All positions are in the aligned frame, metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from core.pipeline.objects.candidate import MIN_SIZE
+
+#: Bin of the density histograms of eq. 5.1, in voxels.
+EDGE_BIN_VOXELS = 0.4
+#: Least width of each side of a split between two side-by-side objects, m.
+MIN_SPLIT_SIDE = 0.25
+#: A slice this much emptier than the object's median is a density gap.
+DENSITY_GAP = 0.3
+#: A support surface (a table top) has at least this many voxels of area...
+MIN_SUPPORT_AREA_VOXELS = 8
+#: ...and the layers above it hold less than this fraction of its area.
+SUPPORT_DROP = 0.4
+#: An item's columns go on below the support in less than this fraction.
+ITEM_CONTINUES = 0.2
+#: What stands on a support is at most this wide, m.
+ITEM_MAX = 0.8
+#: Least samples of an object.
+MIN_OBJECT_SAMPLES = 30
+#: Things under this size across are also split at fine gaps between their
+#: samples, at least this wide, with this much on both sides, m.
+FINE_GAP_MAX_SIZE = 1.0
+FINE_GAP = 0.015
+FINE_GAP_MIN_SIDE = 0.05
+
+
+def density_edges(
+    points: NDArray[np.float64], axis: int, bin_width: float, cell: float, gamma: float
+) -> tuple[float, float]:
+    """Where an object's density along one axis starts and ends (thesis eq. 5.1).
+
+    The density ``D(x)`` of a slice of width ``bin_width`` is the area the
+    object occupies in it (distinct cells of size ``cell`` across the other
+    two axes), so a face across the axis and the faces along it weigh by
+    their extent, not by how densely they were sampled. From each end, the
+    face is the first slice edge where ``|D(x) - D(x + g)|`` exceeds
+    ``gamma`` of the typical (median) slice: stray samples beyond a face do
+    not move it, and a hollow shell is not mistaken for its densest face.
+
+    Parameters
+    ----------
+    points : (K, 3) float64, aligned frame, m
+
+    Returns
+    -------
+    lo, hi : float, m
+    """
+    coords = points[:, axis]
+    lo, hi = float(coords.min()), float(coords.max())
+    n_bins = max(1, int(np.ceil((hi - lo) / bin_width)))
+    if n_bins < 3:
+        return lo, max(hi, lo + MIN_SIZE)
+    others = [k for k in range(3) if k != axis]
+    slice_index = np.minimum(((coords - lo) / bin_width).astype(np.int64), n_bins - 1)
+    uv = np.floor((points[:, others] - points[:, others].min(axis=0)) / cell).astype(np.int64)
+    width = int(uv[:, 1].max()) + 1
+    keys = np.unique((slice_index * (int(uv[:, 0].max()) + 1) + uv[:, 0]) * width + uv[:, 1])
+    density = np.bincount(keys // ((int(uv[:, 0].max()) + 1) * width), minlength=n_bins)
+    typical = float(np.median(density[density > 0]))
+    threshold = max(1.0, gamma * typical)
+    jumps = np.abs(np.diff(np.r_[0, density, 0])) > threshold  # jump k at lo + k * bin_width
+    k_lo = int(np.argmax(jumps))
+    k_hi = len(jumps) - 1 - int(np.argmax(jumps[::-1]))
+    start, end = lo + k_lo * bin_width, lo + k_hi * bin_width
+    if end - start < MIN_SIZE:
+        return lo, max(hi, lo + MIN_SIZE)
+    return start, min(end, hi + bin_width)
+
+
+def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bool_]]:
+    """Separate what stands on a support surface (items on a table top).
+
+    The support is the layer of largest area whose next layers hold much
+    less; each connected piece above it whose centre lies inside the
+    support's outline, and which is clearly smaller than the support and no
+    wider than ``item_max`` voxels, is a separate object. A backrest along a
+    seat's whole edge is not, nor a table top above its chairs' seats.
+    """
+    area = mask.sum(axis=(0, 1))
+    nz = len(area)
+    best = -1
+    for z in range(nz - 2):
+        above = area[z + 1 : z + 3]
+        if (
+            area[z] >= MIN_SUPPORT_AREA_VOXELS
+            and area[z] >= 0.5 * area.max()
+            and above.mean() < SUPPORT_DROP * area[z]
+            and mask[:, :, z + 2 :].any()
+        ) and (best < 0 or area[z] >= area[best]):
+            best = z
+    if best < 0:
+        return [mask]
+    top = mask[:, :, best]
+    xs, ys = np.nonzero(top)
+    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+    upper = mask.copy()
+    upper[:, :, : best + 2] = False
+    pieces, count = ndimage.label(upper, structure=np.ones((3, 3, 3)))
+    rest = mask.copy()
+    out: list[NDArray[np.bool_]] = []
+    for k in range(1, count + 1):
+        piece = pieces == k
+        px, py, _ = np.nonzero(piece)
+        cx, cy = 0.5 * (px.min() + px.max()), 0.5 * (py.min() + py.max())
+        span_x, span_y = px.max() - px.min(), py.max() - py.min()
+        small = max(span_x, span_y) + 1 <= item_max and (
+            span_x < 0.6 * (x1 - x0 + 1) or span_y < 0.6 * (y1 - y0 + 1)
+        )
+        # Something flush with two or more sides of the support's outline
+        # is the upper part of a taller neighbour, not an item on it.
+        flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
+        # An item ends at the support; the upper part of a taller neighbour
+        # goes on below it in the same columns (its front and sides).
+        own_columns = piece.any(axis=2)
+        below = mask[:, :, max(0, best - 3) : best].all(axis=2) & (best >= 1)
+        continues = float((below & own_columns).sum()) / max(1, int(own_columns.sum()))
+        if (
+            x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1
+            and continues < ITEM_CONTINUES
+        ):
+            # The item's own bottom layer rests in the support's top layer
+            # plus one: take its columns down to just above the support.
+            columns = piece.any(axis=2)
+            above = np.zeros_like(mask)
+            above[:, :, best + 1 :] = mask[:, :, best + 1 :] & columns[:, :, None]
+            out.append(above)
+            rest &= ~above
+    if not out:
+        return [mask]
+    # Above the support, inside its outline, what is not an item is noise on
+    # the top or an item's fringe: it must not lift the support's top face.
+    inner = np.zeros_like(top)
+    inner[x0 + 1 : x1, y0 + 1 : y1] = True
+    rest[:, :, best + 1 :] &= ~inner[:, :, None]
+    return [rest, *out]
+
+
+def _split_side_by_side(
+    mask: NDArray[np.bool_], voxel: float, jump: float
+) -> list[NDArray[np.bool_]]:
+    """Split at internal vertical planes and density gaps (thesis 5.4's failure).
+
+    Seen from above, an object is a region of columns of about one top
+    height; where the top steps by ``jump`` or more between neighbouring
+    columns (a stove beside a taller cabinet: the internal vertical plane),
+    the columns fall into separate regions. A region too small to be an
+    object (an edge, a handle) joins its nearest large neighbour. Then each
+    part is cut again where a slice of it is nearly empty (a density gap).
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the voxels of one connected component
+    """
+    columns = mask.any(axis=2)
+    top = np.where(columns, mask.shape[2] - 1 - np.argmax(mask[..., ::-1], axis=2), -1)
+    jump_vox = max(1.0, jump / voxel)
+    ids = -np.ones(columns.shape, dtype=np.int64)
+    ids[columns] = np.arange(int(columns.sum()))
+    edges = []
+    for shift in ((1, 0), (0, 1)):
+        a = ids[: columns.shape[0] - shift[0], : columns.shape[1] - shift[1]]
+        b = ids[shift[0] :, shift[1] :]
+        ta = top[: columns.shape[0] - shift[0], : columns.shape[1] - shift[1]]
+        tb = top[shift[0] :, shift[1] :]
+        ok = (a >= 0) & (b >= 0) & (np.abs(ta - tb) < jump_vox)
+        edges.append(np.stack([a[ok], b[ok]], axis=1))
+    pairs = np.vstack(edges)
+    n = int(columns.sum())
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, region = connected_components(graph, directed=False)
+    region_map = -np.ones(columns.shape, dtype=np.int64)
+    region_map[columns] = region
+    sizes = np.bincount(region)
+    min_columns = max(4, round((MIN_SPLIT_SIDE / voxel) ** 2 / 4))
+    big = sizes >= min_columns
+    if big.sum() <= 1:
+        return _split_gaps(mask, voxel)
+    # Small regions join the nearest large one.
+    large = np.where(columns & big[np.maximum(region_map, 0)], region_map, -1)
+    _, (ix, iy) = ndimage.distance_transform_edt(large < 0, return_indices=True)
+    nearest = large[ix, iy]
+    parts: list[NDArray[np.bool_]] = []
+    for r in np.flatnonzero(big):
+        own = columns & (nearest == r)
+        parts.extend(_split_gaps(mask & own[:, :, None], voxel))
+    return parts
+
+
+def _split_gaps(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]]:
+    """Cut where a slice of the object's top view is nearly empty (a density gap)."""
+    columns = mask.any(axis=2)
+    window = max(1, round(MIN_SPLIT_SIDE / voxel))
+    for axis in (0, 1):
+        count = columns.sum(axis=1 - axis)
+        n = len(count)
+        for i in range(window, n - window + 1):
+            sides = min(np.median(count[i - window : i]), np.median(count[i : i + window]))
+            if sides > 0 and min(count[i - 1], count[i]) < DENSITY_GAP * sides:
+                first = np.zeros_like(mask)
+                second = np.zeros_like(mask)
+                if axis == 0:
+                    first[:i], second[i:] = mask[:i], mask[i:]
+                else:
+                    first[:, :i], second[:, i:] = mask[:, :i], mask[:, i:]
+                return [*_split_gaps(first, voxel), *_split_gaps(second, voxel)]
+    return [mask]
+
+
+def _split_fine_gaps(points: NDArray[np.float64]) -> list[NDArray[np.bool_]]:
+    """Split a small object's samples where a thin empty gap runs across them.
+
+    Only for things under ``FINE_GAP_MAX_SIZE`` across: the gap must be at
+    least ``FINE_GAP`` wide with ``FINE_GAP_MIN_SIDE`` of samples on both
+    sides. Returns masks over ``points``; one mask when nothing splits.
+    """
+    extent = np.ptp(points[:, :2], axis=0)
+    if float(extent.max()) > FINE_GAP_MAX_SIZE:
+        return [np.ones(len(points), dtype=bool)]
+    for axis in (0, 1):
+        coords = points[:, axis]
+        order = np.sort(coords)
+        gaps = np.diff(order)
+        k = int(np.argmax(gaps))
+        if (
+            gaps[k] >= FINE_GAP
+            and order[k] - order[0] >= FINE_GAP_MIN_SIDE
+            and order[-1] - order[k + 1] >= FINE_GAP_MIN_SIDE
+        ):
+            cut = 0.5 * (order[k] + order[k + 1])
+            left = coords < cut
+            out: list[NDArray[np.bool_]] = []
+            for side in (left, ~left):
+                index = np.flatnonzero(side)
+                for piece in _split_fine_gaps(points[side]):
+                    mask = np.zeros(len(points), dtype=bool)
+                    mask[index[piece]] = True
+                    out.append(mask)
+            return out
+    return [np.ones(len(points), dtype=bool)]
