@@ -1,9 +1,18 @@
-"""What the stages of the objects step pass along: the room's bounds and the
-candidate objects, aligned frame, m."""
+"""What the stages of the objects step pass along, aligned frame, m.
+
+:class:`RoomBounds` is what objects must stay inside. A :class:`Candidate` is
+one object as the stages build it: its box, the samples it came from, what it
+was judged to be, what it stands on, the wall it is put against and which
+faces a rule completed. Only :func:`.constraints.to_cuboids` turns candidates
+into the scene's :class:`~core.scene.Cuboid` values, where an object is
+named by its id (``object_3``) and so is its support.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -12,6 +21,19 @@ from core.scene import Wall
 
 #: Least size of a cuboid along any axis, m.
 MIN_SIZE = 0.02
+
+#: What a candidate was judged to be: a box, or a curved thing given a tight box.
+Shape = Literal["box", "round"]
+
+
+class Ground(Enum):
+    """What an object stands on when it stands on no other object."""
+
+    FLOOR = "floor"
+
+
+#: The floor, as an object's support (its value is the contract's ``"floor"``).
+FLOOR = Ground.FLOOR
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,12 +55,48 @@ class RoomBounds:
     viewpoint: tuple[float, float, float] | None
 
 
-@dataclass(slots=True)
-class _Box:
+@dataclass(slots=True, eq=False)
+class Candidate:
+    """One object in the making; the stages change it in place.
+
+    Compared and hashed by identity, so that another candidate can name it
+    as its support and candidates can key a mapping.
+
+    Attributes
+    ----------
+    lo, hi : (3,) float64, aligned frame, m
+        The box's lowest and highest corners.
+    index : (n,) int64
+        Its samples: indices into the step's ``points_aligned``.
+    shape : "box" or "round"
+    manhattan_fraction : float in [0, 1]
+        The share of its samples' normals along a Manhattan axis (capped for
+        a thing too small to judge): its confidence before faces count.
+    inferred : set of face names (``"x-"``, ..., ``"z+"``)
+        Faces a rule put where they are (gravity, a wall, the unseen).
+    attached_to : Wall or None
+        The wall a face of it was put against (the first one).
+    support : Candidate, FLOOR or None
+        What it stands on; None until gravity is applied.
+    guessed : bool
+        Its depth is a default, neither seen nor bounded by a wall.
+    observed : tuple of face names
+        Faces its samples cover, set when it is rated at the end.
+    confidence : float in [0, 1]
+        Set when it is rated at the end.
+    """
+
     lo: NDArray[np.float64]
     hi: NDArray[np.float64]
-    index: NDArray[np.int64]  # the candidate samples of this object
-    inferred: set[str]
-    attached_to: str | None = None
-    supported_by: str | None = None
-    guessed: bool = False  # its depth is a default, not seen nor bounded by a wall
+    index: NDArray[np.int64]
+    shape: Shape
+    manhattan_fraction: float
+    inferred: set[str] = field(default_factory=set)
+    attached_to: Wall | None = None
+    support: Candidate | Ground | None = None
+    guessed: bool = False
+    observed: tuple[str, ...] = ()
+    confidence: float = 0.0
+
+
+__all__ = ["FLOOR", "MIN_SIZE", "Candidate", "Ground", "RoomBounds", "Shape"]

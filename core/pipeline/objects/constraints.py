@@ -1,11 +1,24 @@
-"""What no object may break: it stays inside the room and out of the others.
-Aligned frame, metres."""
+"""What no object may break, and the objects as the scene gives them, aligned frame, m.
+
+An object stays inside the room (:func:`clip_to_room`) and out of the others
+(:func:`separate`); what is too little of a box is clutter
+(:func:`drop_clutter`). What is kept stands on its support as that finally
+is (:func:`stand_on_supports`), is rated (:func:`rate`) and only then becomes
+the scene's :class:`~core.scene.Cuboid` (:func:`to_cuboids`): ids
+``object_0``, ... in order, a support named by its id or ``"floor"``.
+"""
 
 from __future__ import annotations
 
-import numpy as np
+from itertools import combinations
 
-from core.pipeline.objects.candidate import RoomBounds, _Box
+import numpy as np
+from numpy.typing import NDArray
+
+from core.params import Parameters
+from core.pipeline.objects.candidate import MIN_SIZE, Candidate, Ground, RoomBounds
+from core.pipeline.objects.faces import faces_observed
+from core.scene import FACE_NAMES, Cuboid, Vec3
 
 #: Below this confidence a group of samples is clutter, not an object (a
 #: round one below the second).
@@ -13,10 +26,17 @@ MIN_OBJECT_CONFIDENCE = 0.1
 MIN_ROUND_CONFIDENCE = 0.2
 #: Overlap volumes below this are touching, not intersecting, m^3.
 TOUCH_VOLUME = 1e-6
+#: Rounds of pairwise separation; most scenes need one or two.
+SEPARATE_ROUNDS = 4
+#: The confidence of a round object is at most this; a guessed depth halves it.
+ROUND_MAX_CONFIDENCE = 0.4
+GUESSED_FACTOR = 0.5
+#: Decimal places of a cuboid's confidence.
+CONFIDENCE_DECIMALS = 4
 
 
-def _clip_to_room(box: _Box, room: RoomBounds) -> None:
-    """No object cuts into floor, ceiling or a wall: clip it on the room's side."""
+def clip_to_room(box: Candidate, room: RoomBounds) -> None:
+    """No object cuts into floor, ceiling or a wall: clip it on the room's side (in place)."""
     box.lo[2] = max(box.lo[2], room.floor_z)
     box.hi[2] = min(box.hi[2], room.top_z)
     for wall in room.walls:
@@ -29,22 +49,198 @@ def _clip_to_room(box: _Box, room: RoomBounds) -> None:
             box.hi[axis] = wall.offset
 
 
-def _separate(boxes: list[_Box], strength: list[float]) -> None:
-    """No two objects intersect: the weaker gives way along its shallowest overlap."""
-    for _ in range(4):
+def separate(candidates: list[Candidate]) -> None:
+    """No two objects intersect: the weaker gives way along its shallowest overlap (in place).
+
+    An object's strength is its volume times its Manhattan fraction, as it
+    is when separation starts.
+    """
+    strong_as = [
+        (c, float(np.prod(c.hi - c.lo)) * c.manhattan_fraction) for c in candidates
+    ]
+    for _ in range(SEPARATE_ROUNDS):
         moved = False
-        for i in range(len(boxes)):
-            for j in range(i + 1, len(boxes)):
-                a, b = boxes[i], boxes[j]
-                overlap = np.minimum(a.hi, b.hi) - np.maximum(a.lo, b.lo)
-                if np.any(overlap <= 0) or float(np.prod(overlap)) < TOUCH_VOLUME:
-                    continue
-                weak, strong = (a, b) if strength[i] < strength[j] else (b, a)
-                axis = int(np.argmin(overlap))
-                if weak.lo[axis] + weak.hi[axis] < strong.lo[axis] + strong.hi[axis]:
-                    weak.hi[axis] = strong.lo[axis]
-                else:
-                    weak.lo[axis] = strong.hi[axis]
-                moved = True
+        for (a, strength_a), (b, strength_b) in combinations(strong_as, 2):
+            overlap = np.minimum(a.hi, b.hi) - np.maximum(a.lo, b.lo)
+            if np.any(overlap <= 0) or float(np.prod(overlap)) < TOUCH_VOLUME:
+                continue
+            weak, strong = (a, b) if strength_a < strength_b else (b, a)
+            axis = int(np.argmin(overlap))
+            if weak.lo[axis] + weak.hi[axis] < strong.lo[axis] + strong.hi[axis]:
+                weak.hi[axis] = strong.lo[axis]
+            else:
+                weak.lo[axis] = strong.hi[axis]
+            moved = True
         if not moved:
             return
+
+
+def drop_clutter(
+    candidates: list[Candidate],
+    points_aligned: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    params: Parameters,
+) -> list[Candidate]:
+    """The candidates that are objects: not flat, not a wall fragment, not
+    too little of a box (their confidence, as they are now).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: every sample
+    sigma : (K,) float64, m: each sample's expected noise
+    """
+    voxel = params.object_voxel
+    kept: list[Candidate] = []
+    for box in candidates:
+        size = box.hi - box.lo
+        if np.any(size < MIN_SIZE):
+            continue
+        thin = min(size[0], size[1]) < 2 * voxel
+        if thin and size[2] >= params.wall_min_height and box.attached_to is None:
+            continue  # a tall, thin, free-standing surface: a wall fragment
+        least = MIN_ROUND_CONFIDENCE if box.shape == "round" else MIN_OBJECT_CONFIDENCE
+        if _rating(box, points_aligned, sigma, params)[1] < least:
+            continue  # too little of a box in it: clutter
+        kept.append(box)
+    return kept
+
+
+def stand_on_supports(kept: list[Candidate], room: RoomBounds) -> None:
+    """Each kept object stands on its support as that finally is (in place).
+
+    A dropped support hands its object down to what it stood on; separation
+    may have lowered a support's top. ``support`` becomes a kept candidate,
+    the floor, or None.
+    """
+    is_kept = set(kept)
+    for box in kept:
+        box.support = _kept_support(box, is_kept)
+        if isinstance(box.support, Candidate):
+            box.lo[2] = min(box.support.hi[2], box.hi[2] - MIN_SIZE)
+        else:
+            box.lo[2] = room.floor_z
+
+
+def _kept_support(box: Candidate, kept: set[Candidate]) -> Candidate | Ground | None:
+    """The first of the supports down from ``box`` that was kept, or the floor;
+    None for none (or a loop of dropped supports)."""
+    support = box.support
+    passed: set[Candidate] = set()
+    while isinstance(support, Candidate) and support not in kept:
+        if support in passed:
+            return None
+        passed.add(support)
+        support = support.support
+    return support
+
+
+def rate(
+    kept: list[Candidate],
+    points_aligned: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    params: Parameters,
+) -> None:
+    """Set each object's observed faces and confidence, for its final box (in place).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: every sample
+    sigma : (K,) float64, m: each sample's expected noise
+    """
+    for box in kept:
+        box.observed, box.confidence = _rating(box, points_aligned, sigma, params)
+
+
+def _rating(
+    box: Candidate,
+    points_aligned: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    params: Parameters,
+) -> tuple[tuple[str, ...], float]:
+    """The faces its samples cover (and no rule completed), and its confidence.
+
+    The confidence is its Manhattan fraction, worth half with no face seen
+    and all of it with three; capped for a round thing, halved for a
+    guessed depth.
+    """
+    band = params.plane_tolerance + 2.0 * float(np.median(sigma[box.index]))
+    seen = faces_observed(points_aligned[box.index], box.lo, box.hi, band, params.object_voxel)
+    seen = [f for f in seen if f not in box.inferred]
+    confidence = box.manhattan_fraction * (0.5 + 0.5 * min(1.0, len(seen) / 3.0))
+    if box.shape == "round":
+        confidence = min(confidence, ROUND_MAX_CONFIDENCE)
+    if box.guessed:
+        confidence *= GUESSED_FACTOR
+    return tuple(seen), float(np.clip(confidence, 0.0, 1.0))
+
+
+def to_cuboids(kept: list[Candidate]) -> tuple[Cuboid, ...]:
+    """The scene's cuboids, ids ``object_0``, ... in the order of ``kept``.
+
+    ``attached_to`` is the wall's id; ``supported_by`` is the support's id,
+    ``"floor"`` or None, as the contract writes them.
+    """
+    ids = {box: f"object_{k}" for k, box in enumerate(kept)}
+    cuboids: list[Cuboid] = []
+    for box in kept:
+        cuboids.append(
+            Cuboid(
+                id=ids[box],
+                center=_vec3(0.5 * (box.lo + box.hi)),
+                size=_vec3(box.hi - box.lo),
+                label="object",
+                observed_faces=len(box.observed),
+                confidence=round(box.confidence, CONFIDENCE_DECIMALS),
+                attached_to=None if box.attached_to is None else box.attached_to.id,
+                faces_observed=box.observed,
+                faces_inferred=tuple(f for f in FACE_NAMES if f not in box.observed),
+                supported_by=_support_id(box.support, ids),
+                shape=box.shape,
+            )
+        )
+    return tuple(cuboids)
+
+
+def _support_id(support: Candidate | Ground | None, ids: dict[Candidate, str]) -> str | None:
+    """A support as the contract names it: an object's id, ``"floor"``, or None."""
+    if isinstance(support, Candidate):
+        return ids[support]
+    return None if support is None else support.value
+
+
+def _vec3(values: NDArray[np.float64]) -> Vec3:
+    """A (3,) array as a tuple of Python floats."""
+    return (float(values[0]), float(values[1]), float(values[2]))
+
+
+def label_samples(
+    points_aligned: NDArray[np.float64], cuboids: tuple[Cuboid, ...], margin: float
+) -> NDArray[np.int32]:
+    """The cuboid each sample lies in, within ``margin`` m: the first one, -1 if none.
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m
+
+    Returns
+    -------
+    object_of_sample : (K,) int32: indices into ``cuboids``
+    """
+    object_of_sample = np.full(len(points_aligned), -1, dtype=np.int32)
+    for k, cuboid in enumerate(cuboids):
+        lo = cuboid.lo - margin
+        hi = cuboid.hi + margin
+        inside = np.all((points_aligned >= lo) & (points_aligned <= hi), axis=1)
+        object_of_sample[inside & (object_of_sample < 0)] = k
+    return object_of_sample
+
+
+__all__ = [
+    "clip_to_room",
+    "drop_clutter",
+    "label_samples",
+    "rate",
+    "separate",
+    "stand_on_supports",
+    "to_cuboids",
+]

@@ -5,9 +5,14 @@ another (an item on a table), where two stand side by side (a stove beside a
 sink, which thesis 5.4 could not separate) and at thin gaps between a small
 thing's samples; eq. 5.1 finds where an object's density starts and ends.
 All positions are in the aligned frame, metres.
+
+:func:`segment` is the stage; the others are its steps.
 """
 
 from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +20,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from core.params import Parameters
 from core.pipeline.objects.candidate import MIN_SIZE
 
 #: Bin of the density histograms of eq. 5.1, in voxels.
@@ -38,6 +44,113 @@ MIN_OBJECT_SAMPLES = 30
 FINE_GAP_MAX_SIZE = 1.0
 FINE_GAP = 0.015
 FINE_GAP_MIN_SIDE = 0.05
+#: Voxels of the object grid above which no objects are looked for (memory).
+MAX_GRID_VOXELS = 50_000_000
+
+log = logging.getLogger(__name__)
+
+
+def segment(points: NDArray[np.float64], params: Parameters) -> list[NDArray[np.int64]]:
+    """Cut the candidate samples into parts, one per candidate object (thesis 5.1).
+
+    Connected components of the occupied voxels (26-neighbours) with at
+    least ``params.min_object_voxels`` voxels are split where one thing
+    stands on another and where two stand side by side; small parts are
+    then split at fine gaps between their samples.
+
+    Parameters
+    ----------
+    points : (M, 3) float64, aligned frame, m
+        The candidate samples.
+    params : Parameters
+
+    Returns
+    -------
+    parts : list of (n,) int64
+        Each part's samples, ascending indices into ``points``: first the
+        parts of the voxel grid, then those split off at fine gaps.
+    """
+    if len(points) == 0:
+        return []
+    voxel = params.object_voxel
+    origin = points.min(axis=0) - voxel
+    cells = np.floor((points - origin) / voxel).astype(np.int64)
+    dims = cells.max(axis=0) + 2
+    if int(np.prod(dims)) > MAX_GRID_VOXELS:
+        log.warning("object grid of %s voxels is too large; no objects", dims.tolist())
+        return []
+    part_grid, n_parts = _part_grid(cells, dims, params)
+    part_of = part_grid[cells[:, 0], cells[:, 1], cells[:, 2]]
+    parts = [np.flatnonzero(part_of == p) for p in range(1, n_parts + 1)]
+    return _split_parts_at_fine_gaps(points, parts)
+
+
+def _part_grid(
+    cells: NDArray[np.int64], dims: NDArray[np.int64], params: Parameters
+) -> tuple[NDArray[np.int32], int]:
+    """The occupied voxels numbered by part (0: in no part), and the number of parts.
+
+    Parameters
+    ----------
+    cells : (M, 3) int64: each sample's voxel on the object grid
+    dims : (3,) int64: the grid's size in voxels
+    """
+    occupied = np.zeros(tuple(dims), dtype=bool)
+    occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    components, _ = ndimage.label(occupied, structure=np.ones((3, 3, 3)))
+    part_grid = np.zeros(tuple(dims), dtype=np.int32)
+    n_parts = 0
+    for k, slices in enumerate(ndimage.find_objects(components), start=1):
+        if slices is None:
+            continue
+        mask = components[slices] == k
+        if mask.sum() < params.min_object_voxels:
+            continue
+        for piece in _split_component(mask, params):
+            n_parts += 1
+            part_grid[slices][piece] = n_parts
+    return part_grid, n_parts
+
+
+def _split_component(mask: NDArray[np.bool_], params: Parameters) -> Iterator[NDArray[np.bool_]]:
+    """The parts of one connected component, each large enough to be an object.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the component's voxels, in its bounding box
+    """
+    voxel = params.object_voxel
+    for stacked in _split_stacked(mask, round(ITEM_MAX / voxel)):
+        for part in _split_side_by_side(stacked, voxel, params.split_jump):
+            labelled, n_pieces = ndimage.label(part, structure=np.ones((3, 3, 3)))
+            for piece in range(1, n_pieces + 1):
+                piece_mask = labelled == piece
+                if piece_mask.sum() >= params.min_object_voxels:
+                    yield piece_mask
+
+
+def _split_parts_at_fine_gaps(
+    points: NDArray[np.float64], parts: list[NDArray[np.int64]]
+) -> list[NDArray[np.int64]]:
+    """Small things touching each other (items side by side on a table) are
+    often apart by less than a voxel: split each part at the gaps between its
+    samples. A part keeps its first piece; the others follow all the parts.
+
+    Parameters
+    ----------
+    points : (M, 3) float64, aligned frame, m
+    parts : list of (n,) int64: indices into ``points``
+    """
+    kept: list[NDArray[np.int64]] = []
+    split_off: list[NDArray[np.int64]] = []
+    for members in parts:
+        if len(members) < 2 * MIN_OBJECT_SAMPLES:
+            kept.append(members)
+            continue
+        first, *others = _split_fine_gaps(points[members])
+        kept.append(members[first])
+        split_off.extend(members[piece] for piece in others)
+    return kept + split_off
 
 
 def density_edges(
@@ -91,24 +204,23 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bo
     support's outline, and which is clearly smaller than the support and no
     wider than ``item_max`` voxels, is a separate object. A backrest along a
     seat's whole edge is not, nor a table top above its chairs' seats.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the voxels of one connected component
+
+    Returns
+    -------
+    masks : list of (nx, ny, nz) bool
+        What is left of ``mask`` first, then one mask per item; ``[mask]``
+        when nothing stands on a support.
     """
-    area = mask.sum(axis=(0, 1))
-    nz = len(area)
-    best = -1
-    for z in range(nz - 2):
-        above = area[z + 1 : z + 3]
-        if (
-            area[z] >= MIN_SUPPORT_AREA_VOXELS
-            and area[z] >= 0.5 * area.max()
-            and above.mean() < SUPPORT_DROP * area[z]
-            and mask[:, :, z + 2 :].any()
-        ) and (best < 0 or area[z] >= area[best]):
-            best = z
+    best = _support_layer(mask)
     if best < 0:
         return [mask]
     top = mask[:, :, best]
     xs, ys = np.nonzero(top)
-    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+    x0, x1, y0, y1 = outline = (int(xs.min()), int(xs.max()), int(ys.min()), int(ys.max()))
     upper = mask.copy()
     upper[:, :, : best + 2] = False
     pieces, count = ndimage.label(upper, structure=np.ones((3, 3, 3)))
@@ -116,24 +228,7 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bo
     out: list[NDArray[np.bool_]] = []
     for k in range(1, count + 1):
         piece = pieces == k
-        px, py, _ = np.nonzero(piece)
-        cx, cy = 0.5 * (px.min() + px.max()), 0.5 * (py.min() + py.max())
-        span_x, span_y = px.max() - px.min(), py.max() - py.min()
-        small = max(span_x, span_y) + 1 <= item_max and (
-            span_x < 0.6 * (x1 - x0 + 1) or span_y < 0.6 * (y1 - y0 + 1)
-        )
-        # Something flush with two or more sides of the support's outline
-        # is the upper part of a taller neighbour, not an item on it.
-        flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
-        # An item ends at the support; the upper part of a taller neighbour
-        # goes on below it in the same columns (its front and sides).
-        own_columns = piece.any(axis=2)
-        below = mask[:, :, max(0, best - 3) : best].all(axis=2) & (best >= 1)
-        continues = float((below & own_columns).sum()) / max(1, int(own_columns.sum()))
-        if (
-            x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1
-            and continues < ITEM_CONTINUES
-        ):
+        if _is_item(piece, mask, best, outline, item_max):
             # The item's own bottom layer rests in the support's top layer
             # plus one: take its columns down to just above the support.
             columns = piece.any(axis=2)
@@ -149,6 +244,67 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bo
     inner[x0 + 1 : x1, y0 + 1 : y1] = True
     rest[:, :, best + 1 :] &= ~inner[:, :, None]
     return [rest, *out]
+
+
+def _support_layer(mask: NDArray[np.bool_]) -> int:
+    """The layer of a support surface in ``mask`` (a table top), -1 if none.
+
+    It is the layer of largest area, at least half the largest, whose next
+    two layers hold much less and with something above them.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the voxels of one connected component
+    """
+    area = mask.sum(axis=(0, 1))
+    nz = len(area)
+    best = -1
+    for z in range(nz - 2):
+        above = area[z + 1 : z + 3]
+        if (
+            area[z] >= MIN_SUPPORT_AREA_VOXELS
+            and area[z] >= 0.5 * area.max()
+            and above.mean() < SUPPORT_DROP * area[z]
+            and mask[:, :, z + 2 :].any()
+        ) and (best < 0 or area[z] >= area[best]):
+            best = z
+    return best
+
+
+def _is_item(
+    piece: NDArray[np.bool_],
+    mask: NDArray[np.bool_],
+    best: int,
+    outline: tuple[int, int, int, int],
+    item_max: int,
+) -> bool:
+    """Whether ``piece``, above the support layer ``best``, is an item on it.
+
+    Parameters
+    ----------
+    piece, mask : (nx, ny, nz) bool: the piece, and the whole component
+    outline : x0, x1, y0, y1, voxels: the support layer's bounding rectangle
+    item_max : int, voxels: the widest an item may be
+    """
+    x0, x1, y0, y1 = outline
+    px, py, _ = np.nonzero(piece)
+    cx, cy = 0.5 * (px.min() + px.max()), 0.5 * (py.min() + py.max())
+    span_x, span_y = px.max() - px.min(), py.max() - py.min()
+    small = max(span_x, span_y) + 1 <= item_max and (
+        span_x < 0.6 * (x1 - x0 + 1) or span_y < 0.6 * (y1 - y0 + 1)
+    )
+    # Something flush with two or more sides of the support's outline
+    # is the upper part of a taller neighbour, not an item on it.
+    flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
+    # An item ends at the support; the upper part of a taller neighbour
+    # goes on below it in the same columns (its front and sides).
+    own_columns = piece.any(axis=2)
+    below = mask[:, :, max(0, best - 3) : best].all(axis=2) & (best >= 1)
+    continues = float((below & own_columns).sum()) / max(1, int(own_columns.sum()))
+    return bool(
+        x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1
+        and continues < ITEM_CONTINUES
+    )
 
 
 def _split_side_by_side(
@@ -253,3 +409,6 @@ def _split_fine_gaps(points: NDArray[np.float64]) -> list[NDArray[np.bool_]]:
                     out.append(mask)
             return out
     return [np.ones(len(points), dtype=bool)]
+
+
+__all__ = ["EDGE_BIN_VOXELS", "MIN_OBJECT_SAMPLES", "density_edges", "segment"]
