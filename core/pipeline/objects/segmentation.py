@@ -35,6 +35,10 @@ MIN_SUPPORT_AREA_VOXELS = 8
 SUPPORT_DROP = 0.4
 #: An item's columns go on below the support in less than this fraction.
 ITEM_CONTINUES = 0.2
+#: A piece above a support too big to be an item, which ends at the support
+#: and rises at least this high, m, is a thing standing on it (a shelf unit
+#: on a desk), not noise on the top: it becomes a part of its own.
+STANDING_MIN_HEIGHT = 0.3
 #: What stands on a support is at most this wide, m.
 ITEM_MAX = 0.8
 #: Least samples of an object.
@@ -120,7 +124,8 @@ def _split_component(mask: NDArray[np.bool_], params: Parameters) -> Iterator[ND
     mask : (nx, ny, nz) bool: the component's voxels, in its bounding box
     """
     voxel = params.object_voxel
-    for stacked in _split_stacked(mask, round(ITEM_MAX / voxel)):
+    for stacked in _split_stacked(mask, round(ITEM_MAX / voxel), voxel,
+                                  params.min_object_voxels):
         for part in _split_side_by_side(stacked, voxel, params.split_jump):
             labelled, n_pieces = ndimage.label(part, structure=np.ones((3, 3, 3)))
             for piece in range(1, n_pieces + 1):
@@ -196,18 +201,22 @@ def density_edges(
     return start, min(end, hi + bin_width)
 
 
-def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bool_]]:
+def _split_stacked(mask: NDArray[np.bool_], item_max: int, voxel: float,
+                   min_voxels: int) -> list[NDArray[np.bool_]]:
     """Separate what stands on a support surface (items on a table top).
 
     The support is the layer of largest area whose next layers hold much
     less; each connected piece above it whose centre lies inside the
     support's outline, and which is clearly smaller than the support and no
-    wider than ``item_max`` voxels, is a separate object. A backrest along a
-    seat's whole edge is not, nor a table top above its chairs' seats.
+    wider than ``item_max`` voxels, is a separate object; so is a bigger
+    thing that stands on it (``_stands_on``). A backrest along a seat's whole
+    edge is not, nor a table top above its chairs' seats.
 
     Parameters
     ----------
     mask : (nx, ny, nz) bool: the voxels of one connected component
+    voxel : float, m: the grid's voxel
+    min_voxels : int: the fewest voxels of an object
 
     Returns
     -------
@@ -228,7 +237,8 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int) -> list[NDArray[np.bo
     out: list[NDArray[np.bool_]] = []
     for k in range(1, count + 1):
         piece = pieces == k
-        if _is_item(piece, mask, best, outline, item_max):
+        if (_is_item(piece, mask, best, outline, item_max)
+                or _stands_on(piece, mask, best, voxel, min_voxels)):
             # The item's own bottom layer rests in the support's top layer
             # plus one: take its columns down to just above the support.
             columns = piece.any(axis=2)
@@ -296,14 +306,40 @@ def _is_item(
     # Something flush with two or more sides of the support's outline
     # is the upper part of a taller neighbour, not an item on it.
     flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
-    # An item ends at the support; the upper part of a taller neighbour
-    # goes on below it in the same columns (its front and sides).
-    own_columns = piece.any(axis=2)
-    below = mask[:, :, max(0, best - 3) : best].all(axis=2) & (best >= 1)
-    continues = float((below & own_columns).sum()) / max(1, int(own_columns.sum()))
     return bool(
         x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1
-        and continues < ITEM_CONTINUES
+        and _continues_below(piece, mask, best) < ITEM_CONTINUES
+    )
+
+
+def _continues_below(piece: NDArray[np.bool_], mask: NDArray[np.bool_], best: int) -> float:
+    """Share of ``piece``'s columns that go on below the support layer ``best``.
+
+    An item ends at the support; the upper part of a taller neighbour goes on
+    below it in the same columns (its front and sides).
+    """
+    own_columns = piece.any(axis=2)
+    below = mask[:, :, max(0, best - 3) : best].all(axis=2) & (best >= 1)
+    return float((below & own_columns).sum()) / max(1, int(own_columns.sum()))
+
+
+def _stands_on(piece: NDArray[np.bool_], mask: NDArray[np.bool_], best: int,
+               voxel: float, min_voxels: int) -> bool:
+    """Whether ``piece`` is a thing too big for an item standing on the support ``best``.
+
+    It ends at the support (``_continues_below``), holds ``min_voxels`` or
+    more and rises ``STANDING_MIN_HEIGHT`` above it: a shelf unit on a desk.
+
+    Parameters
+    ----------
+    piece, mask : (nx, ny, nz) bool: the piece, and the whole component
+    voxel : float, m: the grid's voxel
+    """
+    layers = np.flatnonzero(piece.any(axis=(0, 1)))
+    return bool(
+        int(piece.sum()) >= min_voxels
+        and (layers.max() - best) * voxel >= STANDING_MIN_HEIGHT
+        and _continues_below(piece, mask, best) < ITEM_CONTINUES
     )
 
 

@@ -153,6 +153,21 @@ def _stacked(rng: np.random.Generator) -> list[Samples]:
     return [table, box_samples(rng, item_lo, item_hi, AROUND)]
 
 
+def _hutch(rng: np.random.Generator) -> list[Samples]:
+    # A desk with a shelf unit standing on its back half (as S3DIS's office
+    # desks) and a small item in front: the shelf is too wide for an item,
+    # and it is not noise on the top either.
+    desk = box_samples(rng, (0.8, 1.0, 0.0), (2.6, 1.9, 0.75), AROUND)
+    on_top = [((0.9, 1.5, 0.75), (2.5, 1.85, 1.7)), ((1.6, 1.1, 0.75), (1.8, 1.3, 0.9))]
+    hidden = np.zeros(len(desk[0]), dtype=bool)
+    for lo, hi in on_top:
+        hidden |= ((np.abs(desk[0][:, 2] - 0.75) < 0.02)
+                   & (desk[0][:, 0] > lo[0]) & (desk[0][:, 0] < hi[0])
+                   & (desk[0][:, 1] > lo[1]) & (desk[0][:, 1] < hi[1]))
+    desk = (desk[0][~hidden], desk[1][~hidden])
+    return [desk, *(box_samples(rng, lo, hi, AROUND) for lo, hi in on_top)]
+
+
 def _near_wall(rng: np.random.Generator) -> list[Samples]:
     # 2 cm in front of wall_0 (y = 0); its back, facing the wall, is not seen.
     return [box_samples(rng, (1.5, 0.02, 0.0), (2.1, 0.52, 0.8), ("x-", "x+", "y+", "z+"))]
@@ -217,6 +232,7 @@ SCENES = {
     "round_table": (_round_table, None),
     "box": (_box, None),
     "furnished": (_furnished, None),
+    "hutch": (_hutch, None),
 }
 
 
@@ -260,6 +276,21 @@ def test_an_item_on_a_table_is_its_own_object_standing_on_it(
     assert item.lo[2] == pytest.approx(table.hi[2], abs=0.02)
     np.testing.assert_allclose(item.lo[:2], [1.9, 1.2], atol=0.02)
     np.testing.assert_allclose(item.hi, [2.1, 1.4, 0.9], atol=0.02)
+
+
+def test_a_shelf_unit_on_a_desk_is_its_own_object_standing_on_it(
+    scenes: dict[str, Result],
+) -> None:
+    cuboids = scenes["hutch"].cuboids
+    assert len(cuboids) == 3, [(c.lo, c.hi) for c in cuboids]
+    desk, shelf, item = sorted(cuboids, key=lambda c: -float(np.prod(c.size)))
+
+    np.testing.assert_allclose(desk.lo, [0.8, 1.0, 0.0], atol=0.02)
+    np.testing.assert_allclose(desk.hi, [2.6, 1.9, 0.75], atol=0.02)
+    np.testing.assert_allclose(shelf.lo, [0.9, 1.5, 0.75], atol=0.02)
+    np.testing.assert_allclose(shelf.hi, [2.5, 1.85, 1.7], atol=0.02)
+    np.testing.assert_allclose(item.hi, [1.8, 1.3, 0.9], atol=0.02)
+    assert shelf.supported_by == desk.id and item.supported_by == desk.id
 
 
 def test_a_box_near_a_wall_gets_its_back_on_the_wall(scenes: dict[str, Result]) -> None:
