@@ -272,7 +272,9 @@ def up_cues(
     # are nobody's top.
     bounding = [[p for p in bounds[a] if p is not None] for a in range(3)]
     content = interior & ~_on_big_planes(aligned, bounding, min_support)
-    spanning = _spanning_pieces(aligned, planes, bounding, extents, min_support)
+    # (Only whole-room clouds weigh tops.)
+    spanning = (_spanning_pieces(aligned, planes, bounding, extents, min_support) if whole_room
+                else np.zeros(len(aligned), dtype=bool))
     if planar is not None:
         content &= planar
     c_lo, c_hi, c_w, c_label = _clusters(aligned[content], weights[content])
