@@ -100,10 +100,11 @@ MIN_CAMERA_HEIGHT = 0.25
 #: view cuts the room, so there they count little, and the camera's pose
 #: and the floor under it count most. The clouds' weights minimise the
 #: log-loss of the true up on 200 family clouds of seed 1 (the axes prior
-#: held at 1.5 or less, every weight at most 6). With the openings cue (0.5,
-#: its log-loss is lowest there on seeds 0, 1 and 2) and the contents cues
-#: scaled by the contents' amount, the family's clouds of seeds 0/1/2 give
-#: 6/11/11 wrong of 200 each (12/10/14 before), none at 0.9 confidence or more.
+#: held at 1.5 or less, every weight at most 6). The openings cue weighs 0.5:
+#: at 1.0 the log-loss is a little lower on seeds 0 and 1, but seed 2 gets a
+#: wrong answer at 0.9 confidence. With it and the contents cues scaled by the
+#: contents' amount, the family's clouds of seeds 0/1/2 give 7/8/8 wrong of 200
+#: each (12/10/14 before), none at 0.9 confidence or more.
 CUE_WEIGHTS: dict[str, dict[str, float]] = {
     "points": {
         "support": 6.0, "mass": 1.0, "tops": 1.3, "pair": 3.4, "height": 6.0,
