@@ -629,8 +629,11 @@ def _object_modes(cuboids: Sequence[Any], truth: GroundTruth, counted: Sequence[
 #: A cuboid holds an object when this share of the object's samples lies in it
 #: (grown by ``HOLD_MARGIN_M``): a cuboid holding two objects merged them.
 HOLDS_MOST = 0.5
-#: A cuboid holds a piece of an object from this share of its samples.
+#: A cuboid holds a piece of an object from this share of its samples, or
+#: when this share of the cuboid's own volume lies in the object's box (a
+#: small box on a big object is a piece of it, not a false box).
 HOLDS_PIECE = 0.2
+PIECE_INSIDE = 0.5
 HOLD_MARGIN_M = 0.02
 #: Failure modes of object detection, true side and predicted side.
 TRUE_MODES = ("matched", "merged", "split", "poor_fit", "missed")
@@ -685,7 +688,8 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArr
         method on 3-D IoU. ``recall25/50``, ``precision25/50`` and ``f1_25/50``
         count assignments with IoU >= 0.25 / 0.5; ``mean_best_iou`` is the
         mean over true objects of the best IoU any cuboid reaches. Failure
-        modes, from what each cuboid holds (``HOLDS_MOST``, ``HOLDS_PIECE``):
+        modes, from what each cuboid holds (``HOLDS_MOST``, ``HOLDS_PIECE``,
+        ``PIECE_INSIDE``):
         a true object unmatched at 0.25 is ``merged`` when a cuboid holding
         most of it also holds most of another, ``split`` when two or more
         cuboids hold pieces of it, ``missed`` when none does, else
@@ -719,7 +723,7 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArr
     matched_p: NDArray[np.bool_] = np.asarray(matched.any(axis=1), dtype=bool)
     holds_most = held >= HOLDS_MOST
     merging = holds_most.sum(axis=1) >= 2  # cuboids holding most of two objects or more
-    pieces = held >= HOLDS_PIECE
+    pieces = (held >= HOLDS_PIECE) | (held_by_volume(lo_t, hi_t, lo_p, hi_p).T >= PIECE_INSIDE)
     true_modes = dict.fromkeys(TRUE_MODES, 0)
     for t in range(n_true):
         if matched_t[t]:

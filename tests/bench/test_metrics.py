@@ -454,3 +454,14 @@ def test_detection_scores_of_a_perfect_answer() -> None:
     none = np.zeros((0, 3))
     empty = detection_scores(none, none, lo, hi, held_by_samples(none, none, objects))
     assert empty["true_modes"]["missed"] == 2 and empty["f1_25"] == 0.0
+
+
+def test_a_small_box_on_a_big_object_is_a_fragment_not_false() -> None:
+    # A 0.3 m box on a 2 m sofa holds 2 % of it, but lies wholly inside it.
+    sofa = _grid_box((0, 0, 0), (2, 0.9, 0.8), n=12)
+    lo, hi = [sofa.min(axis=0)], [sofa.max(axis=0)]
+    boxes = np.array([[[0.1, 0.1, 0.1], [0.4, 0.4, 0.4]]])
+    out = detection_scores(boxes[:, 0], boxes[:, 1], lo, hi,
+                           held_by_samples(boxes[:, 0], boxes[:, 1], [sofa]))
+    assert out["pred_modes"] == {"matched": 0, "merged": 0, "fragment": 1, "false": 0}
+    assert out["true_modes"]["poor_fit"] == 1
