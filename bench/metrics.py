@@ -487,15 +487,22 @@ def plane_residuals_m(rec: Any) -> float:
 def box_iou_matrix(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray,
                    hi_b: FloatArray) -> FloatArray:
     """3-D IoU of every pair of axis-aligned boxes: corners (A, 3), (B, 3) -> (A, B)."""
-    lo_a, hi_a, lo_b, hi_b = (np.asarray(v, dtype=np.float64).reshape(-1, 3)
-                              for v in (lo_a, hi_a, lo_b, hi_b))
-    edges = np.minimum(hi_a[:, None], hi_b[None]) - np.maximum(lo_a[:, None], lo_b[None])
-    inter = np.prod(np.clip(edges, 0.0, None), axis=-1)
+    lo_a, hi_a, lo_b, hi_b, inter = _boxes_and_overlap(lo_a, hi_a, lo_b, hi_b)
     vol_a = np.prod(hi_a - lo_a, axis=-1)
     vol_b = np.prod(hi_b - lo_b, axis=-1)
     union = vol_a[:, None] + vol_b[None] - inter
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(union > 0, inter / union, 0.0)
+
+
+def _boxes_and_overlap(
+    lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The corners as (A, 3) and (B, 3) float64, and the (A, B) volumes of their overlaps."""
+    lo_a, hi_a, lo_b, hi_b = (np.asarray(v, dtype=np.float64).reshape(-1, 3)
+                              for v in (lo_a, hi_a, lo_b, hi_b))
+    edges = np.minimum(hi_a[:, None], hi_b[None]) - np.maximum(lo_a[:, None], lo_b[None])
+    return lo_a, hi_a, lo_b, hi_b, np.prod(np.clip(edges, 0.0, None), axis=-1)
 
 
 def object_candidates(truth: GroundTruth, kind: str) -> tuple[list[int], list[int]]:
@@ -561,19 +568,24 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
     cuboids = tuple(rec.scene.objects)
     iou_true = np.zeros(len(truth.objects))
     pred_best = np.zeros(len(cuboids))
-    if cuboids and truth.objects and snap is not None:
+    corners = None
+    if snap is not None:
         g = np.asarray(snap, dtype=np.float64)
-        centers = np.array([c.center for c in cuboids], dtype=np.float64) @ g  # rows of G.T @ c
-        sizes = np.array([c.size for c in cuboids], dtype=np.float64) @ np.abs(g)
-        t_lo, t_hi = _corners(np.array([o.center for o in truth.objects]),
-                              np.array([o.size for o in truth.objects]))
-        iou = box_iou_matrix(*_corners(centers, sizes), t_lo, t_hi)  # (predicted, true)
-        rows, cols = linear_sum_assignment(iou, maximize=True)
-        iou_true[cols] = iou[rows, cols]
-        pred_best[rows] = iou[rows, cols]
+        # Rows of G.T @ c: the cuboids in the truth frame.
+        centers = np.array([c.center for c in cuboids], dtype=np.float64).reshape(-1, 3) @ g
+        sizes = np.array([c.size for c in cuboids], dtype=np.float64).reshape(-1, 3) @ np.abs(g)
+        p_lo, p_hi = _corners(centers, sizes)
+        t_lo, t_hi = _corners(np.array([o.center for o in truth.objects]).reshape(-1, 3),
+                              np.array([o.size for o in truth.objects]).reshape(-1, 3))
+        corners = (p_lo, p_hi, t_lo, t_hi)
+        if cuboids and truth.objects:
+            iou = box_iou_matrix(p_lo, p_hi, t_lo, t_hi)  # (predicted, true)
+            rows, cols = linear_sum_assignment(iou, maximize=True)
+            iou_true[cols] = iou[rows, cols]
+            pred_best[rows] = iou[rows, cols]
     counted = iou_true[boxes]
     n_true, n_pred = len(boxes), len(cuboids)
-    modes = _object_modes(cuboids, truth, boxes + round_, snap)
+    modes = _object_modes(corners, boxes + round_, n_pred)
     hit25 = int(np.count_nonzero(counted >= OBJECT_IOU_LOOSE))
     hit50 = int(np.count_nonzero(counted >= OBJECT_IOU_STRICT))
     pred_hit25 = int(np.count_nonzero(pred_best >= OBJECT_IOU_LOOSE))
@@ -601,25 +613,22 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
     }
 
 
-def _object_modes(cuboids: Sequence[Any], truth: GroundTruth, counted: Sequence[int],
-                  snap: FloatArray | None) -> dict[str, int]:
+def _object_modes(corners: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None,
+                  counted: Sequence[int], n_pred: int) -> dict[str, int]:
     """Failure modes (``detection_scores``) of the cuboids against the counted true objects.
 
-    By volume (the true objects are boxes), in the truth frame; keys
-    ``obj_true_<mode>`` and ``obj_pred_<mode>``. Without comparable frames
-    every object is missed and every cuboid false.
+    ``corners`` are the cuboids' and every true object's (lo, hi) in the truth
+    frame, None when the frames are not comparable (every object is then
+    missed and every cuboid false). By volume (the true objects are boxes);
+    keys ``obj_true_<mode>`` and ``obj_pred_<mode>``.
     """
     keys = {f"obj_true_{m}": 0 for m in TRUE_MODES} | {f"obj_pred_{m}": 0 for m in PRED_MODES}
-    objects = [truth.objects[k] for k in counted]
-    if snap is None:
-        keys["obj_true_missed"], keys["obj_pred_false"] = len(objects), len(cuboids)
+    if corners is None:
+        keys["obj_true_missed"], keys["obj_pred_false"] = len(counted), n_pred
         return keys
-    g = np.asarray(snap, dtype=np.float64)
-    centers = np.array([c.center for c in cuboids], dtype=np.float64).reshape(-1, 3) @ g
-    sizes = np.array([c.size for c in cuboids], dtype=np.float64).reshape(-1, 3) @ np.abs(g)
-    p_lo, p_hi = _corners(centers, sizes)
-    t_lo, t_hi = _corners(np.array([o.center for o in objects]).reshape(-1, 3),
-                          np.array([o.size for o in objects]).reshape(-1, 3))
+    p_lo, p_hi, t_lo_all, t_hi_all = corners
+    index = np.asarray(counted, dtype=np.int64)
+    t_lo, t_hi = t_lo_all[index], t_hi_all[index]
     out = detection_scores(p_lo, p_hi, t_lo, t_hi, held_by_volume(p_lo, p_hi, t_lo, t_hi))
     keys.update({f"obj_true_{m}": n for m, n in out["true_modes"].items()})
     keys.update({f"obj_pred_{m}": n for m, n in out["pred_modes"].items()})
@@ -661,10 +670,7 @@ def held_by_samples(pred_lo: FloatArray, pred_hi: FloatArray,
 def held_by_volume(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArray,
                    true_hi: FloatArray) -> FloatArray:
     """(P, T): share of each true box's volume inside each cuboid (one aligned frame, m)."""
-    lo_p, hi_p, lo_t, hi_t = (np.asarray(v, dtype=np.float64).reshape(-1, 3)
-                              for v in (pred_lo, pred_hi, true_lo, true_hi))
-    edges = np.minimum(hi_p[:, None], hi_t[None]) - np.maximum(lo_p[:, None], lo_t[None])
-    inter = np.prod(np.clip(edges, 0.0, None), axis=-1)
+    _, _, lo_t, hi_t, inter = _boxes_and_overlap(pred_lo, pred_hi, true_lo, true_hi)
     volume = np.prod(hi_t - lo_t, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(volume[None] > 0, inter / volume[None], 0.0)

@@ -628,12 +628,13 @@ def score_s3dis_objects(scene: Any, points_input: FloatArray, s3dis_labels: NDAr
     aligned = np.asarray(points_input, dtype=np.float64) @ matrix.T
     codes = [S3DIS_CLASSES.index(c) for c in S3DIS_OBJECT_CLASSES]
     is_object = np.isin(s3dis_labels, codes)
-    ids = np.unique(np.asarray(instances)[is_object])
-    true_points = [aligned[is_object & (instances == i)] for i in ids]
+    # Each instance's samples, grouped in one sort.
+    _, inverse = np.unique(np.asarray(instances)[is_object], return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    true_points = np.split(aligned[is_object][order], np.cumsum(np.bincount(inverse))[:-1])
     cuboids = tuple(scene.objects)
-    centers = np.array([c.center for c in cuboids], dtype=np.float64).reshape(-1, 3)
-    sizes = np.array([c.size for c in cuboids], dtype=np.float64).reshape(-1, 3)
-    lo, hi = centers - sizes / 2, centers + sizes / 2
+    lo = np.array([c.lo for c in cuboids], dtype=np.float64).reshape(-1, 3)
+    hi = np.array([c.hi for c in cuboids], dtype=np.float64).reshape(-1, 3)
     return detection_scores(lo, hi, [q.min(axis=0) for q in true_points],
                             [q.max(axis=0) for q in true_points],
                             held_by_samples(lo, hi, true_points))

@@ -237,6 +237,7 @@ FLOOR_SIGMAS = 2.5
 MIN_FLOOR_REACH = 0.005
 MIN_SCATTER_SAMPLES = 200
 
+
 def _label_samples(
     samples: Samples,
     r: NDArray[np.float64],
@@ -283,7 +284,7 @@ def _label_samples(
         if below.sum() >= MIN_SCATTER_SAMPLES:
             # Half-normal below the plane: sigma = 1.4826 * median |residual|.
             sigma = 1.4826 * float(np.median(floor.height - z[below]))
-            reach = np.maximum(FLOOR_SIGMAS * sigma, MIN_FLOOR_REACH)
+            reach = max(FLOOR_SIGMAS * sigma, MIN_FLOOR_REACH)
             floor_mask = inside & (z - floor.height <= reach)
     claim(np.abs(z - floor.height), 2, floor_mask, LABEL_FLOOR, 0)
     top = ceiling.height if ceiling is not None else float(np.percentile(z, 99.5))

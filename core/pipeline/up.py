@@ -211,12 +211,19 @@ def _clusters(
         np.int64
     )
     weight = np.bincount(label, weights=weights, minlength=int(count)).astype(np.float64)
-    lo = np.full((count, 3), np.inf)
-    hi = np.full((count, 3), -np.inf)
-    for k in range(3):
-        np.minimum.at(lo[:, k], label, aligned[:, k])
-        np.maximum.at(hi[:, k], label, aligned[:, k])
+    lo, hi = _extents(label, aligned, int(count))
     return lo, hi, weight, label
+
+
+def _extents(label: NDArray[np.int64], coords: NDArray[np.float64],
+             count: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(count, k) lowest and highest ``coords`` (M, k) of the samples of each label 0..count-1."""
+    lo = np.full((count, coords.shape[1]), np.inf)
+    hi = np.full((count, coords.shape[1]), -np.inf)
+    for k in range(coords.shape[1]):
+        np.minimum.at(lo[:, k], label, coords[:, k])
+        np.maximum.at(hi[:, k], label, coords[:, k])
+    return lo, hi
 
 
 def up_cues(
@@ -252,6 +259,7 @@ def up_cues(
     """
     r = aligned_from_input
     aligned = points @ r.T
+    normals_aligned = None if normals is None else normals @ r.T
     # What lies beyond a plane counts when it is a surface; scattered samples
     # (outliers in the air, noise) are nobody's floor or wall.
     surface_w = weights if planar is None else np.where(planar, weights, 0.0)
@@ -303,9 +311,7 @@ def up_cues(
     pair = pair / max(float(pair.max()), 1e-12)
     content_z = aligned[content]
     content_spanning = spanning[content]
-    content_n = None
-    if normals is not None:
-        content_n = normals[content] @ r.T
+    content_n = None if normals_aligned is None else normals_aligned[content]
     for a in range(3):
         lo, hi = extents[a]
         span = max(hi - lo, 1e-6)
@@ -354,8 +360,8 @@ def up_cues(
             else:
                 cues["axes"][k] = _axes_prior(sign * r[a])
     cues["tops"] = cues["tops"] / max(float(cues["tops"].max()), TOPS_FULL_AREA)
-    if normals is not None and camera:
-        dots = normals @ r.T
+    if normals_aligned is not None and camera:
+        dots = normals_aligned
         for a in range(3):
             along = np.abs(dots[:, a]) >= np.cos(np.radians(FACING_DEG))
             w_along = weights[along]
@@ -364,8 +370,8 @@ def up_cues(
                 cues["facing"][2 * a] = facing
                 cues["facing"][2 * a + 1] = -facing
     if whole_room:
-        cues["openings"] = _openings_cue(
-            aligned, surface_w > 0, None if normals is None else normals @ r.T, bounding, extents)
+        cues["openings"] = _openings_cue(aligned, surface_w > 0, normals_aligned, bounding,
+                                         extents)
     return cues
 
 
@@ -408,6 +414,13 @@ def _openings_cue(
         face across it (the floor under a door is no part of the wall)
     extents : per axis (low, high) end of the scene, m
     """
+    # Each wall's samples (they serve the two candidate axes along the wall).
+    walls = []
+    for b in range(3):
+        facing = planar if normals_aligned is None else planar & _across(normals_aligned, b)
+        for wall in bounding[b]:
+            on = facing & (np.abs(aligned[:, b] - wall.offset) <= OPENING_REACH * wall.tolerance)
+            walls.append((b, aligned[on]))
     cue = np.zeros(6)
     for a in range(3):
         low = high = 0.0
@@ -415,39 +428,34 @@ def _openings_cue(
         if hi_a - lo_a < 3 * OPENING_BAND:
             continue
         n_rows = int(np.ceil((hi_a - lo_a - 2 * OPENING_BAND) / OPENING_CELL))
-        for b in range(3):
+        for b, samples in walls:
             if b == a:
                 continue
             c = 3 - a - b
             n_cols = int(np.ceil((extents[c][1] - extents[c][0]) / OPENING_CELL))
             if n_cols < 1:
                 continue
-            for wall in bounding[b]:
-                reach = OPENING_REACH * wall.tolerance
-                on = planar & (np.abs(aligned[:, b] - wall.offset) <= reach)
-                if normals_aligned is not None:
-                    on &= _across(normals_aligned, b)
-                col = np.floor((aligned[on, c] - extents[c][0]) / OPENING_CELL).astype(np.int64)
-                height = aligned[on, a] - lo_a
-                ok = (col >= 0) & (col < n_cols)
-                col, height = col[ok], height[ok]
-                # Each column's band along each end of the axis, and the cells between.
-                in_low = height < OPENING_BAND
-                in_high = (hi_a - lo_a) - height < OPENING_BAND
-                row = np.floor((height - OPENING_BAND) / OPENING_CELL).astype(np.int64)
-                middle = ~in_low & ~in_high & (row >= 0) & (row < n_rows)
-                grid = np.zeros((n_cols, n_rows), dtype=bool)
-                grid[col[middle], row[middle]] = True
-                present = grid.any(axis=1)
-                if not present.any() or grid[present].mean() < OPENING_MIN_FILL:
-                    continue
-                low_seen = np.bincount(col[in_low], minlength=n_cols) > 0
-                high_seen = np.bincount(col[in_high], minlength=n_cols) > 0
-                low += float((present & ~low_seen).sum())
-                high += float((present & ~high_seen).sum())
+            col = np.floor((samples[:, c] - extents[c][0]) / OPENING_CELL).astype(np.int64)
+            height = samples[:, a] - lo_a
+            ok = (col >= 0) & (col < n_cols)
+            col, height = col[ok], height[ok]
+            # Each column's band along each end of the axis, and the cells between.
+            in_low = height < OPENING_BAND
+            in_high = (hi_a - lo_a) - height < OPENING_BAND
+            row = np.floor((height - OPENING_BAND) / OPENING_CELL).astype(np.int64)
+            middle = ~in_low & ~in_high & (row >= 0) & (row < n_rows)
+            grid = np.zeros((n_cols, n_rows), dtype=bool)
+            grid[col[middle], row[middle]] = True
+            present = grid.any(axis=1)
+            if not present.any() or grid[present].mean() < OPENING_MIN_FILL:
+                continue
+            low_seen = np.bincount(col[in_low], minlength=n_cols) > 0
+            high_seen = np.bincount(col[in_high], minlength=n_cols) > 0
+            low += float((present & ~low_seen).sum())
+            high += float((present & ~high_seen).sum())
         g = (low - high) / (low + high + OPENING_HALF)
-        cue[2 * a] = min(g, 0.0) * 2 if g < 0 else 0.0
-        cue[2 * a + 1] = -2 * g if g > 0 else 0.0
+        cue[2 * a] = 2 * min(g, 0.0)
+        cue[2 * a + 1] = -2 * max(g, 0.0)
     return cue
 
 
@@ -487,15 +495,12 @@ def _spanning_pieces(
             grid = np.zeros(tuple(int(n) for n in cells.max(axis=0) + 1), dtype=bool)
             grid[cells[:, 0], cells[:, 1]] = True
             labelled, count = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
-            piece = labelled[cells[:, 0], cells[:, 1]] - 1
+            piece = (labelled[cells[:, 0], cells[:, 1]] - 1).astype(np.int64)
+            lo, hi = _extents(piece, uv, int(count))
             spans = np.zeros(count, dtype=bool)
             for j, b in enumerate(uv_axes):
-                lo = np.full(count, np.inf)
-                hi = np.full(count, -np.inf)
-                np.minimum.at(lo, piece, uv[:, j])
-                np.maximum.at(hi, piece, uv[:, j])
-                spans |= ((lo <= extents[b][0] + TOUCH_DISTANCE)
-                          & (hi >= extents[b][1] - TOUCH_DISTANCE))
+                spans |= ((lo[:, j] <= extents[b][0] + TOUCH_DISTANCE)
+                          & (hi[:, j] >= extents[b][1] - TOUCH_DISTANCE))
             out[on[spans[piece]]] = True
     return out
 

@@ -10,7 +10,7 @@ import pytest
 
 from core.inputs import PointCloud
 from core.pipeline import up as up_module
-from core.synthetic import Box, make_room, sample_cloud
+from core.synthetic import Box, Room, make_room, sample_cloud
 
 #: Lay the room on its side (-90 degrees about y): up is then the input's -x,
 #: an axis neither of the input-axes priors (+z, +y) favours over +x.
@@ -37,30 +37,34 @@ def decisions(monkeypatch: pytest.MonkeyPatch) -> list[up_module.UpDecision]:
     return taken
 
 
-def _reconstruct(cloud: PointCloud) -> Any:
+def _decide(room: Room, seed: int, decisions: list[up_module.UpDecision],
+            turn: np.ndarray | None = None) -> tuple[Any, up_module.UpDecision, int, np.ndarray]:
+    """Reconstruct a 60k-point cloud of ``room`` (turned by ``turn``, input frame).
+
+    Returns the reconstruction, its up decision, the index of the true up among
+    the candidates (0+, 0-, 1+, 1-, 2+, 2-) and the true up in the input frame.
+    """
     from core.pipeline import reconstruct
 
-    return reconstruct(cloud)
-
-
-def _candidate_index(decision: up_module.UpDecision, up_input: np.ndarray) -> int:
-    """The candidate (0+, 0-, 1+, 1-, 2+, 2-) nearest to ``up_input``."""
+    cloud, _ = sample_cloud(room, np.random.default_rng(seed), n_points=60_000, pose=False,
+                            outliers=False)
+    up_input = np.array([0.0, 0.0, 1.0])
+    if turn is not None:
+        cloud = PointCloud(cloud.points_input @ turn.T, source="turned room")
+        up_input = turn @ up_input
+    result = reconstruct(cloud)
+    decision = decisions[-1]
     assert decision.candidate_frame is not None
-    candidates = np.array([s * decision.candidate_frame[a] for a in range(3) for s in (1, -1)])
-    return int(np.argmax(candidates @ up_input))
+    frame = decision.candidate_frame
+    candidates = np.array([s * frame[a] for a in range(3) for s in (1, -1)])
+    return result, decision, int(np.argmax(candidates @ up_input)), up_input
 
 
 def test_doors_tell_the_floor_from_the_ceiling_in_an_empty_room(
     decisions: list[up_module.UpDecision],
 ) -> None:
     room = make_room("rectangular", 5, furniture="none", windows=0, doors=2)
-    cloud, _ = sample_cloud(room, np.random.default_rng(5), n_points=60_000, pose=False,
-                            outliers=False)
-    turned = PointCloud(cloud.points_input @ ON_ITS_SIDE.T, source="room on its side")
-    up_input = ON_ITS_SIDE @ np.array([0.0, 0.0, 1.0])
-    result = _reconstruct(turned)
-    decision = decisions[-1]
-    truth = _candidate_index(decision, up_input)
+    result, decision, truth, up_input = _decide(room, 5, decisions, ON_ITS_SIDE)
     openings = np.array(decision.cues["openings"])
     # The doors reach the floor: the flipped reading (floor at the ceiling) loses.
     assert openings[truth] == 0.0
@@ -73,11 +77,7 @@ def test_an_alcove_wall_is_not_a_table_top(decisions: list[up_module.UpDecision]
     # Lying on its side, an alcove's back wall is a big flat surface about a
     # metre above the wall it faces: it must not read as furniture tops.
     room = make_room("alcove", 2, furniture="none", windows=0, doors=0)
-    cloud, _ = sample_cloud(room, np.random.default_rng(2), n_points=60_000, pose=False,
-                            outliers=False)
-    _reconstruct(cloud)
-    decision = decisions[-1]
-    truth = _candidate_index(decision, np.array([0.0, 0.0, 1.0]))
+    _, decision, truth, _ = _decide(room, 2, decisions)
     tops = np.array(decision.cues["tops"])
     horizontal = [k for k in range(6) if k // 2 != truth // 2]
     assert tops[horizontal].max() < 0.2
@@ -92,11 +92,7 @@ def test_a_stool_in_an_empty_room_is_weak_evidence(decisions: list[up_module.UpD
     x, y = (float(v) for v in np.mean(np.asarray(empty.footprint), axis=0))
     room = dataclasses.replace(
         empty, boxes=(Box((x - 0.15, y - 0.15, 0.0), (x + 0.15, y + 0.15, 0.45)),))
-    cloud, _ = sample_cloud(room, np.random.default_rng(7), n_points=60_000, pose=False,
-                            outliers=False)
-    _reconstruct(cloud)
-    decision = decisions[-1]
-    truth = _candidate_index(decision, np.array([0.0, 0.0, 1.0]))
+    _, decision, truth, _ = _decide(room, 7, decisions)
     tops = np.array(decision.cues["tops"])
     assert 0.0 < tops[truth] == tops.max() <= 0.3
     assert abs(decision.cues["support"][truth]) <= 0.5
