@@ -677,7 +677,8 @@ def _objects(
     z = aligned[:, 2]
     top = ceiling.height if ceiling is not None else float(np.percentile(z, 99.5))
     room = RoomBounds(
-        floor.height, top, walls, (0.0, 0.0, 0.0) if samples.kind == "depth" else None
+        floor.height, top, walls, (0.0, 0.0, 0.0) if samples.kind == "depth" else None,
+        ceiling is not None,
     )
     # Samples hugging a structure plane (the fringe of a wall's noise, a
     # skirting board) are not objects and would chain objects together.

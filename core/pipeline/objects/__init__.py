@@ -73,16 +73,17 @@ def find_objects(
         sample lies in (samples inside a cuboid, candidate or not), -1 if none
     """
     index = np.flatnonzero(candidate)
-    parts = [index[part] for part in segment(points_aligned[index], params)]
-    objects = fit_candidates(points_aligned, normals_aligned, parts, params)
+    parts, tucked = segment(points_aligned[index], params)
+    objects = fit_candidates(points_aligned, normals_aligned,
+                             [index[part] for part in parts], params, tucked)
     objects = merge_stacked_halves(objects, params)
     complete(objects, room, params, points_aligned)
     if room.viewpoint is not None:
         carve_into_unseen(objects, points_aligned, room, params, at_border)
     for box in objects:
         clip_to_room(box, room)
-    separate(objects)
-    kept = drop_clutter(objects, points_aligned, sigma, params)
+    separate(objects, points_aligned)
+    kept = drop_clutter(objects, points_aligned, sigma, params, room)
     stand_on_supports(kept, room)
     rate(kept, points_aligned, sigma, params)
     cuboids = to_cuboids(kept)

@@ -47,12 +47,14 @@ class RoomBounds:
     walls : the scene's walls
     viewpoint : the sensor's position for a depth frame (the aligned origin),
         None for a cloud
+    ceiling : whether ``top_z`` is a ceiling that was found
     """
 
     floor_z: float
     top_z: float
     walls: tuple[Wall, ...]
     viewpoint: tuple[float, float, float] | None
+    ceiling: bool = False
 
 
 @dataclass(slots=True, eq=False)
@@ -80,6 +82,9 @@ class Candidate:
         What it stands on; None until gravity is applied.
     guessed : bool
         Its depth is a default, neither seen nor bounded by a wall.
+    tucked : bool
+        It was cut from under a top (a chair under a table): its box may
+        reach under that top's box.
     observed : tuple of face names
         Faces its samples cover, set when it is rated at the end.
     confidence : float in [0, 1]
@@ -95,6 +100,7 @@ class Candidate:
     attached_to: Wall | None = None
     support: Candidate | Ground | None = None
     guessed: bool = False
+    tucked: bool = False
     observed: tuple[str, ...] = ()
     confidence: float = 0.0
 

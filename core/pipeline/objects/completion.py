@@ -32,13 +32,20 @@ DEFAULT_DEPTH = 0.5
 #: Parts one above the other whose footprints overlap this much (IoU) are
 #: one object.
 MERGE_FOOTPRINT_IOU = 0.5
+#: Parts one above the other are also one object when together they are no
+#: wider than this, m, and the smaller's footprint lies this much inside
+#: the other's (a chair's back above its seat; a cup on a table is apart).
+MERGE_SEAT_MAX = 0.9
+MERGE_CONTAINED = 0.5
 #: An object's bottom within this of a support's top stands on it, m.
 SUPPORT_GAP = 0.25
 #: A support's top overlaps more than this fraction of the footprint of
 #: what stands on it.
 SUPPORT_OVERLAP = 0.3
-#: What rests on a partly hidden top has at most this fraction of its footprint.
+#: What rests on a partly hidden top has at most this fraction of its
+#: footprint, and grows it by at most this fraction when taken in.
 HIDDEN_SUPPORT_AREA = 0.5
+HIDDEN_GROWTH = 0.25
 #: Parts one above the other are halves of one object when the upper starts
 #: within this many voxels of where the lower ends.
 MERGE_GAP_VOXELS = 1.5
@@ -81,7 +88,14 @@ def _stacked_pair(
             union = float(np.prod(upper.hi[:2] - upper.lo[:2])) + float(
                 np.prod(lower.hi[:2] - lower.lo[:2])
             ) - inter
-            if union <= 0 or inter / union < MERGE_FOOTPRINT_IOU:
+            smaller = min(float(np.prod(upper.hi[:2] - upper.lo[:2])),
+                          float(np.prod(lower.hi[:2] - lower.lo[:2])))
+            span = np.maximum(upper.hi[:2], lower.hi[:2]) - np.minimum(upper.lo[:2], lower.lo[:2])
+            # A chair's back on its seat: one inside the other's outline,
+            # together no bigger than a seat.
+            seat_sized = (float(span.max()) <= MERGE_SEAT_MAX
+                          and inter >= MERGE_CONTAINED * smaller)
+            if union <= 0 or (inter / union < MERGE_FOOTPRINT_IOU and not seat_sized):
                 continue
             return upper, lower
     return None
@@ -165,6 +179,11 @@ def _hidden_support(
         if np.prod(box.hi[:2] - box.lo[:2]) > HIDDEN_SUPPORT_AREA * np.prod(
             other.hi[:2] - other.lo[:2]
         ):
+            continue
+        # Only a top partly hidden: taking the object in grows it a little
+        # (a seat sliver on a desk's edge does not stretch the desk a metre).
+        union = np.maximum(other.hi[:2], box.hi[:2]) - np.minimum(other.lo[:2], box.lo[:2])
+        if np.prod(union) > (1.0 + HIDDEN_GROWTH) * np.prod(other.hi[:2] - other.lo[:2]):
             continue
         gap = np.maximum(np.maximum(other.lo[:2] - box.hi[:2], box.lo[:2] - other.hi[:2]),
                          0.0)

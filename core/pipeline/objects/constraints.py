@@ -26,6 +26,24 @@ MIN_OBJECT_CONFIDENCE = 0.1
 MIN_ROUND_CONFIDENCE = 0.2
 #: Overlap volumes below this are touching, not intersecting, m^3.
 TOUCH_VOLUME = 1e-6
+#: Under this band below its top face, a box that holds less than this
+#: share of its samples where another reaches in is open there (a table), m.
+OPEN_UNDER_BAND = 0.1
+OPEN_UNDER_SHARE = 0.1
+#: Structure without an element of its own: a column reaches within this of
+#: the ceiling and is at most this wide; a panel (a door's leaf) is a slab
+#: of samples this thin; both are at least this tall, m. Extents of samples
+#: are taken between these percentiles.
+CEILING_REACH = 0.15
+COLUMN_MAX_WIDTH = 0.8
+PANEL_MAX_THICKNESS = 0.15
+PANEL_MIN_HEIGHT = 1.5
+EXTENT_PERCENTILE = 2.0
+#: A box thinner than this across, against no wall, is a fragment of a
+#: surface, m; one that holds less than this share of its own samples
+#: once clipped and separated is what is left of something else.
+SLIVER_THIN = 0.05
+MIN_OWN_INSIDE = 0.5
 #: Rounds of pairwise separation; most scenes need one or two.
 SEPARATE_ROUNDS = 4
 #: The confidence of a round object is at most this; a guessed depth halves it.
@@ -49,11 +67,17 @@ def clip_to_room(box: Candidate, room: RoomBounds) -> None:
             box.hi[axis] = wall.offset
 
 
-def separate(candidates: list[Candidate]) -> None:
+def separate(candidates: list[Candidate], points_aligned: NDArray[np.float64]) -> None:
     """No two objects intersect: the weaker gives way along its shallowest overlap (in place).
 
     An object's strength is its volume times its Manhattan fraction, as it
-    is when separation starts.
+    is when separation starts. The one exception is a thing cut from under
+    a top (``tucked``, a chair under a table): its box may reach under an
+    untucked box where that box is open (``_open_under``).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: every sample
     """
     strong_as = [
         (c, float(np.prod(c.hi - c.lo)) * c.manhattan_fraction) for c in candidates
@@ -63,6 +87,9 @@ def separate(candidates: list[Candidate]) -> None:
         for (a, strength_a), (b, strength_b) in combinations(strong_as, 2):
             overlap = np.minimum(a.hi, b.hi) - np.maximum(a.lo, b.lo)
             if np.any(overlap <= 0) or float(np.prod(overlap)) < TOUCH_VOLUME:
+                continue
+            if a.tucked != b.tucked and _open_under(b if a.tucked else a,
+                                                    a if a.tucked else b, points_aligned):
                 continue
             weak, strong = (a, b) if strength_a < strength_b else (b, a)
             axis = int(np.argmin(overlap))
@@ -75,14 +102,62 @@ def separate(candidates: list[Candidate]) -> None:
             return
 
 
+def _open_under(top: Candidate, tucked: Candidate, points_aligned: NDArray[np.float64]) -> bool:
+    """Whether ``top``'s box is open where ``tucked``'s reaches into it: under
+    its top face (``OPEN_UNDER_BAND`` thick) the overlap holds less than
+    ``OPEN_UNDER_SHARE`` of ``top``'s samples (a table's legs, not a cabinet's side).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: every sample
+    """
+    lo = np.maximum(top.lo, tucked.lo)
+    hi = np.minimum(top.hi, tucked.hi)
+    hi[2] = min(hi[2], top.hi[2] - OPEN_UNDER_BAND)
+    if hi[2] <= lo[2]:
+        return True
+    own = points_aligned[top.index]
+    inside = np.all((own >= lo) & (own <= hi), axis=1)
+    return float(inside.mean()) < OPEN_UNDER_SHARE
+
+
+def _is_structure(box: Candidate, points_aligned: NDArray[np.float64],
+                  room: RoomBounds) -> bool:
+    """Whether ``box``'s samples are structure the scene has no element for.
+
+    A column: it rises ``PANEL_MIN_HEIGHT`` or more to within
+    ``CEILING_REACH`` of a found ceiling and is at most ``COLUMN_MAX_WIDTH``
+    wide. In a cloud, also a panel: a slab of samples thinner than
+    ``PANEL_MAX_THICKNESS`` and ``PANEL_MIN_HEIGHT`` tall (an open door's
+    leaf, a partition); a depth frame may see furniture only from the
+    front, so there a thin slab can be a cabinet's front (its depth comes
+    from the wall behind).
+
+    Parameters
+    ----------
+    points_aligned : (K, 3) float64, aligned frame, m: every sample
+    """
+    own = points_aligned[box.index]
+    lo, hi = np.percentile(own, [EXTENT_PERCENTILE, 100 - EXTENT_PERCENTILE], axis=0)
+    size = hi - lo
+    if size[2] < PANEL_MIN_HEIGHT:
+        return False
+    if (room.ceiling and room.top_z - hi[2] < CEILING_REACH
+            and max(size[0], size[1]) <= COLUMN_MAX_WIDTH):
+        return True
+    return room.viewpoint is None and min(size[0], size[1]) < PANEL_MAX_THICKNESS
+
+
 def drop_clutter(
     candidates: list[Candidate],
     points_aligned: NDArray[np.float64],
     sigma: NDArray[np.float64],
     params: Parameters,
+    room: RoomBounds,
 ) -> list[Candidate]:
     """The candidates that are objects: not flat, not a wall fragment, not
-    too little of a box (their confidence, as they are now).
+    structure (``_is_structure``), not too little of a box (their
+    confidence, as they are now).
 
     Parameters
     ----------
@@ -98,6 +173,14 @@ def drop_clutter(
         thin = min(size[0], size[1]) < 2 * voxel
         if thin and size[2] >= params.wall_min_height and box.attached_to is None:
             continue  # a tall, thin, free-standing surface: a wall fragment
+        if min(size[0], size[1]) < SLIVER_THIN and box.attached_to is None:
+            continue  # a free-standing sliver: a fragment of a surface
+        if _is_structure(box, points_aligned, room):
+            continue
+        own = points_aligned[box.index]
+        if np.mean(np.all((own >= box.lo - MIN_SIZE) & (own <= box.hi + MIN_SIZE), axis=1)) \
+                < MIN_OWN_INSIDE:
+            continue  # the room's shell or its neighbours took most of it
         least = MIN_ROUND_CONFIDENCE if box.shape == "round" else MIN_OBJECT_CONFIDENCE
         if _rating(box, points_aligned, sigma, params)[1] < least:
             continue  # too little of a box in it: clutter

@@ -41,6 +41,13 @@ ITEM_CONTINUES = 0.2
 STANDING_MIN_HEIGHT = 0.3
 #: What stands on a support is at most this wide, m.
 ITEM_MAX = 0.8
+#: A part of this top-view area, m^2, or more that fills less than this share
+#: of its outline is cut into rectangles, where a cut raises the fill by this.
+RECT_MIN_AREA = 0.5
+RECT_FILL = 0.6
+RECT_GAIN = 0.2
+#: A part no wider than this, m, is not split where its top steps (a chair).
+SEAT_SIZED = 0.9
 #: Least samples of an object.
 MIN_OBJECT_SAMPLES = 30
 #: Things under this size across are also split at fine gaps between their
@@ -48,19 +55,40 @@ MIN_OBJECT_SAMPLES = 30
 FINE_GAP_MAX_SIZE = 1.0
 FINE_GAP = 0.015
 FINE_GAP_MIN_SIDE = 0.05
+#: A top that things can stand under (a table's, a desk's) covers at least
+#: this much, m^2, and has at least this much room under it, m.
+UNDER_TOP_MIN_AREA = 0.2
+UNDER_MIN_CLEARANCE = 0.3
+#: What stands under such a top without touching its underside (a chair
+#: tucked under a table) is its own object when it rises this high, m.
+UNDER_MIN_HEIGHT = 0.2
+#: A piece under a top that touches its underside is still a thing of its
+#: own when it has a seat: a flat layer this far under the top, m, of this
+#: area, m^2.
+SEAT_BELOW_TOP = 0.15
+SEAT_MIN_AREA = 0.06
+#: A thing cut from a top is tucked under it when this share of its
+#: columns lies under the top.
+TUCKED_SHARE = 0.3
+#: A top's cells are empty in this many layers above its own.
+TOP_OPEN_LAYERS = 3
+#: How many tops deep a component is cut (a table row, its chairs, theirs).
+UNDER_MAX_DEPTH = 4
 #: Voxels of the object grid above which no objects are looked for (memory).
 MAX_GRID_VOXELS = 50_000_000
 
 log = logging.getLogger(__name__)
 
 
-def segment(points: NDArray[np.float64], params: Parameters) -> list[NDArray[np.int64]]:
+def segment(points: NDArray[np.float64], params: Parameters
+            ) -> tuple[list[NDArray[np.int64]], NDArray[np.bool_]]:
     """Cut the candidate samples into parts, one per candidate object (thesis 5.1).
 
     Connected components of the occupied voxels (26-neighbours) with at
-    least ``params.min_object_voxels`` voxels are split where one thing
-    stands on another and where two stand side by side; small parts are
-    then split at fine gaps between their samples.
+    least ``params.min_object_voxels`` voxels are split where something
+    stands under a top without touching it (a chair tucked under a table),
+    where one thing stands on another and where two stand side by side;
+    small parts are then split at fine gaps between their samples.
 
     Parameters
     ----------
@@ -73,26 +101,30 @@ def segment(points: NDArray[np.float64], params: Parameters) -> list[NDArray[np.
     parts : list of (n,) int64
         Each part's samples, ascending indices into ``points``: first the
         parts of the voxel grid, then those split off at fine gaps.
+    tucked : (len(parts),) bool
+        The parts that were cut from under a top: their boxes may reach
+        under it (``constraints.separate``).
     """
     if len(points) == 0:
-        return []
+        return [], np.zeros(0, dtype=bool)
     voxel = params.object_voxel
     origin = points.min(axis=0) - voxel
     cells = np.floor((points - origin) / voxel).astype(np.int64)
     dims = cells.max(axis=0) + 2
     if int(np.prod(dims)) > MAX_GRID_VOXELS:
         log.warning("object grid of %s voxels is too large; no objects", dims.tolist())
-        return []
-    part_grid, n_parts = _part_grid(cells, dims, params)
+        return [], np.zeros(0, dtype=bool)
+    part_grid, tucked_parts = _part_grid(cells, dims, params)
     part_of = part_grid[cells[:, 0], cells[:, 1], cells[:, 2]]
-    parts = [np.flatnonzero(part_of == p) for p in range(1, n_parts + 1)]
-    return _split_parts_at_fine_gaps(points, parts)
+    parts = [np.flatnonzero(part_of == p) for p in range(1, len(tucked_parts) + 1)]
+    return _split_parts_at_fine_gaps(points, parts, tucked_parts)
 
 
 def _part_grid(
     cells: NDArray[np.int64], dims: NDArray[np.int64], params: Parameters
-) -> tuple[NDArray[np.int32], int]:
-    """The occupied voxels numbered by part (0: in no part), and the number of parts.
+) -> tuple[NDArray[np.int32], list[bool]]:
+    """The occupied voxels numbered by part (0: in no part), and for each part
+    (numbers 1, 2, ...) whether it was cut from under a top.
 
     Parameters
     ----------
@@ -103,59 +135,183 @@ def _part_grid(
     occupied[cells[:, 0], cells[:, 1], cells[:, 2]] = True
     components, _ = ndimage.label(occupied, structure=np.ones((3, 3, 3)))
     part_grid = np.zeros(tuple(dims), dtype=np.int32)
-    n_parts = 0
+    tucked: list[bool] = []
     for k, slices in enumerate(ndimage.find_objects(components), start=1):
         if slices is None:
             continue
         mask = components[slices] == k
         if mask.sum() < params.min_object_voxels:
             continue
-        for piece in _split_component(mask, params):
-            n_parts += 1
-            part_grid[slices][piece] = n_parts
-    return part_grid, n_parts
+        for piece, under in _split_component(mask, params):
+            tucked.append(under)
+            part_grid[slices][piece] = len(tucked)
+    return part_grid, tucked
 
 
-def _split_component(mask: NDArray[np.bool_], params: Parameters) -> Iterator[NDArray[np.bool_]]:
-    """The parts of one connected component, each large enough to be an object.
+def _split_component(mask: NDArray[np.bool_], params: Parameters
+                     ) -> Iterator[tuple[NDArray[np.bool_], bool]]:
+    """The parts of one connected component, each large enough to be an
+    object, and whether it was cut from under a top.
 
     Parameters
     ----------
     mask : (nx, ny, nz) bool: the component's voxels, in its bounding box
     """
     voxel = params.object_voxel
-    for stacked in _split_stacked(mask, round(ITEM_MAX / voxel), voxel,
-                                  params.min_object_voxels):
-        for part in _split_side_by_side(stacked, voxel, params.split_jump):
-            labelled, n_pieces = ndimage.label(part, structure=np.ones((3, 3, 3)))
-            for piece in range(1, n_pieces + 1):
-                piece_mask = labelled == piece
-                if piece_mask.sum() >= params.min_object_voxels:
-                    yield piece_mask
+    for unit, under in _split_under(mask, voxel, params.min_object_voxels, UNDER_MAX_DEPTH):
+        for stacked in _split_stacked(unit, round(ITEM_MAX / voxel), voxel,
+                                      params.min_object_voxels):
+            for part in _split_side_by_side(stacked, voxel, params.split_jump):
+                labelled, n_pieces = ndimage.label(part, structure=np.ones((3, 3, 3)))
+                for piece in range(1, n_pieces + 1):
+                    piece_mask = labelled == piece
+                    if piece_mask.sum() >= params.min_object_voxels:
+                        yield piece_mask, under
+
+
+def _split_under(mask: NDArray[np.bool_], voxel: float, min_voxels: int, depth: int
+                 ) -> list[tuple[NDArray[np.bool_], bool]]:
+    """Separate what stands under a top without touching its underside.
+
+    The tops are the layer of largest area with much less above it and at
+    least ``UNDER_MIN_CLEARANCE`` of room below (``_top_layer``): each of
+    its regions of ``UNDER_TOP_MIN_AREA`` or more, once thin attachments
+    are opened away, is a top (one table's, or a row of desks'). Below
+    them, each connected piece that does not touch a top's underside (legs,
+    side panels and pedestals do), rises ``UNDER_MIN_HEIGHT`` and holds
+    ``min_voxels`` is a thing of its own: a chair tucked under a table. It
+    takes along what goes on above the tops' height from its own columns,
+    outside the tops (the chair's back past the table's edge). Those things
+    are cut again in turn (a second desk row joined through its chairs),
+    ``depth`` deep.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the voxels of one connected component
+    voxel : float, m: the grid's voxel
+
+    Returns
+    -------
+    list of (mask, tucked)
+        What holds the tops first (``tucked`` False), then each thing cut
+        from under them (``tucked`` True); ``[(mask, False)]`` when nothing is.
+    """
+    t = _top_layer(mask, voxel)
+    if t < 0 or depth <= 0:
+        return [(mask, False)]
+    # A top is open above: what goes on up through its height (a sofa's
+    # back, a chair's back past a table's edge) is not top. Where something
+    # stands on it (a shelf unit on a desk), its columns are empty below.
+    layer = mask[:, :, t - 1 : t + 2].any(axis=2)
+    covered = mask[:, :, t + 2 : t + 2 + TOP_OPEN_LAYERS].any(axis=2)
+    through = covered & mask[:, :, max(0, t - 1 - TOP_OPEN_LAYERS) : t - 1].any(axis=2)
+    opened = ndimage.binary_opening(layer & ~covered, structure=np.ones((3, 3), dtype=bool))
+    regions, _ = ndimage.label(opened)
+    sizes = np.bincount(regions.ravel())
+    tops = np.flatnonzero(sizes * voxel**2 >= UNDER_TOP_MIN_AREA)
+    tops = tops[tops > 0]
+    if len(tops) == 0:
+        return [(mask, False)]
+    footprint = ndimage.binary_fill_holes(np.isin(regions, tops) | (layer & covered & ~through))
+    # The top's edge: its legs and sides stand in the cells around it.
+    edge = ndimage.binary_dilation(footprint, structure=np.ones((3, 3), dtype=bool))
+    below = mask.copy()
+    below[:, :, t - 1 :] = False
+    pieces, _ = ndimage.label(below, structure=np.ones((3, 3, 3)))
+    beside = mask.copy()
+    beside[:, :, : t - 1] = False
+    beside &= ~footprint[:, :, None]
+    host = mask.copy()
+    out: list[tuple[NDArray[np.bool_], bool]] = []
+    min_layers = max(2, round(UNDER_MIN_HEIGHT / voxel))
+    for k, box_slices in enumerate(ndimage.find_objects(pieces), start=1):
+        if box_slices is None or box_slices[2].stop - box_slices[2].start < min_layers:
+            continue
+        piece = pieces == k
+        if int(piece.sum()) < min_voxels or _holds_up(piece, edge, t, voxel):
+            continue
+        # What rises on from it outside the tops, in its own columns.
+        columns = ndimage.binary_dilation(piece.any(axis=2), structure=np.ones((3, 3), bool))
+        joined, _ = ndimage.label(piece | (beside & columns[:, :, None]),
+                                  structure=np.ones((3, 3, 3)))
+        thing = np.isin(joined, np.unique(joined[piece])) & host
+        host &= ~thing
+        # Tucked when it is under the top, not only beside it.
+        own = piece.any(axis=2)
+        tucked = float((own & footprint).sum()) >= TUCKED_SHARE * float(own.sum())
+        out.extend((sub, tucked or inner) for sub, inner in
+                   _split_under(thing, voxel, min_voxels, depth - 1))
+    if not out:
+        return [(mask, False)]
+    return [(host, False), *out]
+
+
+def _holds_up(piece: NDArray[np.bool_], edge: NDArray[np.bool_], t: int,
+              voxel: float) -> bool:
+    """Whether ``piece``, below the tops at layer ``t``, is part of what holds them up.
+
+    It is when it reaches up under the tops (its layer just under them
+    meets their ``edge``: legs, side panels, a pedestal) and has no seat of
+    its own: a flat layer at least ``SEAT_BELOW_TOP`` under the top covering
+    ``SEAT_MIN_AREA`` (a chair whose arms reach the table's underside has
+    one; side faces and legs are not flat).
+    """
+    if not (piece[:, :, t - 2] & edge).any():
+        return False
+    low = t - 1 - max(1, round(SEAT_BELOW_TOP / voxel))
+    if low <= 0:
+        return True
+    # A flat cell's column holds little within two layers of it (a side
+    # face's holds all five).
+    window = ndimage.uniform_filter1d(piece.astype(np.float64), 5, axis=2, mode="constant")
+    flat = piece & (window * 5 <= 2.5)
+    return int(flat[:, :, :low].sum(axis=(0, 1)).max()) * voxel**2 < SEAT_MIN_AREA
+
+
+def _top_layer(mask: NDArray[np.bool_], voxel: float) -> int:
+    """The layer of a top things may stand under in ``mask``, -1 if none.
+
+    It is the layer of largest area (at least ``UNDER_TOP_MIN_AREA``) whose
+    next two layers hold much less (``SUPPORT_DROP``), at least
+    ``UNDER_MIN_CLEARANCE`` above the component's bottom.
+    """
+    area = mask.sum(axis=(0, 1))
+    bottom = int(np.argmax(area > 0))
+    padded = np.r_[area, 0, 0]
+    above = 0.5 * (padded[1:-1] + padded[2:])
+    ok = (area * voxel**2 >= UNDER_TOP_MIN_AREA) & (above < SUPPORT_DROP * area)
+    ok[: bottom + max(2, round(UNDER_MIN_CLEARANCE / voxel))] = False
+    if not ok.any():
+        return -1
+    return int(np.argmax(np.where(ok, area, -1)))
 
 
 def _split_parts_at_fine_gaps(
-    points: NDArray[np.float64], parts: list[NDArray[np.int64]]
-) -> list[NDArray[np.int64]]:
+    points: NDArray[np.float64], parts: list[NDArray[np.int64]], tucked: list[bool]
+) -> tuple[list[NDArray[np.int64]], NDArray[np.bool_]]:
     """Small things touching each other (items side by side on a table) are
     often apart by less than a voxel: split each part at the gaps between its
-    samples. A part keeps its first piece; the others follow all the parts.
+    samples. A part keeps its first piece; the others follow all the parts,
+    and are tucked when their part was.
 
     Parameters
     ----------
     points : (M, 3) float64, aligned frame, m
     parts : list of (n,) int64: indices into ``points``
+    tucked : whether each part was cut from under a top
     """
     kept: list[NDArray[np.int64]] = []
     split_off: list[NDArray[np.int64]] = []
-    for members in parts:
+    split_tucked: list[bool] = []
+    for members, under in zip(parts, tucked, strict=True):
         if len(members) < 2 * MIN_OBJECT_SAMPLES:
             kept.append(members)
             continue
         first, *others = _split_fine_gaps(points[members])
         kept.append(members[first])
         split_off.extend(members[piece] for piece in others)
-    return kept + split_off
+        split_tucked.extend([under] * len(others))
+    return kept + split_off, np.array(list(tucked) + split_tucked, dtype=bool)
 
 
 def density_edges(
@@ -305,7 +461,7 @@ def _is_item(
     )
     # Something flush with two or more sides of the support's outline
     # is the upper part of a taller neighbour, not an item on it.
-    flush = (px.min() <= x0) + (px.max() >= x1) + (py.min() <= y0) + (py.max() >= y1)
+    flush = int(px.min() <= x0) + int(px.max() >= x1) + int(py.min() <= y0) + int(py.max() >= y1)
     return bool(
         x0 < cx < x1 and y0 < cy < y1 and small and flush <= 1
         and _continues_below(piece, mask, best) < ITEM_CONTINUES
@@ -360,6 +516,9 @@ def _split_side_by_side(
     mask : (nx, ny, nz) bool: the voxels of one connected component
     """
     columns = mask.any(axis=2)
+    xs, ys = np.nonzero(columns)
+    if max(np.ptp(xs), np.ptp(ys)) * voxel <= SEAT_SIZED:
+        return _split_gaps(mask, voxel)  # a chair's back above its seat is one chair
     top = np.where(columns, mask.shape[2] - 1 - np.argmax(mask[..., ::-1], axis=2), -1)
     jump_vox = max(1.0, jump / voxel)
     ids = -np.ones(columns.shape, dtype=np.int64)
@@ -382,7 +541,7 @@ def _split_side_by_side(
     min_columns = max(4, round((MIN_SPLIT_SIDE / voxel) ** 2 / 4))
     big = sizes >= min_columns
     if big.sum() <= 1:
-        return _split_gaps(mask, voxel)
+        return [q for g in _split_gaps(mask, voxel) for q in _split_to_rectangles(g, voxel)]
     # Small regions join the nearest large one.
     large = np.where(columns & big[np.maximum(region_map, 0)], region_map, -1)
     _, (ix, iy) = ndimage.distance_transform_edt(large < 0, return_indices=True)
@@ -390,7 +549,8 @@ def _split_side_by_side(
     parts: list[NDArray[np.bool_]] = []
     for r in np.flatnonzero(big):
         own = columns & (nearest == r)
-        parts.extend(_split_gaps(mask & own[:, :, None], voxel))
+        parts.extend(q for g in _split_gaps(mask & own[:, :, None], voxel)
+                     for q in _split_to_rectangles(g, voxel))
     return parts
 
 
@@ -412,6 +572,65 @@ def _split_gaps(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]
                     first[:, :i], second[:, i:] = mask[:, :i], mask[:, i:]
                 return [*_split_gaps(first, voxel), *_split_gaps(second, voxel)]
     return [mask]
+
+
+def _split_to_rectangles(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]]:
+    """Cut a part whose top view fills its outline poorly into rectangles.
+
+    Desks joined into an L or a U, or a deep cabinet beside a shallow one,
+    are one part whose columns fill little of their bounding rectangle. It
+    is cut, across x or y, where the two sides' bounding rectangles add up
+    to the least area, when that raises the fill by ``RECT_GAIN`` and both
+    sides are ``MIN_SPLIT_SIDE`` wide; each side is cut again in turn.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool: the voxels of one part
+    voxel : float, m: the grid's voxel
+    """
+    columns: NDArray[np.bool_] = np.asarray(mask.any(axis=2), dtype=bool)
+    xs, ys = np.nonzero(columns)
+    if len(xs) * voxel**2 < RECT_MIN_AREA:
+        return [mask]
+    x0, x1, y0, y1 = int(xs.min()), int(xs.max()) + 1, int(ys.min()), int(ys.max()) + 1
+    cols = columns[x0:x1, y0:y1]
+    n_cols = int(cols.sum())
+    fill = n_cols / cols.size
+    if fill >= RECT_FILL:
+        return [mask]
+    side = max(1, round(MIN_SPLIT_SIDE / voxel))
+    best: tuple[float, int, int] | None = None
+    for axis in (0, 1):
+        rows = cols if axis == 0 else cols.T  # rows[i]: the columns at index i along the axis
+        n = rows.shape[0]
+        if n < 2 * side:
+            continue
+        present = rows.any(axis=1)
+        width = rows.shape[1]
+        first = np.where(present, np.argmax(rows, axis=1), width)
+        last = np.where(present, width - 1 - np.argmax(rows[:, ::-1], axis=1), -1)
+        # Extents across the axis of each side, for a cut before index i.
+        lo_a, hi_a = np.minimum.accumulate(first), np.maximum.accumulate(last)
+        lo_b = np.minimum.accumulate(first[::-1])[::-1]
+        hi_b = np.maximum.accumulate(last[::-1])[::-1]
+        cut = np.arange(side, n - side + 1)
+        area = (cut * np.maximum(hi_a[cut - 1] - lo_a[cut - 1] + 1, 0)
+                + (n - cut) * np.maximum(hi_b[cut] - lo_b[cut] + 1, 0))
+        k = int(np.argmin(area))
+        if best is None or area[k] < best[0]:
+            best = (float(area[k]), axis, int(cut[k]))
+    if best is None or n_cols / best[0] < fill + RECT_GAIN:
+        return [mask]
+    _, axis, i = best
+    first_side = np.zeros_like(mask)
+    second_side = np.zeros_like(mask)
+    origin = x0 if axis == 0 else y0
+    if axis == 0:
+        first_side[: origin + i], second_side[origin + i :] = mask[: origin + i], mask[origin + i :]
+    else:
+        first_side[:, : origin + i] = mask[:, : origin + i]
+        second_side[:, origin + i :] = mask[:, origin + i :]
+    return [*_split_to_rectangles(first_side, voxel), *_split_to_rectangles(second_side, voxel)]
 
 
 def _split_fine_gaps(points: NDArray[np.float64]) -> list[NDArray[np.bool_]]:

@@ -128,7 +128,8 @@ class Result:
 def run(parts: list[Samples], viewpoint: tuple[float, float, float] | None = None) -> Result:
     points = np.vstack([p for p, _ in parts])
     normals = np.vstack([n for _, n in parts])
-    room = RoomBounds(floor_z=FLOOR_Z, top_z=TOP_Z, walls=WALLS, viewpoint=viewpoint)
+    room = RoomBounds(floor_z=FLOOR_Z, top_z=TOP_Z, walls=WALLS, viewpoint=viewpoint,
+                      ceiling=True)
     cuboids, inside = find_objects(
         points, normals, np.zeros(len(points)), np.ones(len(points), dtype=bool), room,
         Parameters(),
@@ -221,6 +222,40 @@ def _furnished(rng: np.random.Generator) -> list[Samples]:
     return parts
 
 
+def _legs(lo: tuple[float, float], hi: tuple[float, float], top: float,
+          rng: np.random.Generator, side: float = 0.04) -> list[Samples]:
+    """Four square legs, ``side`` wide, at the corners of ``lo``-``hi``, up to ``top``."""
+    return [box_samples(rng, (x, y, 0.0), (x + side, y + side, top), AROUND[:4])
+            for x in (lo[0], hi[0] - side) for y in (lo[1], hi[1] - side)]
+
+
+def _tucked(rng: np.random.Generator) -> list[Samples]:
+    # A table on four legs and an office chair pushed under it: its seat
+    # reaches 0.2 m under the top, its arms up to 2 cm under the top's
+    # underside (one component on the object grid), its back stands past
+    # the table's edge.
+    table = [box_samples(rng, (1.0, 1.0, 0.72), (2.2, 1.8, 0.75), AROUND),
+             *_legs((1.0, 1.0), (2.2, 1.8), 0.72, rng)]
+    chair = [box_samples(rng, (1.4, 1.6, 0.42), (1.85, 2.05, 0.46), AROUND),
+             box_samples(rng, (1.4, 2.01, 0.46), (1.85, 2.05, 0.95), AROUND),
+             *(box_samples(rng, (x, 1.62, 0.46), (x + 0.04, 2.01, 0.70), AROUND)
+               for x in (1.4, 1.81)),
+             *_legs((1.4, 1.6), (1.85, 2.05), 0.42, rng, 0.03)]
+    return table + chair
+
+
+def _door_leaf(rng: np.random.Generator) -> list[Samples]:
+    # An open door's leaf, 4 cm thick and 2 m tall, 15 cm in front of
+    # wall_0 and parallel to it: close enough to be put against the wall.
+    return [box_samples(rng, (2.0, 0.15, 0.0), (2.9, 0.19, 2.0), AROUND)]
+
+
+def _column(rng: np.random.Generator) -> list[Samples]:
+    # A column from the floor to the ceiling, and a cabinet beside it.
+    return [box_samples(rng, (3.0, 2.0, 0.0), (3.3, 2.3, TOP_Z), AROUND[:4]),
+            box_samples(rng, (2.2, 2.0, 0.0), (2.9, 2.5, 0.8), AROUND)]
+
+
 SCENES = {
     "gravity": (_gravity, None),
     "stacked": (_stacked, None),
@@ -233,7 +268,12 @@ SCENES = {
     "box": (_box, None),
     "furnished": (_furnished, None),
     "hutch": (_hutch, None),
+    "tucked": (_tucked, None),
+    "door_leaf": (_door_leaf, None),
+    "column": (_column, None),
 }
+#: Scenes whose objects may overlap: a chair's box reaches under the table top.
+OVERLAPPING = ("tucked",)
 
 
 @pytest.fixture(scope="module")
@@ -291,6 +331,31 @@ def test_a_shelf_unit_on_a_desk_is_its_own_object_standing_on_it(
     np.testing.assert_allclose(shelf.hi, [2.5, 1.85, 1.7], atol=0.02)
     np.testing.assert_allclose(item.hi, [1.8, 1.3, 0.9], atol=0.02)
     assert shelf.supported_by == desk.id and item.supported_by == desk.id
+
+
+def test_a_chair_tucked_under_a_table_is_its_own_object(scenes: dict[str, Result]) -> None:
+    cuboids = scenes["tucked"].cuboids
+    assert len(cuboids) == 2, [(c.lo, c.hi) for c in cuboids]
+    table, chair = sorted(cuboids, key=lambda c: -float(c.size[0] * c.size[1]))
+
+    np.testing.assert_allclose(table.lo, [1.0, 1.0, 0.0], atol=0.03)
+    np.testing.assert_allclose(table.hi, [2.2, 1.8, 0.75], atol=0.03)
+    np.testing.assert_allclose(chair.lo, [1.4, 1.6, 0.0], atol=0.03)
+    np.testing.assert_allclose(chair.hi, [1.85, 2.05, 0.95], atol=0.03)
+    assert chair.supported_by == "floor" and table.supported_by == "floor"
+    # The only overlap is the chair's seat under the table top.
+    assert shell_violations(cuboids, FLOOR_Z, TOP_Z, WALLS)[0].startswith(
+        f"{table.id} and {chair.id} overlap")
+
+
+def test_an_open_door_leaf_and_a_column_are_no_objects(scenes: dict[str, Result]) -> None:
+    assert scenes["door_leaf"].cuboids == ()
+    (cabinet,) = scenes["column"].cuboids
+
+    np.testing.assert_allclose(cabinet.lo, [2.2, 2.0, 0.0], atol=0.02)
+    np.testing.assert_allclose(cabinet.hi, [2.9, 2.5, 0.8], atol=0.02)
+    column = scenes["column"].points[:, 0] >= 2.95
+    assert np.all(scenes["column"].object_of_sample[column] == -1)
 
 
 def test_a_box_near_a_wall_gets_its_back_on_the_wall(scenes: dict[str, Result]) -> None:
@@ -416,7 +481,7 @@ def shell_violations(
     return found
 
 
-@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("name", [n for n in SCENES if n not in OVERLAPPING])
 def test_objects_never_intersect_nor_leave_the_room(
     scenes: dict[str, Result], name: str
 ) -> None:
