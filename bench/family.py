@@ -47,7 +47,13 @@ if str(REPO) not in sys.path:  # run as a script: make ``bench`` importable
 import numpy as np  # noqa: E402
 
 from bench.accuracy import _fmt, _jsonable, load_baseline, load_project, run_method  # noqa: E402
-from bench.metrics import PRED_MODES, TRUE_MODES, wilson_interval  # noqa: E402
+from bench.metrics import (  # noqa: E402
+    PRED_MODES,
+    TRUE_MODES,
+    reliability,
+    reliability_table,
+    wilson_interval,
+)
 from core.camera import Intrinsics  # noqa: E402
 from core.inputs import DepthFrame, PointCloud  # noqa: E402
 from core.synthetic import (  # noqa: E402
@@ -709,6 +715,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{TITLES[kind]}: {method}, objects (counts pooled; failure modes: true objects "
                 "merged / split / poor fit / missed, boxes merged / fragment / false)",
                 kind, kind_results, method, objects=True) + "\n")
+            metrics = [r["metrics"][method] for r in kind_results if method in r["metrics"]]
+            confidence = [c for m in metrics for c in m.get("obj_pred_confidence", [])]
+            if confidence:
+                rel = reliability(confidence,
+                                  [v for m in metrics for v in m.get("obj_pred_iou", [])])
+                report.setdefault("reliability", {})[f"{method}/{kind}"] = rel
+                print(reliability_table(
+                    f"{TITLES[kind]}: {method}, cuboid confidence against how often such a "
+                    "cuboid is a true object (IoU >= 0.25)", rel) + "\n")
             rows = target_rows(kind, kind_results, method)
             report["targets"][f"{method}/{kind}"] = rows
             print(targets_table(f"{TITLES[kind]}: {method}, targets", rows) + "\n")

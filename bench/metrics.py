@@ -557,11 +557,14 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
         ``obj_iou_sum``. ``obj_precision25`` is the fraction of the
         ``obj_pred`` cuboids matched with IoU >= 0.25 to some true object (a
         cuboid on a round thing or on a hidden object is not spurious),
-        ``obj_pred_hit25`` its count. ``round_iou`` is the mean IoU of the
-        counted round objects that got a cuboid (IoU > 0; ``round_matched`` of
-        ``round_true``), outside the targets. ``f1_object`` is the F1 of label
-        4 (object) per valid sample. ``obj_true_<mode>`` / ``obj_pred_<mode>``
-        count the failure modes of :func:`_object_modes`.
+        ``obj_pred_hit25`` its count; ``obj_pred_confidence`` and
+        ``obj_pred_iou`` list each cuboid's confidence and the IoU of its
+        assignment (0 when unassigned), for :func:`reliability`.
+        ``round_iou`` is the mean IoU of the counted round objects that got a
+        cuboid (IoU > 0; ``round_matched`` of ``round_true``), outside the
+        targets. ``f1_object`` is the F1 of label 4 (object) per valid
+        sample. ``obj_true_<mode>`` / ``obj_pred_<mode>`` count the failure
+        modes of :func:`_object_modes`.
     """
     nan = float("nan")
     boxes, round_ = object_candidates(truth, kind)
@@ -609,6 +612,8 @@ def object_metrics(rec: Any, truth: GroundTruth, kind: str,
         "round_matched": len(round_iou),
         "round_iou": float(round_iou.mean()) if len(round_iou) else nan,
         "f1_object": f1_score(labels[valid] == LABEL_OBJECT, ref[valid] == LABEL_OBJECT),
+        "obj_pred_confidence": [float(c.confidence) for c in cuboids],
+        "obj_pred_iou": pred_best.tolist(),
         **modes,
     }
 
@@ -702,7 +707,8 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArr
         ``poor_fit``; an unmatched cuboid is ``merged`` (it holds most of two
         or more objects), a ``fragment`` (it holds a piece of one) or
         ``false`` (it holds no piece of any object). ``true_modes`` and
-        ``pred_modes`` count them.
+        ``pred_modes`` count them. ``pred_iou`` is each cuboid's assigned IoU
+        (0 when unassigned).
     """
     lo_p = np.asarray(pred_lo, dtype=np.float64).reshape(-1, 3)
     hi_p = np.asarray(pred_hi, dtype=np.float64).reshape(-1, 3)
@@ -724,6 +730,8 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArr
         out[f"f1_{name}"] = (2 * recall * precision / (recall + precision)
                              if n_true and n_pred and recall + precision > 0 else 0.0)
     out["mean_best_iou"] = float(iou.max(axis=0).mean()) if n_true and n_pred else 0.0
+    out["pred_iou"] = (np.where(assigned, iou, 0.0).max(axis=1).tolist() if n_true
+                       else [0.0] * n_pred)
     matched = assigned & (iou >= OBJECT_IOU_LOOSE)
     matched_t: NDArray[np.bool_] = np.asarray(matched.any(axis=0), dtype=bool)
     matched_p: NDArray[np.bool_] = np.asarray(matched.any(axis=1), dtype=bool)
@@ -756,6 +764,61 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArr
         pred_modes[mode] += 1
     out["true_modes"], out["pred_modes"] = true_modes, pred_modes
     return out
+
+
+#: Confidence bins of the reliability table.
+RELIABILITY_BINS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+def reliability(confidence: Sequence[float], iou: Sequence[float],
+                threshold: float = OBJECT_IOU_LOOSE) -> list[dict[str, float]]:
+    """How often a cuboid of each confidence is a true object (IoU >= ``threshold``).
+
+    Parameters
+    ----------
+    confidence, iou : one per cuboid, pooled over cases: its confidence and
+        the IoU of its one-to-one assignment to a true object (0 if none)
+
+    Returns
+    -------
+    list of dict
+        Per bin of ``RELIABILITY_BINS`` (the last one closed): ``lo``, ``hi``,
+        ``n``, ``mean_confidence`` and ``true_rate``; then one row ``lo`` 0,
+        ``hi`` 1 for all, whose ``ece`` is the expected calibration error
+        (the count-weighted mean of |true rate - mean confidence|).
+    """
+    c = np.asarray(confidence, dtype=np.float64)
+    hit = np.asarray(iou, dtype=np.float64) >= threshold
+    edges = np.asarray(RELIABILITY_BINS)
+    which = np.clip(np.searchsorted(edges, c, side="right") - 1, 0, len(edges) - 2)
+    rows: list[dict[str, float]] = []
+    gap = 0.0
+    for k in range(len(edges) - 1):
+        sel = which == k
+        n = int(sel.sum())
+        mean_c = float(c[sel].mean()) if n else math.nan
+        rate = float(hit[sel].mean()) if n else math.nan
+        if n:
+            gap += n * abs(rate - mean_c)
+        rows.append({"lo": float(edges[k]), "hi": float(edges[k + 1]), "n": n,
+                     "mean_confidence": mean_c, "true_rate": rate})
+    rows.append({"lo": 0.0, "hi": 1.0, "n": len(c),
+                 "mean_confidence": float(c.mean()) if len(c) else math.nan,
+                 "true_rate": float(hit.mean()) if len(c) else math.nan,
+                 "ece": gap / len(c) if len(c) else math.nan})
+    return rows
+
+
+def reliability_table(title: str, rows: Sequence[Mapping[str, float]]) -> str:
+    """:func:`reliability`'s rows as a printed table."""
+    lines = [title, f"{'confidence':>12} {'cuboids':>8} {'mean conf':>10} {'true rate':>10}"]
+    for r in rows:
+        label = "all" if "ece" in r else f"{r['lo']:.1f}-{r['hi']:.1f}"
+        lines.append(f"{label:>12} {r['n']:>8d} {r['mean_confidence']:>10.3f} "
+                     f"{r['true_rate']:>10.3f}")
+    if rows and "ece" in rows[-1]:
+        lines.append(f"expected calibration error {rows[-1]['ece']:.3f}")
+    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- one case
@@ -853,6 +916,7 @@ def failed_metrics(truth: GroundTruth, kind: str, error: str) -> dict[str, Any]:
         "obj_iou_sum": 0.0, "obj_hit25": 0, "obj_hit50": 0,
         "obj_recall25": 0.0 if n_objects else nan, "obj_recall50": 0.0 if n_objects else nan,
         "obj_pred_hit25": 0, "obj_precision25": nan,
+        "obj_pred_confidence": [], "obj_pred_iou": [],
         "round_true": len(round_), "round_matched": 0, "round_iou": nan, "f1_object": 0.0,
         # rooms: NaN, as no scene says whether it would have had rooms
         "room_iou": nan, "rooms_true": len(tuple(truth.rooms) or (truth.footprint,)),

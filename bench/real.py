@@ -70,6 +70,8 @@ from bench.metrics import (  # noqa: E402
     detection_scores,
     held_by_samples,
     label_scores,
+    reliability,
+    reliability_table,
 )
 from core.scene import (  # noqa: E402
     LABEL_CEILING,
@@ -635,9 +637,11 @@ def score_s3dis_objects(scene: Any, points_input: FloatArray, s3dis_labels: NDAr
     cuboids = tuple(scene.objects)
     lo = np.array([c.lo for c in cuboids], dtype=np.float64).reshape(-1, 3)
     hi = np.array([c.hi for c in cuboids], dtype=np.float64).reshape(-1, 3)
-    return detection_scores(lo, hi, [q.min(axis=0) for q in true_points],
-                            [q.max(axis=0) for q in true_points],
-                            held_by_samples(lo, hi, true_points))
+    scores = detection_scores(lo, hi, [q.min(axis=0) for q in true_points],
+                              [q.max(axis=0) for q in true_points],
+                              held_by_samples(lo, hi, true_points))
+    scores["pred_confidence"] = [float(c.confidence) for c in cuboids]
+    return scores
 
 
 def score_s3dis_run(outcome: Outcome, points_input: FloatArray, s3dis_labels: NDArray[np.integer],
@@ -777,6 +781,12 @@ def s3dis_objects_table(rows: Sequence[dict[str, Any]]) -> str:
             lines.append(f"  {method:<8} {key.replace('f1_', 'F1 @.'):<8} >= {target:.2f}: "
                          f"mean {values.mean():.3f}, min {values.min():.3f}  "
                          f"{'PASS' if values.min() >= target else 'MISS'}")
+        confidence = [c for r in mine for c in r.get("pred_confidence", [])]
+        if confidence:
+            lines.append("\n" + reliability_table(
+                f"S3DIS objects, {method}: cuboid confidence against how often such a cuboid "
+                "is a furniture instance (IoU >= 0.25), all runs pooled",
+                reliability(confidence, [v for r in mine for v in r.get("pred_iou", [])])))
     return "\n".join(lines)
 
 

@@ -263,9 +263,16 @@ def _holds_up(piece: NDArray[np.bool_], edge: NDArray[np.bool_], t: int,
         return True
     # A flat cell's column holds little within two layers of it (a side
     # face's holds all five).
+    # A seat is one connected patch of such cells in a layer (scattered
+    # cells of a thinly sampled side are not).
     window = ndimage.uniform_filter1d(piece.astype(np.float64), 5, axis=2, mode="constant")
     flat = piece & (window * 5 <= 2.5)
-    return int(flat[:, :, :low].sum(axis=(0, 1)).max()) * voxel**2 < SEAT_MIN_AREA
+    in_layer = np.zeros((3, 3, 3), dtype=bool)
+    in_layer[:, :, 1] = True
+    patches, n_patches = ndimage.label(flat[:, :, :low], structure=in_layer)
+    if n_patches == 0:
+        return True
+    return int(np.bincount(patches.ravel())[1:].max()) * voxel**2 < SEAT_MIN_AREA
 
 
 def _top_layer(mask: NDArray[np.bool_], voxel: float) -> int:
