@@ -766,6 +766,48 @@ def detection_scores(pred_lo: FloatArray, pred_hi: FloatArray, true_lo: FloatArr
     return out
 
 
+#: An observed face lies on its samples within this, m (real scans).
+FACE_ON_SAMPLES_M = 0.03
+#: A face's samples are where the outermost this share of them lie.
+FACE_PERCENTILE = 2.0
+
+
+def face_offsets(rec: Any) -> FloatArray:
+    """How far each cuboid's observed faces lie from the samples it holds, m.
+
+    For every cuboid and every face it reports observed (``faces_observed``),
+    the distance along the face's axis between the face and the
+    ``FACE_PERCENTILE`` outermost share of the samples labelled as the
+    cuboid (``rec.element_index``), in the scene's aligned frame.
+
+    Parameters
+    ----------
+    rec : Reconstruction-shaped (``scene.objects``, ``scene.elements``,
+        ``scene.frame.matrix``, ``element_index``, ``points_input``)
+    """
+    scene = rec.scene
+    index = {e.id: k for k, e in enumerate(scene.elements)}
+    element = np.asarray(rec.element_index).ravel()
+    points = np.asarray(rec.points_input, dtype=np.float64).reshape(-1, 3)
+    aligned = points @ np.asarray(scene.frame.matrix, dtype=np.float64).T
+    out: list[float] = []
+    for c in scene.objects:
+        own = aligned[element == index[c.id]]
+        own = own[np.all(np.isfinite(own), axis=1)]
+        if len(own) == 0:
+            continue
+        lo = np.asarray(c.center) - 0.5 * np.asarray(c.size)
+        hi = lo + np.asarray(c.size)
+        for face in getattr(c, "faces_observed", ()):
+            axis = "xyz".index(face[0])
+            if face[1] == "-":
+                out.append(abs(float(np.percentile(own[:, axis], FACE_PERCENTILE)) - lo[axis]))
+            else:
+                out.append(abs(hi[axis] - float(np.percentile(own[:, axis],
+                                                              100 - FACE_PERCENTILE))))
+    return np.asarray(out, dtype=np.float64)
+
+
 #: Confidence bins of the reliability table.
 RELIABILITY_BINS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 

@@ -63,11 +63,13 @@ from bench.accuracy import (  # noqa: E402
     load_project,
 )
 from bench.metrics import (  # noqa: E402
+    FACE_ON_SAMPLES_M,
     PRED_MODES,
     STRUCTURE_LABELS,
     TRUE_MODES,
     UP_CORRECT_DEG,
     detection_scores,
+    face_offsets,
     held_by_samples,
     label_scores,
     reliability,
@@ -691,6 +693,12 @@ def score_s3dis_run(outcome: Outcome, points_input: FloatArray, s3dis_labels: ND
     row["confusion"] = {name: counts[c].tolist() for c, name in enumerate(S3DIS_CLASSES)}
     if instances is not None:
         row["objects"] = score_s3dis_objects(scene, points_input, s3dis_labels, instances)
+        offsets = face_offsets(rec)
+        row["objects"]["faces_observed"] = len(offsets)
+        row["objects"]["face_median_cm"] = (100 * float(np.median(offsets)) if len(offsets)
+                                            else float("nan"))
+        row["objects"]["faces_within"] = (float(np.mean(offsets <= FACE_ON_SAMPLES_M))
+                                          if len(offsets) else float("nan"))
     return row
 
 
@@ -755,6 +763,9 @@ _S3DIS_OBJECT_COLUMNS = (
     Column("P", "@.5", "precision50", ".3f", 7),
     Column("F1", "@.5", "f1_50", ".3f", 7),
     Column("best", "IoU", "mean_best_iou", ".3f", 7),
+    Column("faces", "seen", "faces_observed", "d", 6),
+    Column("face", "cm", "face_median_cm", ".1f", 6),
+    Column("<=3cm", "", "faces_within", ".2f", 6),
     *(Column(m[:6], "true", f"t_{m}", "d", 7) for m in TRUE_MODES[1:]),
     *(Column(m[:6], "boxes", f"p_{m}", "d", 7) for m in PRED_MODES[1:]),
 )

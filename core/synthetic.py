@@ -41,7 +41,9 @@ attributes vary widely so that rare failures show:
   doors (a lintel above) and open passages. Each face of a slab is a truth
   wall; jambs, end caps and lintel undersides are wall samples of no element
   (-1). ``GroundTruth.rooms`` holds each room's free floor polygon;
-- furniture levels ``none``, ``sparse``, ``normal`` (the original),
+- furniture levels ``none``, ``sparse``, ``normal`` (the original), ``living``
+  (a table on legs with chairs around and under it, a sofa, a bed, shelf
+  units full of books: furniture of several boxes, one object each),
   ``crowded``, ``against_walls`` and ``wardrobes``;
 - clouds (:func:`sample_cloud`): poses ``upright``, ``tilted``, ``arbitrary``
   and ``permuted``, doors open onto an adjacent space (floor and walls of no
@@ -156,7 +158,8 @@ ROOM_KINDS = ("rectangular", "l_shaped", "alcove", "t_shaped", "u_shaped", "corr
               "two_rooms", "three_rooms", "corridor_rooms", "l_split")
 MULTI_ROOM_KINDS = ("two_rooms", "three_rooms", "corridor_rooms", "l_split")
 #: Furniture levels of :func:`make_room` ("normal" is the original furnishing).
-FURNITURE_LEVELS = ("none", "sparse", "normal", "crowded", "against_walls", "wardrobes")
+FURNITURE_LEVELS = ("none", "sparse", "normal", "living", "crowded", "against_walls",
+                    "wardrobes")
 #: Poses of :func:`sample_cloud` (``pose=True`` is "arbitrary", ``False`` the identity).
 CLOUD_POSES = ("identity", "upright", "tilted", "arbitrary", "permuted")
 #: Camera families of :func:`render_depth`.
@@ -277,12 +280,16 @@ class ObjectTruth(NamedTuple):
 class Box:
     """A furniture box (``kind="box"``) or an item on a table (``kind="item"``).
 
-    ``lo``/``hi`` are its corners in the world frame, metres.
+    ``lo``/``hi`` are its corners in the world frame, metres. Boxes of one
+    ``group`` (0 or more) are the parts of one piece of furniture (a
+    table's top and legs, a chair's seat, back and legs, a shelf unit and
+    the books on it): one true object, the bounds of its parts.
     """
 
     lo: Vec3
     hi: Vec3
     kind: Literal["box", "item"] = "box"
+    group: int = -1
 
     def __post_init__(self) -> None:
         if not all(h > lo for lo, h in zip(self.lo, self.hi, strict=True)):
@@ -489,12 +496,33 @@ class Room:
         return len(self.walls) - 2 * len(self.partitions)
 
     @property
-    def objects(self) -> tuple[ObjectTruth, ...]:
-        """Every object's bounding box in the world frame: boxes, cylinders, blobs."""
-        out: list[ObjectTruth] = []
+    def box_objects(self) -> tuple[int, ...]:
+        """For each box, the index of the object it is (a part of): boxes of one
+        group are one object, numbered where the group's first box stands."""
+        of_group: dict[int, int] = {}
+        out: list[int] = []
+        n_objects = 0
         for b in self.boxes:
-            lo, hi = np.asarray(b.lo), np.asarray(b.hi)
-            out.append(ObjectTruth(_vec3((lo + hi) / 2), _vec3(hi - lo), b.kind))
+            if b.group >= 0 and b.group in of_group:
+                out.append(of_group[b.group])
+                continue
+            if b.group >= 0:
+                of_group[b.group] = n_objects
+            out.append(n_objects)
+            n_objects += 1
+        return tuple(out)
+
+    @property
+    def objects(self) -> tuple[ObjectTruth, ...]:
+        """Every object's bounding box in the world frame: boxes (a group's
+        parts as one), cylinders, blobs."""
+        out: list[ObjectTruth] = []
+        owner = self.box_objects
+        for k in range(len(set(owner))):
+            parts = [b for b, o in zip(self.boxes, owner, strict=True) if o == k]
+            lo = np.min([b.lo for b in parts], axis=0)
+            hi = np.max([b.hi for b in parts], axis=0)
+            out.append(ObjectTruth(_vec3((lo + hi) / 2), _vec3(hi - lo), parts[0].kind))
         for c in self.cylinders:
             out.append(
                 ObjectTruth(
@@ -1306,7 +1334,8 @@ def _room(kind: str, footprint: tuple[Vec2, ...], h: float, openings: tuple[Open
             Opening(o.wall, float(o.start), float(o.end), float(o.bottom), float(o.top), o.kind)
             for o in openings
         ),
-        boxes=tuple(Box(_vec3(clean(b.lo)), _vec3(clean(b.hi)), b.kind) for b in boxes),
+        boxes=tuple(Box(_vec3(clean(b.lo)), _vec3(clean(b.hi)), b.kind, b.group)
+                    for b in boxes),
         cylinders=tuple(
             Cylinder((float(c.center[0]), float(c.center[1])), float(c.radius), c.bottom,
                      float(c.top))
@@ -1589,11 +1618,227 @@ def _furnish(level: str, gen: np.random.Generator, poly: FloatArray,
             add(_against_box(gen, walls, openings, poly, taken, h, (0.5, 2.0), (0.35, 0.65)))
         table_and_bin()
         return boxes, cylinders, []
+    if level == "living":
+        return _furnish_living(gen, poly, walls, openings, taken, h, items, round_objects)
     # wardrobes
     for _ in range(int(gen.integers(2, 5))):
         add(_against_box(gen, walls, openings, poly, taken, h, (1.0, 2.4), (0.55, 0.65),
                          (1.9, 2.2)))
     table_and_bin()
+    return boxes, cylinders, []
+
+
+#: Parts of composite furniture ("living"): a table's top and legs, a
+#: chair's seat, back and legs, boards of shelf units, m.
+TABLE_TOP_M = 0.03
+TABLE_LEG_M = 0.05
+CHAIR_SEAT_M = 0.05
+CHAIR_LEG_M = 0.035
+BOARD_M = 0.02
+
+
+def _legged_table(t: Box, group: int) -> list[Box]:
+    """A table in the footprint and height of ``t``: a top on four legs."""
+    lo, hi, top = t.lo, t.hi, t.hi[2]
+    parts = [Box((lo[0], lo[1], top - TABLE_TOP_M), (hi[0], hi[1], top), "box", group)]
+    for x in (lo[0], hi[0] - TABLE_LEG_M):
+        for y in (lo[1], hi[1] - TABLE_LEG_M):
+            parts.append(Box((x, y, 0.0), (x + TABLE_LEG_M, y + TABLE_LEG_M, top - TABLE_TOP_M),
+                             "box", group))
+    return parts
+
+
+def _chair(lo: FloatArray, hi: FloatArray, seat: float, back: float, axis: int, sign: int,
+           group: int) -> list[Box]:
+    """A chair on ``lo``-``hi`` (x, y): seat at ``seat`` m, a back up to ``back`` m
+    on its ``sign`` side along ``axis``, four legs."""
+    parts = [Box((lo[0], lo[1], seat - CHAIR_SEAT_M), (hi[0], hi[1], seat), "box", group)]
+    b_lo, b_hi = np.array([lo[0], lo[1], seat]), np.array([hi[0], hi[1], back])
+    if sign > 0:
+        b_lo[axis] = hi[axis] - CHAIR_SEAT_M
+    else:
+        b_hi[axis] = lo[axis] + CHAIR_SEAT_M
+    parts.append(Box(_vec3(b_lo), _vec3(b_hi), "box", group))
+    for x in (lo[0], hi[0] - CHAIR_LEG_M):
+        for y in (lo[1], hi[1] - CHAIR_LEG_M):
+            parts.append(Box((x, y, 0.0), (x + CHAIR_LEG_M, y + CHAIR_LEG_M,
+                                           seat - CHAIR_SEAT_M), "box", group))
+    return parts
+
+
+def _chairs_at(gen: np.random.Generator, table: Box, poly: FloatArray, taken: Taken,
+               groups: Iterator[int]) -> list[Box]:
+    """2-4 chairs at a legged table's sides, half of them pushed under its top
+    (the seat 15-25 cm under it, the back outside)."""
+    out: list[Box] = []
+    t_lo, t_hi = np.asarray(table.lo[:2]), np.asarray(table.hi[:2])
+    # A chair may reach under the table's top: only the rest must stay clear.
+    others = [r for r in taken if not (np.allclose(r[0], t_lo) and np.allclose(r[1], t_hi))]
+    for _ in range(int(gen.integers(2, 5))):
+        for _attempt in range(8):
+            size = gen.uniform(0.42, 0.5)
+            c, sign = int(gen.integers(2)), (1 if gen.random() < 0.5 else -1)
+            reach = -gen.uniform(0.15, 0.25) if gen.random() < 0.5 else gen.uniform(0.03, 0.12)
+            lo, hi = np.zeros(2), np.zeros(2)
+            if sign > 0:
+                lo[c] = t_hi[c] + reach
+            else:
+                lo[c] = t_lo[c] - reach - size
+            hi[c] = lo[c] + size
+            o = 1 - c
+            if t_hi[o] - t_lo[o] < size + 2 * TABLE_LEG_M + 0.06:
+                continue
+            lo[o] = gen.uniform(t_lo[o] + TABLE_LEG_M + 0.03, t_hi[o] - TABLE_LEG_M - 0.03 - size)
+            hi[o] = lo[o] + size
+            if not _rect_inside(lo, hi, poly, 0.05) or _overlaps(lo, hi, others, 0.02):
+                continue
+            taken.append((lo, hi))
+            others.append((lo, hi))
+            seat = gen.uniform(0.42, 0.48)
+            out += _chair(lo, hi, seat, gen.uniform(0.8, 0.95), c, sign, next(groups))
+            break
+    return out
+
+
+def _wall_side(box: Box, walls: tuple[WallTruth, ...]) -> tuple[int, int]:
+    """The (axis, side) of ``box``'s face that stands on a wall (from ``_against_box``)."""
+    for w in walls:
+        a = w.axis_index
+        for side, face in ((-1, box.lo[a]), (1, box.hi[a])):
+            if abs(face - w.offset) < 1e-6 and w.inward == -side:
+                return a, side
+    return 0, -1
+
+
+def _sofa(box: Box, walls: tuple[WallTruth, ...], group: int) -> list[Box]:
+    """A sofa in ``box``: a base to 0.42 m, a back on the wall's side, two arms."""
+    a, side = _wall_side(box, walls)
+    lo, hi = np.asarray(box.lo, dtype=float), np.asarray(box.hi, dtype=float)
+    base_hi = hi.copy()
+    base_hi[2] = 0.42
+    back_lo = lo.copy()
+    back_hi = hi.copy()
+    if side > 0:
+        back_lo[a] = hi[a] - 0.2
+    else:
+        back_hi[a] = lo[a] + 0.2
+    parts = [Box(_vec3(lo), _vec3(base_hi), "box", group),
+             Box((back_lo[0], back_lo[1], 0.42), _vec3(back_hi), "box", group)]
+    o = 1 - a
+    for end in (-1, 1):
+        arm_lo, arm_hi = lo.copy(), hi.copy()
+        arm_lo[2], arm_hi[2] = 0.42, 0.62
+        if end > 0:
+            arm_lo[o] = hi[o] - 0.18
+        else:
+            arm_hi[o] = lo[o] + 0.18
+        parts.append(Box(_vec3(arm_lo), _vec3(arm_hi), "box", group))
+    return parts
+
+
+def _bed(box: Box, walls: tuple[WallTruth, ...], group: int) -> list[Box]:
+    """A bed in ``box``: a frame to 0.25 m, a mattress to 0.5 m, a headboard on the wall."""
+    a, side = _wall_side(box, walls)
+    lo, hi = np.asarray(box.lo, dtype=float), np.asarray(box.hi, dtype=float)
+    frame_hi = hi.copy()
+    frame_hi[2] = 0.25
+    head_lo, head_hi = lo.copy(), hi.copy()
+    if side > 0:
+        head_lo[a] = hi[a] - 0.06
+    else:
+        head_hi[a] = lo[a] + 0.06
+    mat_lo, mat_hi = lo + 0.03, hi - 0.03
+    mat_lo[2], mat_hi[2] = 0.25, 0.5
+    return [Box(_vec3(lo), _vec3(frame_hi), "box", group),
+            Box(_vec3(mat_lo), _vec3(mat_hi), "box", group),
+            Box((head_lo[0], head_lo[1], 0.25), _vec3(head_hi), "box", group)]
+
+
+def _shelf_unit(gen: np.random.Generator, box: Box, walls: tuple[WallTruth, ...],
+                group: int) -> list[Box]:
+    """An open shelf unit in ``box`` (back on the wall), full of books: one object."""
+    a, side = _wall_side(box, walls)
+    o = 1 - a
+    lo, hi = np.asarray(box.lo, dtype=float), np.asarray(box.hi, dtype=float)
+    parts: list[Box] = []
+
+    def board(b_lo: FloatArray, b_hi: FloatArray) -> None:
+        parts.append(Box(_vec3(b_lo), _vec3(b_hi), "box", group))
+
+    back_lo, back_hi = lo.copy(), hi.copy()
+    if side > 0:
+        back_lo[a] = hi[a] - BOARD_M
+    else:
+        back_hi[a] = lo[a] + BOARD_M
+    board(back_lo, back_hi)
+    for end in (-1, 1):
+        s_lo, s_hi = lo.copy(), hi.copy()
+        if end > 0:
+            s_lo[o] = hi[o] - BOARD_M
+        else:
+            s_hi[o] = lo[o] + BOARD_M
+        board(s_lo, s_hi)
+    levels = np.arange(0.0, hi[2] - 0.2, gen.uniform(0.3, 0.4))
+    for z in [*levels, hi[2] - BOARD_M]:
+        b_lo, b_hi = lo.copy(), hi.copy()
+        b_lo[o] += BOARD_M
+        b_hi[o] -= BOARD_M
+        b_lo[2], b_hi[2] = z, z + BOARD_M
+        board(b_lo, b_hi)
+        if z >= hi[2] - BOARD_M - 1e-9:
+            break
+        # Books standing on this board, from the back, most of its length.
+        s = lo[o] + BOARD_M
+        while s < hi[o] - BOARD_M - 0.05:
+            w = min(gen.uniform(0.05, 0.3), hi[o] - BOARD_M - s)
+            if gen.random() < 0.8:
+                k_lo, k_hi = lo.copy(), hi.copy()
+                depth = (hi[a] - lo[a] - BOARD_M) * gen.uniform(0.6, 0.95)
+                if side > 0:
+                    k_hi[a], k_lo[a] = hi[a] - BOARD_M, hi[a] - BOARD_M - depth
+                else:
+                    k_lo[a], k_hi[a] = lo[a] + BOARD_M, lo[a] + BOARD_M + depth
+                k_lo[o], k_hi[o] = s, s + w
+                k_lo[2] = z + BOARD_M
+                k_hi[2] = min(z + BOARD_M + gen.uniform(0.15, 0.28), z + 0.28)
+                board(k_lo, k_hi)
+            s += w + gen.uniform(0.0, 0.03)
+    return parts
+
+
+def _furnish_living(gen: np.random.Generator, poly: FloatArray,
+                    walls: tuple[WallTruth, ...], openings: tuple[Opening, ...],
+                    taken: Taken, h: float, items: bool, round_objects: bool
+                    ) -> tuple[list[Box], list[Cylinder], list[Blob]]:
+    """A lived-in room: a table on legs with chairs around and under it, a
+    sofa, a bed half the time, shelf units full of books, items on the table."""
+    groups = itertools.count()
+    boxes: list[Box] = []
+    cylinders: list[Cylinder] = []
+    table = _free_box(gen, poly, taken, table=True, margin=0.7)
+    if table is not None:
+        boxes += _legged_table(table, next(groups))
+        boxes += _chairs_at(gen, table, poly, taken, groups)
+        if items:
+            boxes += _items_on(gen, table)
+    sofa = _against_box(gen, walls, openings, poly, taken, h, (1.6, 2.4), (0.8, 0.95),
+                        (0.8, 0.95))
+    if sofa is not None:
+        boxes += _sofa(sofa, walls, next(groups))
+    if gen.random() < 0.5:
+        bed = _against_box(gen, walls, openings, poly, taken, h, (1.4, 1.8), (1.9, 2.1),
+                           (0.9, 1.1))
+        if bed is not None:
+            boxes += _bed(bed, walls, next(groups))
+    for _ in range(int(gen.integers(1, 3))):
+        shelf = _against_box(gen, walls, openings, poly, taken, h, (0.6, 1.2), (0.28, 0.4),
+                             (1.0, 2.0))
+        if shelf is not None:
+            boxes += _shelf_unit(gen, shelf, walls, next(groups))
+    if round_objects:
+        bin_ = _bin(gen, poly, taken)
+        if bin_ is not None:
+            cylinders.append(bin_)
     return boxes, cylinders, []
 
 
@@ -1648,7 +1893,9 @@ class _Geometry:
         self.box_hi = np.array([b.hi for b in room.boxes], dtype=np.float64).reshape(-1, 3)
         self.box_label = [LABEL_OBJECT for _ in room.boxes]
         self.first_box = 2 + self.n_walls
-        self.first_cylinder = self.first_box + len(room.boxes)
+        #: Element of each box: its object's (a group's parts share one).
+        self.box_element = [self.first_box + k for k in room.box_objects]
+        self.first_cylinder = self.first_box + len(set(room.box_objects))
         self.first_blob = self.first_cylinder + len(room.cylinders)
         pieces = []
         for k, part in enumerate(room.partitions):
@@ -1773,7 +2020,7 @@ def _planar_patches(geom: _Geometry) -> list[_Planar]:
                 patches.append(
                     _Planar(a, sign, float(off), (float(lo[u]), float(lo[v])),
                             (float(hi[u]), float(hi[v])), geom.box_label[j],
-                            geom.first_box + j, -1)
+                            geom.box_element[j], -1)
                 )
     for lo, hi, element in zip(geom.piece_lo, geom.piece_hi, geom.piece_element, strict=True):
         for a in range(3):
@@ -2490,7 +2737,7 @@ def _raycast(geom: _Geometry, backdrops: list[_Backdrop], origin: FloatArray,
         inv = np.ascontiguousarray((1.0 / d).T)  # (3, M): one row per axis, fast to slice
         for j, (lo, hi) in enumerate(zip(geom.box_lo, geom.box_hi, strict=True)):
             t_near, t_far, _ = _slab_test(origin, inv, lo, hi)
-            offer(t_near, t_near <= t_far, geom.box_label[j], geom.first_box + j)
+            offer(t_near, t_near <= t_far, geom.box_label[j], geom.box_element[j])
         for lo, hi, faces in zip(geom.piece_lo, geom.piece_hi, geom.piece_element, strict=True):
             t_near, t_far, axis = _slab_test(origin, inv, lo, hi)
             better = (t_near <= t_far) & (t_near > _RAY_EPS_M) & (t_near < t_best)
@@ -3036,7 +3283,7 @@ def benchmark_cases(seed: int = 0, quick: bool = False, *,
 # --------------------------------------------------------------------------- the family
 
 #: Version of the family's generator: bump it when a case's bytes change (cache key).
-FAMILY_VERSION = 2
+FAMILY_VERSION = 3
 FAMILY_ROOM_KINDS = ROOM_KINDS
 FAMILY_POSES = ("upright", "tilted", "arbitrary", "permuted")
 #: Second element of a family case's seed: ``default_rng((seed, offset, index))``.
@@ -3052,7 +3299,9 @@ _ROOM_ATTRIBUTES: _Drawn = (
     ("height", ("default", "2.1", "4.5"), (0.8, 0.1, 0.1)),
     ("chamfer", ("no", "yes"), (0.8, 0.2)),
     ("inset", ("none", "recess", "pillar"), (0.7, 0.15, 0.15)),
-    ("furniture", FURNITURE_LEVELS, (0.1, 0.15, 0.25, 0.2, 0.15, 0.15)),
+    # "living" takes most of what was "normal"'s share, so that the other
+    # levels' cases are the same as before it came.
+    ("furniture", FURNITURE_LEVELS, (0.1, 0.15, 0.05, 0.2, 0.2, 0.15, 0.15)),
     ("windows", ("0", "1", "2"), (0.2, 0.4, 0.4)),
     ("doors", ("none", "door", "open"), (0.4, 0.3, 0.3)),
 )

@@ -19,6 +19,7 @@ from bench.metrics import (
     box_iou_matrix,
     detection_scores,
     evaluate,
+    face_offsets,
     failed_metrics,
     frame_errors,
     held_by_samples,
@@ -28,6 +29,8 @@ from bench.metrics import (
     object_candidates,
     object_metrics,
     polygon_iou,
+    reliability,
+    reliability_table,
     statistic,
     summarise,
     truth_as_reconstruction,
@@ -465,3 +468,47 @@ def test_a_small_box_on_a_big_object_is_a_fragment_not_false() -> None:
                            held_by_samples(boxes[:, 0], boxes[:, 1], [sofa]))
     assert out["pred_modes"] == {"matched": 0, "merged": 0, "fragment": 1, "false": 0}
     assert out["true_modes"]["poor_fit"] == 1
+
+
+def test_reliability_bins_cuboids_by_confidence() -> None:
+    confidence = [0.1, 0.15, 0.5, 0.55, 0.9, 0.95, 1.0, 0.3]
+    iou = [0.0, 0.3, 0.6, 0.1, 0.8, 0.7, 0.26, 0.0]
+    rows = reliability(confidence, iou)
+    by_bin = {(r["lo"], r["hi"]): r for r in rows[:-1]}
+    assert by_bin[(0.0, 0.2)]["n"] == 2 and by_bin[(0.0, 0.2)]["true_rate"] == 0.5
+    assert by_bin[(0.4, 0.6)]["true_rate"] == 0.5
+    assert by_bin[(0.8, 1.0)]["n"] == 3 and by_bin[(0.8, 1.0)]["true_rate"] == 1.0  # 1.0 is in
+    assert math.isnan(by_bin[(0.6, 0.8)]["mean_confidence"])
+    every = rows[-1]
+    assert every["n"] == 8 and every["true_rate"] == pytest.approx(5 / 8)
+    # |0.5 - 0.125| * 2 + |0 - 0.3| + |0.5 - 0.525| * 2 + |1 - 0.95| * 3, over 8
+    assert every["ece"] == pytest.approx((0.75 + 0.3 + 0.05 + 0.15) / 8)
+    assert "expected calibration error 0.156" in reliability_table("t", rows)
+
+
+def test_detection_scores_give_each_cuboids_assigned_iou() -> None:
+    objects = [_grid_box((0, 0, 0), (1, 1, 1))]
+    lo = np.array([o.min(axis=0) for o in objects])
+    hi = np.array([o.max(axis=0) for o in objects])
+    boxes_lo = np.array([lo[0], [5.0, 5.0, 0.0]])
+    boxes_hi = np.array([hi[0], [6.0, 6.0, 1.0]])
+    out = detection_scores(boxes_lo, boxes_hi, lo, hi,
+                           held_by_samples(boxes_lo, boxes_hi, objects))
+    assert out["pred_iou"] == pytest.approx([1.0, 0.0])
+
+
+def test_face_offsets_measure_faces_against_their_samples(
+        cloud_case: tuple[PointCloud, GroundTruth]) -> None:
+    data, truth = cloud_case
+    rec = truth_as_reconstruction(truth, data)
+    boxes = [dataclasses.replace(c, faces_observed=("x-", "x+", "z+"), observed_faces=3,
+                                 faces_inferred=("y-", "y+", "z-"))
+             for c in rec.scene.objects
+             if c.label == "object"]
+    offsets = face_offsets(_with_objects(rec, boxes))
+    assert len(offsets) >= 3 * len(boxes) - 3  # an unseen box has no samples
+    assert np.median(offsets) < 0.01
+    # Moved 5 cm along x, the x faces are 5 cm off; the top is not.
+    moved = [dataclasses.replace(c, center=(c.center[0] + 0.05, *c.center[1:])) for c in boxes]
+    off = face_offsets(_with_objects(rec, moved)).reshape(-1, 3)
+    np.testing.assert_allclose(np.median(off, axis=0), [0.05, 0.05, 0.0], atol=0.01)

@@ -402,6 +402,44 @@ def test_furniture_levels() -> None:
         make_room("rectangular", 0, furniture="lots")
 
 
+def test_living_rooms_have_furniture_of_parts_and_chairs_under_tables() -> None:
+    tucked = 0
+    for seed in range(6):
+        room = make_room("rectangular", seed, furniture="living")
+        owner = room.box_objects
+        assert len(room.objects) == len(set(owner)) + len(room.cylinders) + len(room.blobs)
+        assert len(set(owner)) < len(room.boxes)  # tables, chairs, sofas are several boxes
+        for b, k in zip(room.boxes, owner, strict=True):
+            o = room.objects[k]
+            lo = np.subtract(o.center, np.divide(o.size, 2))
+            assert np.all(np.asarray(b.lo) >= lo - 1e-9)
+            assert np.all(np.asarray(b.hi) <= lo + np.asarray(o.size) + 1e-9)
+        # The table is the first object; a chair reaching under its top keeps
+        # its seat below the top and its back outside the table's footprint.
+        table = [b for b, k in zip(room.boxes, owner, strict=True) if k == 0]
+        top = max(table, key=lambda b: (b.hi[0] - b.lo[0]) * (b.hi[1] - b.lo[1]))
+        for k in set(owner) - {0}:
+            parts = [b for b, j in zip(room.boxes, owner, strict=True) if j == k]
+            lo = np.min([b.lo for b in parts], axis=0)
+            hi = np.max([b.hi for b in parts], axis=0)
+            overlap = np.minimum(hi[:2], top.hi[:2]) - np.maximum(lo[:2], top.lo[:2])
+            if len(parts) == 6 and np.all(overlap > 0.1):  # a chair: seat, back, 4 legs
+                tucked += 1
+                seat, back = parts[0], parts[1]
+                assert seat.hi[2] < top.lo[2] - 0.15
+                back_over = (np.minimum(back.hi[:2], top.hi[:2])
+                             - np.maximum(back.lo[:2], top.lo[:2]))
+                assert np.any(back_over <= 0)
+    assert tucked >= 3
+    # Every sample of a part carries its object's element.
+    room = make_room("rectangular", 1, furniture="living")
+    _, truth = sample_cloud(room, 1, n_points=50_000)
+    first = 2 + len(room.walls)
+    objects = np.unique(truth.element_index[truth.element_index >= first]) - first
+    assert objects.max() < len(room.objects)
+    assert len(objects) >= len(set(room.box_objects)) - 2  # a leg may go unseen
+
+
 def test_oblique_edges_need_allow_oblique() -> None:
     chamfered = ((0.0, 0.0), (3.0, 0.0), (4.0, 1.0), (4.0, 3.0), (0.0, 3.0))
     with pytest.raises(Exception, match="allow_oblique"):

@@ -151,9 +151,13 @@ def _stand(
             support_z, support = float(other.hi[2]), other
     if support is FLOOR and box.lo[2] - room.floor_z > FLOATING:
         # Nothing found under a raised object: the top it rests on may be
-        # partly hidden (behind what stands on it). Take the nearest top
-        # at its bottom's height and extend that support under it.
-        hidden = _hidden_support(box, below, params)
+        # hidden under it (a shelf unit on a desk hides the desk's top).
+        # A top at its bottom's height under enough of it carries it; else
+        # take the nearest top beside it and extend that support under it.
+        under = _top_under(box, below, params)
+        if under is not None:
+            support_z, support = float(under.hi[2]), under
+        hidden = None if under is not None else _hidden_support(box, below, params)
         if hidden is not None:
             hidden.lo[:2] = np.minimum(hidden.lo[:2], box.lo[:2])
             hidden.hi[:2] = np.maximum(hidden.hi[:2], box.hi[:2])
@@ -162,6 +166,24 @@ def _stand(
         box.inferred.add("z-")
     box.lo[2] = support_z
     box.support = support
+
+
+def _top_under(box: Candidate, below: list[Candidate], params: Parameters) -> Candidate | None:
+    """The highest top at ``box``'s bottom height (within ``attach_distance``)
+    under ``SUPPORT_OVERLAP`` of its footprint, of something larger than it; None if none."""
+    own = float(np.prod(box.hi[:2] - box.lo[:2]))
+    best: Candidate | None = None
+    for other in below:
+        if abs(other.hi[2] - box.lo[2]) > params.attach_distance:
+            continue
+        if np.prod(other.hi[:2] - other.lo[:2]) <= own:
+            continue
+        overlap = np.minimum(box.hi[:2], other.hi[:2]) - np.maximum(box.lo[:2], other.lo[:2])
+        if float(np.prod(np.maximum(overlap, 0.0))) < SUPPORT_OVERLAP * own:
+            continue
+        if best is None or other.hi[2] > best.hi[2]:
+            best = other
+    return best
 
 
 def _hidden_support(
