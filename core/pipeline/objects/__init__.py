@@ -2,14 +2,19 @@
 
 Once floor, walls and ceiling are known, what is left inside the room is
 objects. They are found as connected components on a voxel grid (thesis
-5.1), split where two objects stand side by side (a stove beside a sink,
-which thesis 5.4 could not separate) and where one stands on another (an
-item on a table), and fitted with cuboids aligned with the Manhattan frame:
-faces where the density along an axis changes sharply (eq. 5.1), completed by
+5.1), split where something stands under a top without holding it up (a
+chair pushed under a table), where two objects stand side by side (a stove
+beside a sink, which thesis 5.4 could not separate), where one stands on
+another (an item on a table) and where a part fills its outline poorly
+(desks joined into an L), and fitted with cuboids aligned with the Manhattan
+frame: faces where the density along an axis changes sharply (eq. 5.1), completed by
 the thesis's rules (5.2): gravity (an object stands on the floor or on the
 object below it) and, when only the front is seen, the wall behind it. Curved
 things get a tight, low-confidence cuboid flagged ``round``, or stay clutter
-when small; objects never cut into walls, floor, ceiling or each other.
+when small; so do columns, open door leaves and slivers. Objects never cut
+into walls, floor, ceiling or each other (a chair under a table reaches
+under its top). Each cuboid's confidence is the probability that it is a
+true object, from a logistic map fitted on the benchmark family.
 
 The stages live in their own modules, in the order :func:`find_objects`
 runs them: :mod:`.segmentation` (the contents cut into parts), :mod:`.faces`
@@ -85,7 +90,7 @@ def find_objects(
     separate(objects, points_aligned)
     kept = drop_clutter(objects, points_aligned, sigma, params, room)
     stand_on_supports(kept, room)
-    rate(kept, points_aligned, sigma, params)
+    rate(kept, points_aligned, sigma, params, depth_frame=room.viewpoint is not None)
     cuboids = to_cuboids(kept)
     return cuboids, label_samples(points_aligned, cuboids, params.plane_tolerance)
 

@@ -89,6 +89,9 @@ class Candidate:
         Faces its samples cover, set when it is rated at the end.
     confidence : float in [0, 1]
         Set when it is rated at the end.
+    evidence : (N_EVIDENCE,) float64
+        What its confidence was computed from (``constraints.evidence``), set
+        with it.
     """
 
     lo: NDArray[np.float64]
@@ -103,6 +106,7 @@ class Candidate:
     tucked: bool = False
     observed: tuple[str, ...] = ()
     confidence: float = 0.0
+    evidence: NDArray[np.float64] | None = None
 
 
 __all__ = ["FLOOR", "MIN_SIZE", "Candidate", "Ground", "RoomBounds", "Shape"]

@@ -10,6 +10,7 @@ the scene's :class:`~core.scene.Cuboid` (:func:`to_cuboids`): ids
 
 from __future__ import annotations
 
+import math
 from itertools import combinations
 
 import numpy as np
@@ -222,16 +223,66 @@ def rate(
     points_aligned: NDArray[np.float64],
     sigma: NDArray[np.float64],
     params: Parameters,
+    depth_frame: bool = False,
 ) -> None:
     """Set each object's observed faces and confidence, for its final box (in place).
+
+    The confidence is the probability that the box is a true object (its
+    IoU with one is 0.25 or more), from its ``evidence`` by the logistic
+    map ``CALIBRATION`` fitted on the benchmark family (``bench/calibrate.py``);
+    a round object's is at most ``ROUND_MAX_CONFIDENCE``.
 
     Parameters
     ----------
     points_aligned : (K, 3) float64, aligned frame, m: every sample
     sigma : (K,) float64, m: each sample's expected noise
+    depth_frame : whether the samples are one depth frame's
     """
     for box in kept:
-        box.observed, box.confidence = _rating(box, points_aligned, sigma, params)
+        box.observed, score = _rating(box, points_aligned, sigma, params)
+        box.evidence = evidence(box, score, depth_frame)
+        logit = CALIBRATION[0] + float(np.dot(CALIBRATION[1:], box.evidence))
+        box.confidence = 1.0 / (1.0 + math.exp(-logit))
+        if box.shape == "round":
+            box.confidence = min(box.confidence, ROUND_MAX_CONFIDENCE)
+
+
+#: What a box's confidence is computed from, in this order (``evidence``).
+EVIDENCE = ("score", "faces_seen", "log10_samples", "log10_volume", "thinnest_m",
+            "height_m", "round", "guessed", "tucked", "on_object", "on_wall", "depth_frame")
+#: The logistic map from evidence to confidence: intercept, then one weight
+#: per ``EVIDENCE`` entry. Fitted by ``bench/calibrate.py --seed 1`` on the
+#: benchmark family's seed 1 (generator v3: 200 clouds and 200 depth frames,
+#: 2015 cuboids, 1325 of them true objects); expected calibration error 0.020
+#: there. The seed-0 family and the real S3DIS room are held out to check it.
+CALIBRATION = (-4.5649, -2.6702, 7.9598, 0.5072, 0.7358, 6.2228, -0.6283, -1.1448, -2.0621,
+               -0.9958, -1.5600, 0.1947, -0.0377)
+
+
+def evidence(box: Candidate, score: float, depth_frame: bool) -> NDArray[np.float64]:
+    """The evidence of ``box`` (``EVIDENCE``), for its confidence.
+
+    Parameters
+    ----------
+    box : a rated candidate (``observed`` set)
+    score : its rating (``_rating``): Manhattan fraction by faces seen
+    depth_frame : whether the samples are one depth frame's
+    """
+    size = box.hi - box.lo
+    return np.array([
+        score,
+        len(box.observed) / 6.0,
+        math.log10(max(1, len(box.index))),
+        math.log10(max(float(np.prod(size)), 1e-6)),
+        min(float(min(size[0], size[1])), 1.0),
+        min(float(size[2]), 2.5),
+        float(box.shape == "round"),
+        float(box.guessed),
+        float(box.tucked),
+        float(isinstance(box.support, Candidate)),
+        float(box.attached_to is not None),
+        float(depth_frame),
+    ])
 
 
 def _rating(
