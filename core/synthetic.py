@@ -1457,6 +1457,14 @@ def _free_box(gen: np.random.Generator, poly: FloatArray, taken: Taken, table: b
     return None
 
 
+def _beside(t_lo: FloatArray, t_hi: FloatArray, axis: int, sign: int, gap: float,
+            size: float) -> tuple[float, float]:
+    """Along ``axis``, the span of ``size`` that starts ``gap`` beyond the
+    ``sign`` side of the rectangle ``t_lo``-``t_hi`` (a negative gap reaches under it)."""
+    start = t_hi[axis] + gap if sign > 0 else t_lo[axis] - gap - size
+    return float(start), float(start + size)
+
+
 def _chairs(gen: np.random.Generator, table: Box, poly: FloatArray, taken: Taken) -> list[Box]:
     """2-4 chair-sized boxes 3-12 cm from a table's sides."""
     out = []
@@ -1467,11 +1475,7 @@ def _chairs(gen: np.random.Generator, table: Box, poly: FloatArray, taken: Taken
             c, sign = int(gen.integers(2)), (1 if gen.random() < 0.5 else -1)
             gap = gen.uniform(0.03, 0.12)
             lo, hi = np.zeros(2), np.zeros(2)
-            if sign > 0:
-                lo[c] = t_hi[c] + gap
-            else:
-                lo[c] = t_lo[c] - gap - size
-            hi[c] = lo[c] + size
+            lo[c], hi[c] = _beside(t_lo, t_hi, c, sign, gap, size)
             o = 1 - c
             lo[o] = gen.uniform(t_lo[o] - 0.1, max(t_hi[o] - size + 0.1, t_lo[o] - 0.1 + 1e-3))
             hi[o] = lo[o] + size
@@ -1680,11 +1684,7 @@ def _chairs_at(gen: np.random.Generator, table: Box, poly: FloatArray, taken: Ta
             c, sign = int(gen.integers(2)), (1 if gen.random() < 0.5 else -1)
             reach = -gen.uniform(0.15, 0.25) if gen.random() < 0.5 else gen.uniform(0.03, 0.12)
             lo, hi = np.zeros(2), np.zeros(2)
-            if sign > 0:
-                lo[c] = t_hi[c] + reach
-            else:
-                lo[c] = t_lo[c] - reach - size
-            hi[c] = lo[c] + size
+            lo[c], hi[c] = _beside(t_lo, t_hi, c, sign, reach, size)
             o = 1 - c
             if t_hi[o] - t_lo[o] < size + 2 * TABLE_LEG_M + 0.06:
                 continue

@@ -21,6 +21,9 @@ from core.scene import Wall
 
 #: Least size of a cuboid along any axis, m.
 MIN_SIZE = 0.02
+#: What is no wider than this, m, is chair-sized: a part is not split where
+#: its top steps, and a back above a seat is one object with it.
+SEAT_SIZED = 0.9
 
 #: What a candidate was judged to be: a box, or a curved thing given a tight box.
 Shape = Literal["box", "round"]
@@ -109,4 +112,4 @@ class Candidate:
     evidence: NDArray[np.float64] | None = None
 
 
-__all__ = ["FLOOR", "MIN_SIZE", "Candidate", "Ground", "RoomBounds", "Shape"]
+__all__ = ["FLOOR", "MIN_SIZE", "SEAT_SIZED", "Candidate", "Ground", "RoomBounds", "Shape"]

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.params import Parameters
-from core.pipeline.objects.candidate import FLOOR, Candidate, Ground, RoomBounds
+from core.pipeline.objects.candidate import FLOOR, SEAT_SIZED, Candidate, Ground, RoomBounds
 from core.pipeline.objects.faces import face_name, wall_behind
 from core.pipeline.objects.occlusion import is_back
 
@@ -32,10 +32,9 @@ DEFAULT_DEPTH = 0.5
 #: Parts one above the other whose footprints overlap this much (IoU) are
 #: one object.
 MERGE_FOOTPRINT_IOU = 0.5
-#: Parts one above the other are also one object when together they are no
-#: wider than this, m, and the smaller's footprint lies this much inside
-#: the other's (a chair's back above its seat; a cup on a table is apart).
-MERGE_SEAT_MAX = 0.9
+#: Parts one above the other are also one object when together they are
+#: seat-sized (``SEAT_SIZED``) and the smaller's footprint lies this much
+#: inside the other's (a chair's back above its seat; a cup on a table is apart).
 MERGE_CONTAINED = 0.5
 #: An object's bottom within this of a support's top stands on it, m.
 SUPPORT_GAP = 0.25
@@ -93,7 +92,7 @@ def _stacked_pair(
             span = np.maximum(upper.hi[:2], lower.hi[:2]) - np.minimum(upper.lo[:2], lower.lo[:2])
             # A chair's back on its seat: one inside the other's outline,
             # together no bigger than a seat.
-            seat_sized = (float(span.max()) <= MERGE_SEAT_MAX
+            seat_sized = (float(span.max()) <= SEAT_SIZED
                           and inter >= MERGE_CONTAINED * smaller)
             if union <= 0 or (inter / union < MERGE_FOOTPRINT_IOU and not seat_sized):
                 continue

@@ -171,11 +171,12 @@ def drop_clutter(
         size = box.hi - box.lo
         if np.any(size < MIN_SIZE):
             continue
-        thin = min(size[0], size[1]) < 2 * voxel
-        if thin and size[2] >= params.wall_min_height and box.attached_to is None:
-            continue  # a tall, thin, free-standing surface: a wall fragment
-        if min(size[0], size[1]) < SLIVER_THIN and box.attached_to is None:
-            continue  # a free-standing sliver: a fragment of a surface
+        thinnest = min(size[0], size[1])
+        if box.attached_to is None and (
+            thinnest < SLIVER_THIN
+            or (thinnest < 2 * voxel and size[2] >= params.wall_min_height)
+        ):
+            continue  # a free-standing sliver, or a tall thin one: a wall fragment
         if _is_structure(box, points_aligned, room):
             continue
         own = points_aligned[box.index]

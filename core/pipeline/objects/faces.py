@@ -45,7 +45,7 @@ def fit_candidates(
     normals_aligned: NDArray[np.float64],
     parts: list[NDArray[np.int64]],
     params: Parameters,
-    tucked: NDArray[np.bool_] | None = None,
+    tucked: NDArray[np.bool_],
 ) -> list[Candidate]:
     """A candidate object for each part large enough and not clutter, in order.
 
@@ -55,7 +55,7 @@ def fit_candidates(
     normals_aligned : (K, 3) float64, aligned frame (NaN where unknown)
     parts : list of (n,) int64: each part's samples, indices into ``points_aligned``
     params : Parameters
-    tucked : (len(parts),) bool, optional: the parts cut from under a top
+    tucked : (len(parts),) bool: the parts cut from under a top (``segment``)
     """
     candidates: list[Candidate] = []
     for k, members in enumerate(parts):
@@ -63,7 +63,7 @@ def fit_candidates(
             continue
         candidate = _fit_candidate(points_aligned, normals_aligned, members, params)
         if candidate is not None:
-            candidate.tucked = bool(tucked[k]) if tucked is not None else False
+            candidate.tucked = bool(tucked[k])
             candidates.append(candidate)
     return candidates
 

@@ -21,7 +21,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from core.params import Parameters
-from core.pipeline.objects.candidate import MIN_SIZE
+from core.pipeline.objects.candidate import MIN_SIZE, SEAT_SIZED
 
 #: Bin of the density histograms of eq. 5.1, in voxels.
 EDGE_BIN_VOXELS = 0.4
@@ -46,8 +46,6 @@ ITEM_MAX = 0.8
 RECT_MIN_AREA = 0.5
 RECT_FILL = 0.6
 RECT_GAIN = 0.2
-#: A part no wider than this, m, is not split where its top steps (a chair).
-SEAT_SIZED = 0.9
 #: Least samples of an object.
 MIN_OBJECT_SAMPLES = 30
 #: Things under this size across are also split at fine gaps between their
@@ -218,6 +216,7 @@ def _split_under(mask: NDArray[np.bool_], voxel: float, min_voxels: int, depth: 
     below = mask.copy()
     below[:, :, t - 1 :] = False
     pieces, _ = ndimage.label(below, structure=np.ones((3, 3, 3)))
+    voxels = np.bincount(pieces.ravel())
     beside = mask.copy()
     beside[:, :, : t - 1] = False
     beside &= ~footprint[:, :, None]
@@ -225,19 +224,20 @@ def _split_under(mask: NDArray[np.bool_], voxel: float, min_voxels: int, depth: 
     out: list[tuple[NDArray[np.bool_], bool]] = []
     min_layers = max(2, round(UNDER_MIN_HEIGHT / voxel))
     for k, box_slices in enumerate(ndimage.find_objects(pieces), start=1):
-        if box_slices is None or box_slices[2].stop - box_slices[2].start < min_layers:
+        if (box_slices is None or box_slices[2].stop - box_slices[2].start < min_layers
+                or voxels[k] < min_voxels):
             continue
         piece = pieces == k
-        if int(piece.sum()) < min_voxels or _holds_up(piece, edge, t, voxel):
+        if _holds_up(piece, edge, t, voxel):
             continue
         # What rises on from it outside the tops, in its own columns.
-        columns = ndimage.binary_dilation(piece.any(axis=2), structure=np.ones((3, 3), bool))
+        own = piece.any(axis=2)
+        columns = ndimage.binary_dilation(own, structure=np.ones((3, 3), bool))
         joined, _ = ndimage.label(piece | (beside & columns[:, :, None]),
                                   structure=np.ones((3, 3, 3)))
         thing = np.isin(joined, np.unique(joined[piece])) & host
         host &= ~thing
         # Tucked when it is under the top, not only beside it.
-        own = piece.any(axis=2)
         tucked = float((own & footprint).sum()) >= TUCKED_SHARE * float(own.sum())
         out.extend((sub, tucked or inner) for sub, inner in
                    _split_under(thing, voxel, min_voxels, depth - 1))
