@@ -4,6 +4,8 @@ Connected components of a voxel grid are split where one object stands on
 another (an item on a table), where two stand side by side (a stove beside a
 sink, which thesis 5.4 could not separate) and at thin gaps between a small
 thing's samples; eq. 5.1 finds where an object's density starts and ends.
+What belongs to one piece of furniture stays one part: a seat's back and
+arms, a bed's headboard, a shelf unit's boards and books.
 All positions are in the aligned frame, metres.
 
 :func:`segment` is the stage; the others are its steps.
@@ -53,6 +55,8 @@ MIN_OBJECT_SAMPLES = 30
 FINE_GAP_MAX_SIZE = 1.0
 FINE_GAP = 0.015
 FINE_GAP_MIN_SIDE = 0.05
+#: ... and under this high, m: a shelf unit's books leave gaps between its boards.
+FINE_GAP_MAX_HEIGHT = 0.8
 #: A top that things can stand under (a table's, a desk's) covers at least
 #: this much, m^2, and has at least this much room under it, m.
 UNDER_TOP_MIN_AREA = 0.2
@@ -68,10 +72,20 @@ SEAT_MIN_AREA = 0.06
 #: A thing cut from a top is tucked under it when this share of its
 #: columns lies under the top.
 TUCKED_SHARE = 0.3
+#: What spans this share of a top's length and depth below it is its body.
+SPANS_TOP = 0.9
 #: A top's cells are empty in this many layers above its own.
 TOP_OPEN_LAYERS = 3
 #: How many tops deep a component is cut (a table row, its chairs, theirs).
 UNDER_MAX_DEPTH = 4
+#: A support no higher than this above the part's bottom, m, is a seat or a
+#: mattress: what runs along one of its edges is its back or headboard.
+SEAT_MAX_HEIGHT = 0.6
+#: A back rises at most this much above its seat, m, is at most this deep,
+#: m, and runs along at least this share of the seat's edge.
+BACK_MAX_RISE = 0.7
+BACK_MAX_DEPTH = 0.3
+BACK_MIN_SPAN = 0.7
 #: Voxels of the object grid above which no objects are looked for (memory).
 MAX_GRID_VOXELS = 50_000_000
 
@@ -228,7 +242,7 @@ def _split_under(mask: NDArray[np.bool_], voxel: float, min_voxels: int, depth: 
                 or voxels[k] < min_voxels):
             continue
         piece = pieces == k
-        if _holds_up(piece, edge, t, voxel):
+        if _holds_up(piece, edge, footprint, t, voxel):
             continue
         # What rises on from it outside the tops, in its own columns.
         own = piece.any(axis=2)
@@ -246,18 +260,25 @@ def _split_under(mask: NDArray[np.bool_], voxel: float, min_voxels: int, depth: 
     return [(host, False), *out]
 
 
-def _holds_up(piece: NDArray[np.bool_], edge: NDArray[np.bool_], t: int,
-              voxel: float) -> bool:
+def _holds_up(piece: NDArray[np.bool_], edge: NDArray[np.bool_],
+              footprint: NDArray[np.bool_], t: int, voxel: float) -> bool:
     """Whether ``piece``, below the tops at layer ``t``, is part of what holds them up.
 
     It is when it reaches up under the tops (its layer just under them
-    meets their ``edge``: legs, side panels, a pedestal) and has no seat of
-    its own: a flat layer at least ``SEAT_BELOW_TOP`` under the top covering
-    ``SEAT_MIN_AREA`` (a chair whose arms reach the table's underside has
-    one; side faces and legs are not flat).
+    meets their ``edge``: legs, side panels, a pedestal) and either spans
+    the tops' whole ``footprint`` (a shelf unit's sides and shelves under
+    its top board) or has no seat of its own: a flat layer at least
+    ``SEAT_BELOW_TOP`` under the top covering ``SEAT_MIN_AREA`` (a chair
+    whose arms reach the table's underside has one; side faces and legs
+    are not flat).
     """
     if not (piece[:, :, t - 2] & edge).any():
         return False
+    px, py = np.nonzero(piece.any(axis=2))
+    fx, fy = np.nonzero(footprint)
+    if (np.ptp(px) + 1 >= SPANS_TOP * (np.ptp(fx) + 1)
+            and np.ptp(py) + 1 >= SPANS_TOP * (np.ptp(fy) + 1)):
+        return True
     low = t - 1 - max(1, round(SEAT_BELOW_TOP / voxel))
     if low <= 0:
         return True
@@ -398,10 +419,13 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int, voxel: float,
     pieces, count = ndimage.label(upper, structure=np.ones((3, 3, 3)))
     rest = mask.copy()
     out: list[NDArray[np.bool_]] = []
+    backs = _back_columns(pieces, count, best, outline, voxel)
     for k in range(1, count + 1):
         piece = pieces == k
+        if (piece.any(axis=2) & backs).any():
+            continue
         if (_is_item(piece, mask, best, outline, item_max)
-                or _stands_on(piece, mask, best, voxel, min_voxels)):
+                or _stands_on(piece, mask, best, outline, voxel, min_voxels)):
             # The item's own bottom layer rests in the support's top layer
             # plus one: take its columns down to just above the support.
             columns = piece.any(axis=2)
@@ -415,8 +439,85 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int, voxel: float,
     # the top or an item's fringe: it must not lift the support's top face.
     inner = np.zeros_like(top)
     inner[x0 + 1 : x1, y0 + 1 : y1] = True
-    rest[:, :, best + 1 :] &= ~inner[:, :, None]
+    rest[:, :, best + 1 :] &= ~(inner & ~backs)[:, :, None]
     return [rest, *out]
+
+
+def _back_columns(pieces: NDArray[np.int32], count: int, best: int,
+                  outline: tuple[int, int, int, int], voxel: float) -> NDArray[np.bool_]:
+    """The columns of the support's own back, among the pieces above it (see
+    :func:`_backs`); all False when it has none.
+
+    Parameters
+    ----------
+    pieces : (nx, ny, nz) int32: the pieces above the support, numbered 1..count
+    outline : x0, x1, y0, y1, voxels: the support layer's bounding rectangle
+
+    Returns
+    -------
+    (nx, ny) bool
+    """
+    columns = [pieces == k for k in range(1, count + 1)]
+    tops = [int(np.flatnonzero(c.any(axis=(0, 1))).max()) for c in columns]
+    flat = [c.any(axis=2) for c in columns]
+    backs = np.zeros(pieces.shape[:2], dtype=bool)
+    for piece, is_back in zip(flat, _backs(flat, tops, best, outline, voxel), strict=True):
+        if is_back:
+            backs |= piece
+    return backs
+
+
+def _backs(columns: list[NDArray[np.bool_]], tops: list[int], seat: int,
+           outline: tuple[int, int, int, int], voxel: float,
+           seat_columns: int | None = None) -> list[bool]:
+    """Which of the ``columns`` (pieces seen from above) are a seat's own back:
+    a sofa's back and arms, a bed's headboard.
+
+    The seat (its top layer ``seat``) is at seat height, ``SEAT_MAX_HEIGHT``
+    above the part's bottom. Its back is the pieces that rise at most
+    ``BACK_MAX_RISE`` above it and keep to its rim (within
+    ``BACK_MAX_DEPTH`` of ``outline``), when together they run along one
+    side of it for ``BACK_MIN_SPAN`` of that side's length; a sparsely seen
+    back is several pieces. A shelf unit on a desk's back edge is no back: a
+    desk is higher than a seat.
+
+    Parameters
+    ----------
+    columns : (nx, ny) bool each: the pieces' columns
+    tops : each piece's top layer
+    seat : int: the seat's top layer (the part's bottom is layer 0)
+    outline : x0, x1, y0, y1, voxels: the seat's bounding rectangle
+    voxel : float, m
+    seat_columns : int, optional: the seat's own columns; a back has fewer
+    """
+    none = [False] * len(columns)
+    if not columns:
+        return none
+    x0, x1, y0, y1 = outline
+    # A back is thin beside its seat: at most a third of the seat's depth.
+    depth = max(1, min(round(BACK_MAX_DEPTH / voxel), (min(x1 - x0, y1 - y0) + 1) // 3))
+    if (seat + 0.5) * voxel > SEAT_MAX_HEIGHT:
+        return none
+    rise = seat + round(BACK_MAX_RISE / voxel)
+    flags = []
+    for piece, top in zip(columns, tops, strict=True):
+        cx, cy = np.nonzero(piece)
+        to_rim = np.minimum.reduce([cx - x0, x1 - cx, cy - y0, y1 - cy])
+        flags.append(top <= rise and bool(np.mean(to_rim < depth) >= 0.9))
+    backs = np.zeros_like(columns[0])
+    for piece, flag in zip(columns, flags, strict=True):
+        if flag:
+            backs |= piece
+    if seat_columns is not None and backs.sum() > seat_columns:
+        return none
+    cx, cy = np.nonzero(backs)
+    for coords, across, (lo, hi), (a0, a1) in ((cx, cy, (x0, x1), (y0, y1)),
+                                               (cy, cx, (y0, y1), (x0, x1))):
+        for edge in (lo, hi):
+            span = len(np.unique(across[np.abs(coords - edge) < depth]))
+            if span >= BACK_MIN_SPAN * (a1 - a0 + 1):
+                return flags
+    return none
 
 
 def _support_layer(mask: NDArray[np.bool_]) -> int:
@@ -487,20 +588,28 @@ def _continues_below(piece: NDArray[np.bool_], mask: NDArray[np.bool_], best: in
 
 
 def _stands_on(piece: NDArray[np.bool_], mask: NDArray[np.bool_], best: int,
-               voxel: float, min_voxels: int) -> bool:
+               outline: tuple[int, int, int, int], voxel: float, min_voxels: int) -> bool:
     """Whether ``piece`` is a thing too big for an item standing on the support ``best``.
 
     It ends at the support (``_continues_below``), holds ``min_voxels`` or
     more and rises ``STANDING_MIN_HEIGHT`` above it: a shelf unit on a desk.
+    What covers the support's whole outline is the same thing going on
+    above one of its own boards (a shelf unit's upper shelves).
 
     Parameters
     ----------
     piece, mask : (nx, ny, nz) bool: the piece, and the whole component
+    outline : x0, x1, y0, y1, voxels: the support layer's bounding rectangle
     voxel : float, m: the grid's voxel
     """
+    x0, x1, y0, y1 = outline
+    px, py = np.nonzero(piece.any(axis=2))
+    covers = (px.min() <= x0 + 1 and px.max() >= x1 - 1
+              and py.min() <= y0 + 1 and py.max() >= y1 - 1)
     layers = np.flatnonzero(piece.any(axis=(0, 1)))
     return bool(
-        int(piece.sum()) >= min_voxels
+        not covers
+        and int(piece.sum()) >= min_voxels
         and (layers.max() - best) * voxel >= STANDING_MIN_HEIGHT
         and _continues_below(piece, mask, best) < ITEM_CONTINUES
     )
@@ -526,10 +635,16 @@ def _split_side_by_side(
     xs, ys = np.nonzero(columns)
     if max(np.ptp(xs), np.ptp(ys)) * voxel <= SEAT_SIZED:
         return _split_gaps(mask, voxel)  # a chair's back above its seat is one chair
+    x0, x1, y0, y1 = int(xs.min()), int(xs.max()), int(ys.min()), int(ys.max())
     top = np.where(columns, mask.shape[2] - 1 - np.argmax(mask[..., ::-1], axis=2), -1)
+    # Columns a sparse scan left empty inside the outline take their nearest
+    # seen column's top, so that one surface stays one region across holes.
+    spanned = ndimage.binary_fill_holes(ndimage.binary_closing(columns, iterations=2)) | columns
+    _, (nx_, ny_) = ndimage.distance_transform_edt(~columns, return_indices=True)
+    top = np.where(spanned, top[nx_, ny_], -1)
     jump_vox = max(1.0, jump / voxel)
     ids = -np.ones(columns.shape, dtype=np.int64)
-    ids[columns] = np.arange(int(columns.sum()))
+    ids[spanned] = np.arange(int(spanned.sum()))
     edges = []
     for shift in ((1, 0), (0, 1)):
         a = ids[: columns.shape[0] - shift[0], : columns.shape[1] - shift[1]]
@@ -539,10 +654,13 @@ def _split_side_by_side(
         ok = (a >= 0) & (b >= 0) & (np.abs(ta - tb) < jump_vox)
         edges.append(np.stack([a[ok], b[ok]], axis=1))
     pairs = np.vstack(edges)
-    n = int(columns.sum())
+    n = int(spanned.sum())
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, region = connected_components(graph, directed=False)
     region_map = -np.ones(columns.shape, dtype=np.int64)
+    region_map[spanned] = region
+    region_map[~columns] = -1
+    region = _join_backs(region_map, top, (x0, x1, y0, y1), voxel)
     region_map[columns] = region
     sizes = np.bincount(region)
     min_columns = max(4, round((MIN_SPLIT_SIDE / voxel) ** 2 / 4))
@@ -559,6 +677,53 @@ def _split_side_by_side(
         parts.extend(q for g in _split_gaps(mask & own[:, :, None], voxel)
                      for q in _split_to_rectangles(g, voxel))
     return parts
+
+
+def _join_backs(region_map: NDArray[np.int64], top: NDArray[np.int64],
+                outline: tuple[int, int, int, int], voxel: float) -> NDArray[np.int64]:
+    """The regions of the seen columns, a seat's back and arms joined to it.
+
+    The seat is the largest region whose median column is at seat height;
+    its back is found as in :func:`_backs`, each region's top taken as its
+    highest column. A part too narrow for a seat before a back (a row of
+    cabinets along a wall) has none.
+
+    Parameters
+    ----------
+    region_map : (nx, ny) int64: each seen column's region, -1 elsewhere
+    top : (nx, ny) int64: each column's top layer
+    outline : x0, x1, y0, y1, voxels: the part's bounding rectangle
+
+    Returns
+    -------
+    (n_seen,) int64: the region of each seen column, in ``np.nonzero`` order
+    """
+    seen = region_map >= 0
+    region = region_map[seen]
+    labels, inverse = np.unique(region, return_inverse=True)
+    x0, x1, y0, y1 = outline
+    if len(labels) < 2 or (min(x1 - x0, y1 - y0) + 1) * voxel < 2 * BACK_MAX_DEPTH:
+        return region  # a row of cabinets is no seat before a back
+    sizes = np.bincount(inverse)
+    index = np.arange(len(labels))
+    tops = ndimage.maximum(top[seen], inverse, index=index).astype(int)
+    levels = ndimage.median(top[seen], inverse, index=index)
+    low = np.flatnonzero((levels + 0.5) * voxel <= SEAT_MAX_HEIGHT)
+    if len(low) == 0:
+        return region
+    seat = int(low[np.argmax(sizes[low])])
+    others = [r for r in range(len(labels)) if r != seat and levels[r] > levels[seat]]
+    flat = []
+    for r in others:
+        piece = np.zeros_like(seen)
+        piece[seen] = inverse == r
+        flat.append(piece)
+    for r, is_back in zip(others, _backs(flat, [int(tops[r]) for r in others],
+                                         round(levels[seat]), outline, voxel,
+                                         int(sizes[seat])), strict=True):
+        if is_back:
+            inverse[inverse == r] = seat
+    return inverse
 
 
 def _split_gaps(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]]:
@@ -647,8 +812,8 @@ def _split_fine_gaps(points: NDArray[np.float64]) -> list[NDArray[np.bool_]]:
     least ``FINE_GAP`` wide with ``FINE_GAP_MIN_SIDE`` of samples on both
     sides. Returns masks over ``points``; one mask when nothing splits.
     """
-    extent = np.ptp(points[:, :2], axis=0)
-    if float(extent.max()) > FINE_GAP_MAX_SIZE:
+    extent = np.ptp(points, axis=0)
+    if float(extent[:2].max()) > FINE_GAP_MAX_SIZE or float(extent[2]) > FINE_GAP_MAX_HEIGHT:
         return [np.ones(len(points), dtype=bool)]
     for axis in (0, 1):
         coords = points[:, axis]

@@ -256,6 +256,44 @@ def _column(rng: np.random.Generator) -> list[Samples]:
             box_samples(rng, (2.2, 2.0, 0.0), (2.9, 2.5, 0.8), AROUND)]
 
 
+def _sofa(rng: np.random.Generator) -> list[Samples]:
+    # A sofa of four parts: a base to seat height, a back along its y+ edge
+    # and two arms; one piece of furniture.
+    return [box_samples(rng, (1.0, 1.0, 0.0), (3.0, 1.9, 0.42), AROUND),
+            box_samples(rng, (1.0, 1.7, 0.42), (3.0, 1.9, 0.9), AROUND),
+            box_samples(rng, (1.0, 1.0, 0.42), (1.18, 1.7, 0.62), AROUND),
+            box_samples(rng, (2.82, 1.0, 0.42), (3.0, 1.7, 0.62), AROUND)]
+
+
+def _bed(rng: np.random.Generator) -> list[Samples]:
+    # A bed: a frame, a mattress on it and a thin headboard along its y+ end.
+    return [box_samples(rng, (0.5, 0.6, 0.0), (2.1, 2.6, 0.25), AROUND),
+            box_samples(rng, (0.53, 0.63, 0.25), (2.07, 2.54, 0.5), AROUND),
+            box_samples(rng, (0.5, 2.54, 0.25), (2.1, 2.6, 1.0), AROUND)]
+
+
+def _bookcase(rng: np.random.Generator) -> list[Samples]:
+    # An open shelf unit: two sides, a top, a back, four shelves, a row of books on
+    # each shelf (seen from the front and above) with gaps between them,
+    # 2 cm back from the shelves' edges.
+    lo, hi, board = (1.5, 1.2), (2.5, 1.55), 0.02
+    parts = [box_samples(rng, (x, lo[1], 0.0), (x + board, hi[1], 1.6), AROUND)
+             for x in (lo[0], hi[0] - board)]
+    parts.append(box_samples(rng, (lo[0], lo[1], 1.58), (hi[0], hi[1], 1.6), AROUND))
+    parts.append(box_samples(rng, (lo[0], hi[1] - board, 0.0), (hi[0], hi[1], 1.6), AROUND))
+    for z in (0.0, 0.4, 0.8, 1.2):
+        parts.append(box_samples(rng, (lo[0] + board, lo[1], z), (hi[0] - board, hi[1], z + board),
+                                 AROUND))
+        x = lo[0] + board
+        while x < hi[0] - board - 0.06:
+            width = float(rng.uniform(0.04, 0.12))
+            top = z + board + float(rng.uniform(0.2, 0.33))
+            parts.append(box_samples(rng, (x, lo[1] + 0.02, z + board),
+                                     (min(x + width, hi[0] - board), hi[1], top), ("y-", "z+")))
+            x += width + float(rng.uniform(0.0, 0.03))
+    return parts
+
+
 SCENES = {
     "gravity": (_gravity, None),
     "stacked": (_stacked, None),
@@ -271,6 +309,9 @@ SCENES = {
     "tucked": (_tucked, None),
     "door_leaf": (_door_leaf, None),
     "column": (_column, None),
+    "sofa": (_sofa, None),
+    "bed": (_bed, None),
+    "bookcase": (_bookcase, None),
 }
 #: Scenes whose objects may overlap: a chair's box reaches under the table top.
 OVERLAPPING = ("tucked",)
@@ -346,6 +387,23 @@ def test_a_chair_tucked_under_a_table_is_its_own_object(scenes: dict[str, Result
     # The only overlap is the chair's seat under the table top.
     assert shell_violations(cuboids, FLOOR_Z, TOP_Z, WALLS)[0].startswith(
         f"{table.id} and {chair.id} overlap")
+
+
+@pytest.mark.parametrize(("scene", "lo", "hi"), [
+    ("sofa", (1.0, 1.0, 0.0), (3.0, 1.9, 0.9)),
+    ("bed", (0.5, 0.6, 0.0), (2.1, 2.6, 1.0)),
+    ("bookcase", (1.5, 1.2, 0.0), (2.5, 1.55, 1.6)),
+])
+def test_furniture_of_parts_is_one_object(scenes: dict[str, Result], scene: str,
+                                          lo: tuple[float, float, float],
+                                          hi: tuple[float, float, float]) -> None:
+    """A sofa's back and arms, a bed's headboard, a shelf unit's boards and
+    books are parts of one piece of furniture, not objects of their own."""
+    cuboid = only(scenes[scene])
+
+    np.testing.assert_allclose(cuboid.lo, lo, atol=0.03)
+    np.testing.assert_allclose(cuboid.hi, hi, atol=0.03)
+    assert cuboid.supported_by == "floor"
 
 
 def test_an_open_door_leaf_and_a_column_are_no_objects(scenes: dict[str, Result]) -> None:
