@@ -114,15 +114,21 @@ class PointCloud:
             raise InvalidInput(f"points must be real numbers, got dtype {points.dtype}")
         if points.shape[0] == 0:
             raise InvalidInput(f"point cloud from {self.source} is empty")
-        points = points.astype(np.float64)
-        if np.isinf(points).any():
-            raise InvalidInput(
-                f"point cloud from {self.source} has {int(np.isinf(points).any(axis=1).sum())} "
-                "points with infinite coordinates; expected finite metres (NaN marks a "
-                "missing point, as in organised ROS clouds)"
-            )
-        if not np.isfinite(points).all(axis=1).any():
-            raise InvalidInput(f"point cloud from {self.source} has no finite point (all NaN)")
+        # The one copy (and conversion to float64); the checks read it. A reader may pass
+        # a strided view of the file's bytes, so this is also where the values are read.
+        points = _frozen_copy(points, np.float64)
+        if not np.isfinite(points).all():  # some NaN (allowed) or inf: look closer
+            n_infinite = int(np.isinf(points).any(axis=1).sum())
+            if n_infinite:
+                raise InvalidInput(
+                    f"point cloud from {self.source} has {n_infinite} points with infinite "
+                    "coordinates; expected finite metres (NaN marks a missing point, as in "
+                    "organised ROS clouds)"
+                )
+            if not np.isfinite(points).all(axis=1).any():
+                raise InvalidInput(
+                    f"point cloud from {self.source} has no finite point (all NaN)"
+                )
         if self.organised_shape is not None:
             height, width = (int(n) for n in self.organised_shape)
             if height < 1 or width < 1 or height * width != points.shape[0]:
@@ -131,7 +137,7 @@ class PointCloud:
                     f"points, got {points.shape[0]}"
                 )
             self.organised_shape = (height, width)
-        self.points_input = _frozen_copy(points, np.float64)
+        self.points_input = points
 
     @property
     def n_samples(self) -> int:
