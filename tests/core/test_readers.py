@@ -240,6 +240,111 @@ def test_npy_points(tmp_path):
     np.testing.assert_array_equal(cloud.points_input, points.astype(np.float64))
 
 
+# ------------------------------------------------- fast paths against the libraries
+
+
+def _plyfile_xyz(data: bytes) -> np.ndarray:
+    """What plyfile reads from ``data``: the vertices' x, y, z as float64 (the reference)."""
+    vertex = PlyData.read(io.BytesIO(data))["vertex"].data
+    return np.column_stack([vertex["x"], vertex["y"], vertex["z"]]).astype(np.float64)
+
+
+def _ply_custom(
+    points: np.ndarray, fields: list[tuple[str, str]], *, text: bool, byte_order: str = "<",
+    faces: bool = False, before: np.ndarray | None = None,
+) -> bytes:
+    """A PLY of ``points`` with the vertex properties ``fields`` (x, y, z among them)."""
+    rng = np.random.default_rng(1)
+    vertex = np.zeros(len(points), dtype=fields)
+    for name, kind in fields:
+        if name in ("x", "y", "z"):
+            vertex[name] = points[:, "xyz".index(name)]
+        else:
+            vertex[name] = rng.integers(0, 200, len(points)).astype(kind)
+    elements = [] if before is None else [PlyElement.describe(before, "camera")]
+    elements.append(PlyElement.describe(vertex, "vertex"))
+    if faces:
+        face = np.empty(3, dtype=[("vertex_indices", "O")])
+        for i in range(3):
+            face["vertex_indices"][i] = np.arange(i, i + 3 + i, dtype=np.int32)
+        elements.append(PlyElement.describe(face, "face"))
+    buffer = io.BytesIO()
+    PlyData(elements, text=text, byte_order=byte_order).write(buffer)
+    return buffer.getvalue()
+
+
+def _ply_with_list_in_vertex(points: np.ndarray) -> bytes:
+    vertex = np.empty(len(points), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("ids", "O")])
+    vertex["x"], vertex["y"], vertex["z"] = points.T
+    for i in range(len(points)):
+        vertex["ids"][i] = np.arange(i % 3, dtype=np.int32)
+    buffer = io.BytesIO()
+    PlyData([PlyElement.describe(vertex, "vertex")], byte_order="<").write(buffer)
+    return buffer.getvalue()
+
+
+XYZ_F4 = [("x", "f4"), ("y", "f4"), ("z", "f4")]
+PLY_LAYOUTS = {
+    "xyz_float": XYZ_F4,
+    "xyz_double": [("x", "f8"), ("y", "f8"), ("z", "f8")],
+    "colours_after": [*XYZ_F4, ("red", "u1"), ("green", "u1"), ("blue", "u1")],
+    "normals_before": [("nx", "f4"), ("ny", "f4"), ("nz", "f4"), *XYZ_F4],
+    "interleaved": [("red", "u1"), ("x", "f8"), ("q", "i2"), ("y", "f8"), ("z", "f4"),
+                    ("w", "u4")],
+}
+
+
+@pytest.mark.parametrize("layout", list(PLY_LAYOUTS))
+@pytest.mark.parametrize("faces", [False, True], ids=["no_faces", "faces"])
+@pytest.mark.parametrize(
+    ("text", "byte_order"), [(False, "<"), (False, ">"), (True, "=")],
+    ids=["binary_le", "binary_be", "ascii"],
+)
+def test_ply_fast_path_equals_plyfile(monkeypatch, layout, faces, text, byte_order):
+    data = _ply_custom(_points(300), PLY_LAYOUTS[layout], text=text, byte_order=byte_order,
+                       faces=faces)
+    expected = _plyfile_xyz(data)
+    monkeypatch.setitem(sys.modules, "plyfile", None)  # the fast path must not need it
+    cloud = read_input(data, name="t.ply")
+    assert cloud.points_input.dtype == np.float64
+    np.testing.assert_array_equal(cloud.points_input, expected)
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_ply_fixed_element_before_the_vertices(monkeypatch, text):
+    camera = np.zeros(2, dtype=[("view_px", "f4"), ("view_py", "f4"), ("id", "u1")])
+    data = _ply_custom(_points(50), PLY_LAYOUTS["colours_after"], text=text, faces=True,
+                       before=camera)
+    expected = _plyfile_xyz(data)
+    monkeypatch.setitem(sys.modules, "plyfile", None)
+    np.testing.assert_array_equal(read_input(data, name="t.ply").points_input, expected)
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_ply_lists_before_or_in_the_vertices_go_to_plyfile(text):
+    tags = np.empty(2, dtype=[("ids", "O")])
+    tags["ids"][0], tags["ids"][1] = np.arange(3, dtype=np.int32), np.arange(1, dtype=np.int32)
+    points = _points(40)
+    vertex = np.zeros(len(points), dtype=XYZ_F4)
+    vertex["x"], vertex["y"], vertex["z"] = points.T
+    buffer = io.BytesIO()
+    PlyData([PlyElement.describe(tags, "tags"), PlyElement.describe(vertex, "vertex")],
+            text=text).write(buffer)
+    for data in (buffer.getvalue(), _ply_with_list_in_vertex(points)):
+        np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
+                                      _plyfile_xyz(data))
+
+
+def test_ply_crlf_header_and_lines():
+    data = (b"ply\r\nformat ascii 1.0\r\ncomment crlf\r\nelement vertex 2\r\n"
+            b"property float x\r\nproperty float y\r\nproperty float z\r\nend_header\r\n"
+            b"1 2 3\r\n4 5 6.5\r\n")
+    np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
+                                  [[1, 2, 3], [4, 5, 6.5]])
+    np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
+                                  _plyfile_xyz(data))
+
+
 # ------------------------------------------------------------------------ depth maps
 
 
@@ -537,6 +642,40 @@ def test_pcd_errors():
     _raises(InvalidInput, "pcd", source=bad_header, name="t.pcd")
 
 
+PLY_XYZ_HEADER = (b"ply\nformat %s 1.0\nelement vertex %s\nproperty float x\n"
+                  b"property float y\nproperty float z\n%send_header\n")
+
+
+@pytest.mark.parametrize("file_format", [b"binary_little_endian", b"ascii"])
+def test_ply_huge_declared_counts_are_refused_before_allocating(file_format):
+    plus = PLY_XYZ_HEADER % (file_format, b"+1099511627776", b"") + b"1 2 3\n"
+    _raises(InvalidInput, "1099511627776 vertices", source=plus, name="t.ply")
+    _raises(InputTooLarge, "1099511627776", "1000", source=plus, name="t.ply",
+            limits=ReadLimits(max_points=1000))
+    faces = b"element face 1099511627776\nproperty list uchar int vertex_indices\n"
+    huge_faces = PLY_XYZ_HEADER % (file_format, b"1", faces) + (
+        b"1 2 3\n" if file_format == b"ascii" else np.zeros(3, "<f4").tobytes())
+    _raises(InvalidInput, "1099511627776 'face' rows", source=huge_faces, name="t.ply")
+    negative = PLY_XYZ_HEADER % (file_format, b"-3", b"") + b"1 2 3\n"
+    _raises(InvalidInput, "-3", "0 or more", source=negative, name="t.ply")
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_ply_truncated_names_declared_and_found(text):
+    good = _ply_bytes(_points(100), text=text, extra=False)
+    body = good.index(b"end_header\n") + len(b"end_header\n")
+    if text:
+        cut = good[:body] + b"".join(good[body:].splitlines(keepends=True)[:40])
+    else:
+        cut = good[: body + 40 * 12 + 5]  # 40 vertices and part of one
+    _raises(InvalidInput, "declares 100 vertices", "holds 40", source=cut, name="t.ply")
+
+
+def test_ply_blank_line_in_ascii_vertices_is_refused():
+    data = PLY_XYZ_HEADER % (b"ascii", b"2", b"element face 1\nproperty list uchar int v\n")
+    _raises(InvalidInput, "ply", source=data + b"1 2 3\n\n4 5 6\n3 0 1 1\n", name="t.ply")
+
+
 def test_text_errors():
     _raises(InvalidInput, "three", source=b"1 2\n3 4\n", name="t.xyz")
     _raises(InvalidInput, "three", source=b"1 2 3\n4 five 6\n", name="t.xyz")
@@ -703,9 +842,10 @@ def test_importing_readers_loads_no_decoder_library():
 
 
 def test_missing_dependency_gives_an_install_hint(monkeypatch):
+    # A list property in the vertex element: only plyfile reads that.
+    data = _ply_with_list_in_vertex(_points(5))
     monkeypatch.setitem(sys.modules, "plyfile", None)  # makes `import plyfile` fail
-    _raises(UnsupportedFormat, "pip install plyfile",
-            source=_ply_bytes(_points(5), text=True, extra=False), name="t.ply")
+    _raises(UnsupportedFormat, "pip install plyfile", source=data, name="t.ply")
 
 
 class _FooReader:
