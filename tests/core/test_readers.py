@@ -7,6 +7,7 @@ import importlib.metadata
 import io
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -97,9 +98,26 @@ def _pcd_bytes(
 ) -> bytes:
     columns = np.column_stack([points, np.arange(len(points))])[:, : len(fields)]
     cloud = pypcd4.PointCloud.from_points(columns, fields, (np.float32,) * len(fields))
+    return _save_pcd(cloud, encoding)
+
+
+def _save_pcd(cloud: pypcd4.PointCloud, encoding: pypcd4.Encoding) -> bytes:
+    """``cloud.save``, but binary_compressed even when LZF does not make the data smaller.
+
+    pypcd4 writes plain binary instead when LZF output is not smaller (random
+    floats), which would leave the compressed path untested.
+    """
     buffer = io.BytesIO()
     cloud.save(buffer, encoding=encoding)
-    return buffer.getvalue()
+    if encoding != pypcd4.Encoding.BINARY_COMPRESSED or cloud.metadata.points == 0:
+        return buffer.getvalue()
+    import lzf  # python-neo-lzf, pypcd4's own dependency
+
+    data = cloud.pc_data
+    raw = b"".join(np.ascontiguousarray(data[name]).tobytes() for name in data.dtype.names)
+    packed = lzf.compress(raw, 2 * len(raw) + 64)
+    header = cloud.metadata.compose_header(data=encoding).encode()
+    return header + np.array([len(packed), len(raw)], "<u4").tobytes() + packed
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:
@@ -249,6 +267,11 @@ def _plyfile_xyz(data: bytes) -> np.ndarray:
     return np.column_stack([vertex["x"], vertex["y"], vertex["z"]]).astype(np.float64)
 
 
+def _pypcd4_xyz(data: bytes) -> np.ndarray:
+    cloud = pypcd4.PointCloud.from_fileobj(io.BufferedReader(io.BytesIO(data)))
+    return np.asarray(cloud.numpy(("x", "y", "z")), dtype=np.float64)
+
+
 def _ply_custom(
     points: np.ndarray, fields: list[tuple[str, str]], *, text: bool, byte_order: str = "<",
     faces: bool = False, before: np.ndarray | None = None,
@@ -343,6 +366,64 @@ def test_ply_crlf_header_and_lines():
                                   [[1, 2, 3], [4, 5, 6.5]])
     np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
                                   _plyfile_xyz(data))
+
+
+_PCD_LAYOUTS: dict[str, tuple[tuple[str, ...], tuple[Any, ...], tuple[int, ...]]] = {
+    "xyz": (("x", "y", "z"), (np.float32,) * 3, (1, 1, 1)),
+    "xyz_rgb": (("x", "y", "z", "rgb"), (np.float32,) * 3 + (np.uint32,), (1, 1, 1, 1)),
+    "count_before_double": (("normal", "x", "y", "z", "rgb"),
+                            (np.float32, np.float64, np.float64, np.float64, np.float32),
+                            (3, 1, 1, 1, 1)),
+    "count_between": (("i", "x", "hist", "y", "z"),
+                      (np.uint8, np.float32, np.float32, np.float32, np.float32),
+                      (1, 1, 4, 1, 1)),
+}
+
+
+def _pcd_layout_bytes(layout: str, encoding: pypcd4.Encoding, n: int = 300) -> bytes:
+    """A PCD written by pypcd4 with the fields of ``layout`` (COUNT > 1 included)."""
+    names, types, counts = _PCD_LAYOUTS[layout]
+    points = _points(n)
+    rng = np.random.default_rng(2)
+    columns = []
+    for name, kind, count in zip(names, types, counts, strict=True):
+        for _ in range(count):
+            value = points[:, "xyz".index(name)] if name in "xyz" else rng.integers(0, 200, n)
+            columns.append(np.asarray(value).astype(kind))
+    metadata = pypcd4.MetaData(
+        fields=names, size=[np.dtype(t).itemsize for t in types],
+        type=[np.dtype(t).kind.upper() for t in types], count=counts,
+        width=n, points=n,
+    )
+    cloud = pypcd4.PointCloud(metadata, np.rec.fromarrays(columns, dtype=metadata.build_dtype()))
+    return _save_pcd(cloud, encoding)
+
+
+@pytest.mark.parametrize("layout", list(_PCD_LAYOUTS))
+@pytest.mark.parametrize(
+    "encoding",
+    [pypcd4.Encoding.ASCII, pypcd4.Encoding.BINARY, pypcd4.Encoding.BINARY_COMPRESSED],
+    ids=lambda e: e.value,
+)
+def test_pcd_fast_path_equals_pypcd4(monkeypatch, layout, encoding):
+    data = _pcd_layout_bytes(layout, encoding)
+    assert f"DATA {encoding.value}\n".encode() in data
+    expected = _pypcd4_xyz(data)
+    monkeypatch.setitem(sys.modules, "pypcd4", None)  # the fast path must not need it
+    cloud = read_input(data, name="t.pcd")
+    assert cloud.points_input.dtype == np.float64
+    np.testing.assert_array_equal(cloud.points_input, expected)
+
+
+def test_pcd_count_defaults_to_one_and_padding_fields_are_skipped():
+    """The spec: no COUNT line means 1 each; PCL pads rows with fields named ``_``."""
+    rows = np.zeros(3, dtype=[("x", "<f4"), ("_", "<u4"), ("y", "<f4"), ("z", "<f4"),
+                              ("__", "<u2")])
+    rows["x"], rows["y"], rows["z"] = [1, 4, 7], [2, 5, 8], [3, 6, 9]
+    header = (b"VERSION 0.7\nFIELDS x _ y z _\nSIZE 4 4 4 4 2\nTYPE F U F F U\n"
+              b"WIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA binary\n")
+    cloud = read_input(header + rows.tobytes(), name="t.pcd")
+    np.testing.assert_array_equal(cloud.points_input, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
 
 
 # ------------------------------------------------------------------------ depth maps
@@ -674,6 +755,68 @@ def test_ply_truncated_names_declared_and_found(text):
 def test_ply_blank_line_in_ascii_vertices_is_refused():
     data = PLY_XYZ_HEADER % (b"ascii", b"2", b"element face 1\nproperty list uchar int v\n")
     _raises(InvalidInput, "ply", source=data + b"1 2 3\n\n4 5 6\n3 0 1 1\n", name="t.ply")
+
+
+def test_pcd_huge_count_is_refused_cheaply():
+    for data_type in (b"ascii", b"binary", b"binary_compressed"):
+        header = (b"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\n"
+                  b"SIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 10000000\nWIDTH 1\nHEIGHT 1\n"
+                  b"VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 1\nDATA %s\n" % data_type)
+        data = header + b"0" * (204 - len(header))
+        assert len(data) == 204
+        started = time.perf_counter()
+        with pytest.raises(InvalidInput):
+            read_input(data, name="t.pcd")
+        assert time.perf_counter() - started < 0.5, data_type  # no 10 M-field dtype built
+
+
+def test_pcd_header_must_agree_with_itself():
+    base = {"FIELDS": "x y z", "SIZE": "4 4 4", "TYPE": "F F F", "COUNT": "1 1 1",
+            "WIDTH": "2", "HEIGHT": "1", "POINTS": "2"}
+
+    def pcd(**changes: str) -> bytes:
+        entries = {**base, **changes}
+        lines = "".join(f"{key} {value}\n" for key, value in entries.items() if value)
+        return f"VERSION 0.7\n{lines}DATA ascii\n1 2 3\n4 5 6\n".encode()
+
+    assert read_input(pcd(), name="t.pcd").n_samples == 2
+    _raises(InvalidInput, "COUNT has 2 entries", source=pcd(COUNT="1 1"), name="t.pcd")
+    _raises(InvalidInput, "SIZE has 4 entries", source=pcd(SIZE="4 4 4 4"), name="t.pcd")
+    _raises(InvalidInput, "2 x 3 = 6 points", "POINTS is 2", source=pcd(HEIGHT="3"),
+            name="t.pcd")
+    _raises(InvalidInput, "POINTS is 3", source=pcd(POINTS="3"), name="t.pcd")
+    _raises(InvalidInput, "COUNT 3", source=pcd(COUNT="1 3 1"), name="t.pcd")
+    _raises(InvalidInput, "no POINTS", source=pcd(POINTS=""), name="t.pcd")
+    _raises(InvalidInput, "TYPE 'F' and SIZE 2", source=pcd(SIZE="4 2 4"), name="t.pcd")
+
+
+def test_pcd_truncated_names_declared_and_found():
+    good = _pcd_bytes(_points(300), pypcd4.Encoding.BINARY)
+    body = good.index(b"DATA binary\n") + 12
+    cut = good[: body + 200 * 16]
+    _raises(InvalidInput, "truncated", "declares 300 points", "holds 200", source=cut,
+            name="t.pcd")
+    text = _pcd_bytes(_points(300), pypcd4.Encoding.ASCII)
+    lines = text.split(b"\n")
+    header_lines = next(i for i, line in enumerate(lines) if line.startswith(b"DATA")) + 1
+    cut = b"\n".join(lines[: header_lines + 120]) + b"\n"
+    _raises(InvalidInput, "truncated", "declares 300 points", "holds 120", source=cut,
+            name="t.pcd")
+
+
+def test_pcd_compressed_sizes_are_checked_before_decompressing():
+    good = _pcd_bytes(_points(300), pypcd4.Encoding.BINARY_COMPRESSED)
+    body = good.index(b"DATA binary_compressed\n") + 23
+    compressed, uncompressed = np.frombuffer(good, "<u4", count=2, offset=body)
+    assert uncompressed == 300 * 16
+    wrong = bytearray(good)
+    wrong[body + 4 : body + 8] = np.uint32(uncompressed + 4).tobytes()
+    _raises(InvalidInput, f"declares {uncompressed + 4} bytes uncompressed",
+            source=bytes(wrong), name="t.pcd")
+    _raises(InvalidInput, "truncated", f"{compressed} compressed bytes",
+            source=good[: body + 8 + compressed // 2], name="t.pcd")
+    garbage = good[: body + 8] + b"\xff" * int(compressed)
+    _raises(InvalidInput, "LZF", source=garbage, name="t.pcd")
 
 
 def test_text_errors():
