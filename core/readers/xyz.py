@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 import re
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -22,7 +22,9 @@ from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_poi
 
 #: A line that is neither blank nor a comment.
 _CONTENT_LINE = re.compile(r"^[ \t]*[^\s#].*$", re.MULTILINE)
-_CONTENT_LINE_BYTES = re.compile(rb"^[ \t]*[^\s#]", re.MULTILINE)
+_CONTENT_LINE_BYTES = re.compile(rb"^[ \t]*[^\s#].*$", re.MULTILINE)
+#: Where a content line starts (what is counted, without copying the lines).
+_CONTENT_START_BYTES = re.compile(rb"^[ \t]*[^\s#]", re.MULTILINE)
 _FIELD_SEPARATOR = re.compile(r"[,;\s]+")
 
 
@@ -56,44 +58,47 @@ class XyzReader:
         PointCloud
             ``points_input`` : (N, 3) float64, input frame, metres.
         """
-        # Every content line is a point, but for at most one header: an exact
-        # bound before parsing.
-        n_rows = len(_CONTENT_LINE_BYTES.findall(data))
-        try:
-            text = data.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise InvalidInput(
-                f"{request.source} is not a text point cloud: expected UTF-8 text with "
-                f"x y z columns, got undecodable bytes ({exc})"
-            ) from exc
+        # ASCII is UTF-8 as it stands: no decoding, and loadtxt reads the bytes.
+        text: str | bytes = data
+        if not data.isascii():
+            try:
+                text = data.decode("utf-8-sig")
+            except UnicodeDecodeError as exc:
+                raise InvalidInput(
+                    f"{request.source} is not a text point cloud: expected UTF-8 text with "
+                    f"x y z columns, got undecodable bytes ({exc})"
+                ) from exc
 
-        first = _CONTENT_LINE.search(text)
+        first = _find_content_line(text)
         if first is None:
             raise InvalidInput(
                 f"{request.source} holds no points: expected lines of x y z, found only "
                 "blank or comment lines"
             )
-        tokens = _FIELD_SEPARATOR.split(first.group().strip())
+        tokens = _FIELD_SEPARATOR.split(first.line.strip())
         has_header = not all(_is_number(token) for token in tokens[:3])
         if has_header:
-            n_rows -= 1
-            body_start = first.end()
-            first_row = _CONTENT_LINE.search(text, body_start)
+            body_start = first.end
+            first_row = _find_content_line(text, body_start)
             if first_row is None:
                 raise InvalidInput(
                     f"{request.source} holds no points: expected rows of x y z after the "
-                    f"header line {first.group().strip()!r}, found none"
+                    f"header line {first.line.strip()!r}, found none"
                 )
         else:
-            body_start = first.start()
+            body_start = first.start
             first_row = first
-        check_points(n_rows, request)
+        _check_rows(data, has_header, request)
 
-        row = first_row.group()
+        row = first_row.line
         delimiter = "," if "," in row else ";" if ";" in row else None
+        stream: io.BytesIO | io.StringIO = (
+            io.BytesIO(data) if isinstance(text, bytes) else io.StringIO(text)
+        )
+        stream.seek(body_start)  # the bytes (or text) are shared, not copied
         try:
             points = np.loadtxt(
-                io.StringIO(text[body_start:]),
+                stream,
                 dtype=np.float64,
                 delimiter=delimiter,
                 comments="#",
@@ -107,3 +112,30 @@ class XyzReader:
                 f"commas): {exc}"
             ) from exc
         return PointCloud(points, source=request.source)
+
+
+class _Line(NamedTuple):
+    start: int
+    end: int
+    line: str
+
+
+def _find_content_line(text: str | bytes, start: int = 0) -> _Line | None:
+    """The first line at or after ``start`` that is neither blank nor a comment."""
+    if isinstance(text, bytes):  # ASCII
+        found = _CONTENT_LINE_BYTES.search(text, start)
+        return None if found is None else _Line(*found.span(), found.group().decode("ascii"))
+    match = _CONTENT_LINE.search(text, start)
+    return None if match is None else _Line(*match.span(), match.group())
+
+
+def _check_rows(data: bytes, has_header: bool, request: ReadRequest) -> None:
+    """Every content line is a point, but for the header: check the count against the limit.
+
+    Lines are a bound (content lines are fewer); only a file whose lines exceed
+    the limit has its content lines counted, exactly, for the check and the message.
+    """
+    limit = request.limits.max_points
+    if limit is None or data.count(b"\n") + 1 - has_header <= limit:
+        return
+    check_points(len(_CONTENT_START_BYTES.findall(data)) - has_header, request)

@@ -426,6 +426,13 @@ def test_pcd_count_defaults_to_one_and_padding_fields_are_skipped():
     np.testing.assert_array_equal(cloud.points_input, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
 
 
+def test_xyz_non_ascii_text_still_reads():
+    """Non-ASCII UTF-8 (a BOM, a header in French) takes the decoding path."""
+    data = "\ufeffx;y;z;température\n1;2;3;20\n4;5;6;21\n".encode()
+    np.testing.assert_array_equal(read_input(data, name="t.csv").points_input,
+                                  [[1, 2, 3], [4, 5, 6]])
+
+
 # ------------------------------------------------------------------------ depth maps
 
 
