@@ -244,19 +244,25 @@ def _console_script() -> list[str]:
     return [sys.executable, found] if found else [sys.executable, "-m", "service.cli"]
 
 
+def _run(argv: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
+    """Run from a neutral directory: ``python -c`` puts the working directory first on
+    sys.path, which would pick this checkout over the one PYTHONPATH names."""
+    return subprocess.run(argv, check=check, capture_output=True, text=True,
+                          cwd=tempfile.gettempdir())
+
+
 def _process_s(argv: Sequence[str], repeat: int) -> float:
     times = []
     for _ in range(repeat):
         started = time.perf_counter()
-        subprocess.run(argv, check=True, capture_output=True)
+        _run(argv)
         times.append(time.perf_counter() - started)
     return statistics.median(times)
 
 
 def _import_times(statement: str) -> list[tuple[str, int, int]]:
     """``(module, self us, cumulative us)`` from ``-X importtime``, largest cumulative first."""
-    done = subprocess.run([sys.executable, "-X", "importtime", "-c", statement],
-                          check=True, capture_output=True, text=True)
+    done = _run([sys.executable, "-X", "importtime", "-c", statement])
     rows = []
     for line in done.stderr.splitlines():
         if not line.startswith("import time:") or "self [us]" in line:
@@ -295,8 +301,7 @@ def _heavy_imports_of_reconstruct() -> str:
         argv = ["reconstruct", str(frame), "--intrinsics", f"{k.fx},{k.fy},{k.cx},{k.cy}",
                 "--out", str(Path(tmp) / "out"), "--quiet"]
         probe = _RECONSTRUCT_PROBE.format(argv=argv, heavy=HEAVY_MODULES)
-        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                              check=False)
+        done = _run([sys.executable, "-c", probe], check=False)
     if done.returncode != 0 or not done.stdout.strip():
         return f"probe failed: {(done.stderr.strip().splitlines() or ['?'])[-1]}"
     status, _, loaded = done.stdout.strip().splitlines()[-1].partition(" ")
@@ -312,7 +317,9 @@ def bench_startup(args: argparse.Namespace) -> str:
         ('python -c "pass"', [sys.executable, "-c", "pass"]),
     ]
     rows = [[f"`{label}`", f"{_process_s(argv, args.repeat):.3f}"] for label, argv in commands]
-    out = [_header("startup"), f"  console script: {' '.join(script)}", "",
+    where = _run([sys.executable, "-c", "import service.cli; print(service.cli.__file__)"])
+    out = [_header("startup"), f"  console script: {' '.join(script)}",
+           f"  service.cli from {where.stdout.strip()}", "",
            f"### Whole process, s (median of {args.repeat})", "",
            _markdown(["command", "s"], rows), ""]
 
