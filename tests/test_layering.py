@@ -47,3 +47,15 @@ def test_every_module_keeps_the_rule(package: str, forbidden: set[str]) -> None:
     loaded = _loaded(package, walk=True)
     assert package in loaded
     assert not loaded & forbidden, f"{package} pulled in {sorted(loaded & forbidden)}"
+
+
+def test_core_names_load_on_first_use() -> None:
+    """``import core`` costs no numpy; every name it exports still resolves (PEP 562)."""
+    probe = (
+        "import sys, core; print('numpy' in sys.modules); "
+        "print(all(getattr(core, name) is not None for name in core.__all__)); "
+        "print(sorted(core.__all__) == sorted(core._LAZY) == sorted(set(dir(core)) & "
+        "set(core._LAZY)))"
+    )
+    out = subprocess.check_output([sys.executable, "-c", probe], text=True).split()
+    assert out == ["False", "True", "True"]
