@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.errors import InvalidInput
+from core.meshes import DEFAULT_THICKNESS, Solid, Solids
 from core.scene import Ceiling, Cuboid, Element, Floor, ObliqueWall, Reconstruction
-from core.solids import DEFAULT_THICKNESS, Solid, Solids, build_solids
 
 Frame = Literal["input", "aligned"]
 Include = Literal["structure", "objects", "both"]
@@ -161,6 +161,8 @@ def uses_solids(exporter: Exporter) -> bool:
 
 def solids_for(result: Reconstruction, options: ExportOptions) -> Solids:
     """The solids ``options`` call for: their wall thickness, detail meshes for ``detail=mesh``."""
+    from core.solids import build_solids  # manifold3d, only for formats that use solids
+
     return build_solids(result, thickness=options.wall_thickness,
                         detail=options.detail == "mesh")
 

@@ -43,8 +43,8 @@ from typing import Any, ClassVar
 import numpy as np
 import pygltflib
 
+from core.meshes import Solids
 from core.scene import Reconstruction
-from core.solids import Solids
 from exporters.base import (
     CLASS_COLORS,
     OTHER_COLOR,

@@ -11,8 +11,8 @@ from __future__ import annotations
 from typing import ClassVar
 
 from core.contract import scene_to_json
+from core.meshes import Solids
 from core.scene import Reconstruction
-from core.solids import Solids
 from exporters.base import ExportOptions
 
 

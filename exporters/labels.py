@@ -27,8 +27,8 @@ import numpy as np
 from PIL import Image, PngImagePlugin
 
 from core.errors import InvalidInput
+from core.meshes import Solids
 from core.scene import LABEL_NAMES, Reconstruction
-from core.solids import Solids
 from exporters.base import ExportOptions
 
 #: Palette colour of each label code, 8-bit sRGB (unused black, outliers magenta).

@@ -26,8 +26,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from core.meshes import Solids
 from core.scene import Reconstruction
-from core.solids import Solids
 from exporters.base import (
     CLASS_COLORS,
     OTHER_COLOR,

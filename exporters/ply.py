@@ -27,6 +27,7 @@ from typing import ClassVar
 import numpy as np
 from plyfile import PlyData, PlyElement
 
+from core.meshes import Solids
 from core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
@@ -36,7 +37,6 @@ from core.scene import (
     LABEL_WALL,
     Reconstruction,
 )
-from core.solids import Solids
 from exporters.base import ExportOptions
 from exporters.labels import LABEL_COLORS
 

@@ -27,10 +27,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib.metadata import EntryPoint, entry_points
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from core.errors import UnknownExporter
-from exporters.base import Exporter
+
+if TYPE_CHECKING:
+    from exporters.base import Exporter
 
 logger = logging.getLogger(__name__)
 
@@ -184,7 +186,7 @@ def _load(name: str, entry: _Entry) -> Exporter:
             "(install the package it needs)"
         ) from exc
     exporter = obj() if isinstance(obj, type) else obj
-    return cast(Exporter, exporter)
+    return cast("Exporter", exporter)
 
 
 def get_exporter(name: str) -> Exporter:

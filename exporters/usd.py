@@ -70,8 +70,8 @@ from numpy.typing import NDArray
 from pxr import Gf, Kind, Sdf, Tf, Usd, UsdGeom, UsdSemantics, UsdShade, Vt
 
 from core.errors import InvalidInput
+from core.meshes import Solids
 from core.scene import Cuboid, Reconstruction
-from core.solids import Solids
 from exporters.base import (
     CLASS_COLORS,
     OTHER_COLOR,
