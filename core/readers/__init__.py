@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from core.camera import CameraPreset, Intrinsics, get_camera_preset
 from core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
-from core.inputs import DepthFrame, PointCloud
 from core.readers._base import (
+    DEPTH_ENCODINGS,
     Reader,
     ReaderKind,
     ReadLimits,
@@ -29,7 +29,6 @@ from core.readers._base import (
     check_pixels,
     check_points,
 )
-from core.readers._depth import DEPTH_ENCODINGS, depth_frame_from_raw
 from core.readers._registry import (
     ENTRY_POINT_GROUP,
     SNIFF_BYTES,
@@ -40,6 +39,11 @@ from core.readers._registry import (
     refresh_readers,
     sniff_format,
 )
+
+if TYPE_CHECKING:
+    from core.camera import CameraPreset, Intrinsics
+    from core.inputs import DepthFrame, PointCloud
+    from core.readers._depth import depth_frame_from_raw
 
 __all__ = [
     "DEPTH_ENCODINGS",
@@ -57,6 +61,16 @@ __all__ = [
     "refresh_readers",
     "sniff_format",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # Loaded on first use: importing the package (the CLI's --help lists DEPTH_ENCODINGS)
+    # costs no numpy; a reader module is imported when its format is read.
+    if name == "depth_frame_from_raw":
+        from core.readers._depth import depth_frame_from_raw
+
+        return depth_frame_from_raw
+    raise AttributeError(f"module 'core.readers' has no attribute {name!r}")
 
 
 def _load_source(
@@ -97,6 +111,8 @@ def _check_bytes(label: str, size: int, limits: ReadLimits) -> None:
 def _resolve_camera(
     intrinsics: Intrinsics | str | None, camera: str | None
 ) -> tuple[Intrinsics | None, CameraPreset | None]:
+    from core.camera import Intrinsics, get_camera_preset
+
     if isinstance(intrinsics, str):
         intrinsics = Intrinsics.parse(intrinsics)
     elif intrinsics is not None and not isinstance(intrinsics, Intrinsics):
@@ -161,6 +177,8 @@ def read_input(
     InputTooLarge
         A limit in ``limits`` is exceeded.
     """
+    from core.inputs import DepthFrame, PointCloud
+
     limits = limits if limits is not None else ReadLimits()
     resolved_intrinsics, preset = _resolve_camera(intrinsics, camera)
     data, label, suffix_name = _load_source(source, name, limits)

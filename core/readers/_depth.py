@@ -30,9 +30,7 @@ from numpy.typing import NDArray
 from core.camera import CAMERA_PRESETS, Intrinsics
 from core.errors import InvalidInput
 from core.inputs import DepthFrame
-from core.readers._base import ReadRequest
-
-DEPTH_ENCODINGS: tuple[str, ...] = ("uint16", "sun", "nyu_disparity", "metres")
+from core.readers._base import DEPTH_ENCODINGS, ReadRequest
 
 #: Raw units per metre when neither the caller nor a preset says: millimetres.
 DEFAULT_DEPTH_SCALE = 1000.0

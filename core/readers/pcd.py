@@ -33,14 +33,8 @@ from numpy.typing import NDArray
 
 from core.errors import InvalidInput
 from core.inputs import PointCloud
-from core.readers._base import (
-    DECODE_ERRORS,
-    ReaderKind,
-    ReadRequest,
-    check_points,
-    require,
-    xyz_from_rows,
-)
+from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_points, require
+from core.readers._rows import xyz_from_rows
 
 _DATA_LINE = re.compile(rb"^DATA[ \t]+(\S+)", re.MULTILINE)
 _AXES = ("x", "y", "z")
