@@ -28,15 +28,18 @@ from contextlib import contextmanager, nullcontext
 from dataclasses import fields, is_dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from core.camera import CAMERA_PRESETS, Intrinsics, get_camera_preset
 from core.errors import InvalidInput, ReconError
-from core.inputs import DepthFrame, PointCloud
 from core.params import Parameters
-from core.scene import Reconstruction
-from exporters.base import Exporter, ExportOptions, file_name, render, solids_for, uses_solids
-from exporters.registry import ExporterPluginWarning, get_exporter, list_exporters
+
+# Everything else is imported by the command that needs it, so that --version and
+# --help start without numpy, and reconstruct loads only the exporters it writes
+# (the registry imports a format's module when it is asked for).
+if TYPE_CHECKING:
+    from core.inputs import DepthFrame, PointCloud
+    from core.scene import Reconstruction
+    from exporters.base import Exporter, ExportOptions
 
 PROG = "manhattan-mesh"
 
@@ -116,6 +119,8 @@ def parse_params(pairs: Sequence[str]) -> Parameters:
 
 def parse_formats(names: Sequence[str]) -> list[Exporter]:
     """The exporters for ``--format`` values (repeatable, comma-separated), scene first."""
+    from exporters.registry import get_exporter
+
     wanted = [SCENE_FORMAT]
     for item in names:
         wanted += [n.strip().lower() for n in item.split(",") if n.strip()]
@@ -136,11 +141,15 @@ def output_name(exporter: Exporter, options: ExportOptions | None = None) -> str
     The exporter's own file name (:func:`exporters.base.file_name`):
     ``scene.json``, ``scene.glb``, ``scene.obj.zip``, ``labels.npy``, ``points.ply``.
     """
+    from exporters.base import file_name
+
     return file_name(exporter, options)
 
 
 def export_options(args: argparse.Namespace) -> ExportOptions:
     """``--frame``, ``--include``, ``--detail``, ``--no-mtl`` and ``--wall-thickness``."""
+    from exporters.base import ExportOptions
+
     return ExportOptions(
         frame=args.frame, include=args.include, detail=args.detail, mtl=not args.no_mtl,
         wall_thickness=args.wall_thickness,
@@ -161,6 +170,8 @@ class _StderrFormatter(logging.Formatter):
 @contextmanager
 def _logging_to_stderr(quiet: bool) -> Iterator[None]:
     """Route log records to stderr for one command; undone afterwards (in-process callers)."""
+    from exporters.registry import ExporterPluginWarning
+
     root = logging.getLogger()
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_StderrFormatter())
@@ -206,6 +217,8 @@ def _reconstruct_and_write(
     gravity: tuple[float, float, float] | None,
     options: ExportOptions,
 ) -> Reconstruction:
+    from exporters.base import render, solids_for, uses_solids
+
     pipeline = _import_core("core.pipeline")
     logger.info("reconstructing %s (%d samples)", data.source, data.n_samples)
     result: Reconstruction = pipeline.reconstruct(
@@ -237,6 +250,8 @@ def _reconstruct_and_write(
 
 
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from core.camera import Intrinsics, get_camera_preset
+
     # Everything that can be checked without reading the input is checked first.
     exporters = parse_formats(args.format)
     options = export_options(args)
@@ -265,6 +280,8 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
 
 def _cmd_sample(args: argparse.Namespace) -> int:
+    from core.inputs import PointCloud
+
     exporters = parse_formats(args.format)
     options = export_options(args)
     params = parse_params(args.param)
@@ -325,6 +342,8 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def _cmd_cameras(args: argparse.Namespace) -> int:
+    from core.camera import CAMERA_PRESETS
+
     rows = []
     for preset in sorted(CAMERA_PRESETS.values(), key=lambda p: p.name):
         k = preset.intrinsics
@@ -354,6 +373,8 @@ def _cell(value: Any) -> str:
 
 
 def _cmd_formats(args: argparse.Namespace) -> int:
+    from exporters.registry import get_exporter, list_exporters
+
     infos = list_exporters()
     print("Export formats (--format):")
     print(_table(

@@ -228,6 +228,44 @@ def test_help(capsys: pytest.CaptureFixture[str]) -> None:
         assert option in out
 
 
+#: Run in a fresh interpreter: main(argv), then the top-level packages it imported.
+_IMPORTS_PROBE = """
+import sys
+from service.cli import main
+status = main({argv!r})
+print(status, " ".join(sorted({{name.split(".")[0] for name in sys.modules}})))
+"""
+
+
+def _imports_of(argv: list[str]) -> tuple[int, set[str]]:
+    probe = _IMPORTS_PROBE.format(argv=argv)
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True)
+    status, *loaded = done.stdout.strip().splitlines()[-1].split()
+    return int(status), set(loaded)
+
+
+@pytest.mark.parametrize("argv", [["--version"], ["reconstruct", "--help"]],
+                         ids=["version", "help"])
+def test_version_and_help_start_without_numpy(argv: list[str]) -> None:
+    status, loaded = _imports_of(argv)
+    assert status == 0
+    assert not loaded & {"numpy", "scipy", "exporters"}, sorted(loaded)
+
+
+def test_depth_frame_reconstruct_loads_only_what_it_uses(tmp_path: Path) -> None:
+    """The default export (json) needs neither solids, USD, glTF nor the web stack."""
+    depth = _box_room_depth_png(tmp_path / "depth.png")
+    status, loaded = _imports_of(
+        ["reconstruct", str(depth), "--out", str(tmp_path / "out"), "--intrinsics",
+         INTRINSICS, "--gravity", _up_in_camera(), "--quiet"])
+    assert status == 0
+    heavy = {"pxr", "pymeshlab", "manifold3d", "pygltflib", "fastapi", "starlette",
+             "uvicorn", "pydantic", "pydantic_settings", "plyfile", "pypcd4"}
+    assert not loaded & heavy, sorted(loaded & heavy)
+    assert (tmp_path / "out" / "scene.json").is_file()
+
+
 def test_cameras(capsys: pytest.CaptureFixture[str]) -> None:
     status, out, err = _run(["cameras"], capsys)
     assert status == 0 and err == ""
