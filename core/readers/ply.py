@@ -359,6 +359,15 @@ class PlyReader:
         else:
             points = _read_binary(data, header, vertex_at)
         if points is None:
+            # plyfile walks binary rows one by one, so rows of no bytes at all (an element
+            # without properties) are the one count the size bound cannot cap.
+            for element in header.elements:
+                if not header.text and not element.properties and element.count > len(data):
+                    raise InvalidInput(
+                        f"PLY file {request.source} declares {element.count} rows of element "
+                        f"{element.name!r}, which has no properties; more rows than the file "
+                        "has bytes is not a file plyfile should walk"
+                    )
             points = _read_with_plyfile(data, request)
         return PointCloud(points, source=request.source)
 

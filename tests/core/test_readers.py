@@ -748,6 +748,16 @@ def test_ply_huge_declared_counts_are_refused_before_allocating(file_format):
     _raises(InvalidInput, "-3", "0 or more", source=negative, name="t.ply")
 
 
+def test_ply_rows_without_properties_cannot_make_plyfile_loop():
+    """A list in the vertex element sends the file to plyfile, which walks rows one by one."""
+    data = _ply_with_list_in_vertex(_points(5))
+    end = data.index(b"end_header\n")
+    data = data[:end] + b"element nothing 1099511627776\n" + data[end:]
+    started = time.perf_counter()
+    _raises(InvalidInput, "1099511627776", "no properties", source=data, name="t.ply")
+    assert time.perf_counter() - started < 0.5
+
+
 @pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
 def test_ply_truncated_names_declared_and_found(text):
     good = _ply_bytes(_points(100), text=text, extra=False)
