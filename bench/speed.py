@@ -15,9 +15,10 @@ directory as binary PLY (float32 with colours, float64), binary and
 binary_compressed PCD (x y z rgb), ascii PLY, ascii PCD and xyz text, then
 times ``core.readers.read_input(path)`` on each (the file read included)
 beside Open3D's ``open3d.io.read_point_cloud`` (the ``bench`` extra; the
-column says so when it is missing). Times are seconds of wall clock, the
-median of ``--repeat`` runs; a case stops repeating once it has used
-``--budget`` seconds, and the table says how many runs it got.
+column says so when it is missing). Times are seconds of wall clock (and, for
+``read_input``, of this process's CPU), the median of ``--repeat`` runs; a case
+stops repeating once it has used ``--budget`` seconds, and the table says how
+many runs it got.
 
 ``--startup`` runs each command ``--repeat`` times in a fresh interpreter
 (whole process, wall clock, median), lists the ten modules with the largest
@@ -61,17 +62,25 @@ HEAVY_MODULES = ("pxr", "pymeshlab", "manifold3d", "fastapi", "starlette", "uvic
 # --- shared helpers ----------------------------------------------------------------------
 
 
-def _median_s(fn: Callable[[], Any], repeat: int, budget_s: float) -> tuple[float, int, Any]:
-    """Median wall time of ``fn`` over ``repeat`` runs (fewer once ``budget_s`` is spent)."""
-    times: list[float] = []
+def _median_s(
+    fn: Callable[[], Any], repeat: int, budget_s: float
+) -> tuple[float, float, int, Any]:
+    """Median wall and CPU time of ``fn`` over ``repeat`` runs (fewer once ``budget_s`` is spent).
+
+    CPU time is this process's (all its threads): on a shared machine it is what
+    the code costs, while the wall clock also holds the waits for a free core.
+    """
+    walls: list[float] = []
+    cpus: list[float] = []
     value: Any = None
     for _ in range(repeat):
-        started = time.perf_counter()
+        started, started_cpu = time.perf_counter(), time.process_time()
         value = fn()
-        times.append(time.perf_counter() - started)
-        if sum(times) > budget_s:
+        walls.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - started_cpu)
+        if sum(walls) > budget_s:
             break
-    return statistics.median(times), len(times), value
+    return statistics.median(walls), statistics.median(cpus), len(walls), value
 
 
 def _markdown(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -194,7 +203,8 @@ def bench_readers(args: argparse.Namespace) -> str:
     open3d, o3d_note = (None, "Open3D skipped (--no-open3d)") if args.no_open3d \
         else _load_open3d()
     out = [_header("readers"), f"  {o3d_note}", ""]
-    headers = ["file", "MB", "ours s", "ours M pts/s", "Open3D s", "Open3D M pts/s", "runs"]
+    headers = ["file", "MB", "ours s", "ours CPU s", "ours M pts/s", "Open3D s",
+               "Open3D M pts/s", "runs"]
     rng = np.random.default_rng(args.seed)
     with tempfile.TemporaryDirectory(prefix="mm-speed-") as tmp:
         # Warm up: the first read of a format imports its decoder; keep that out of the times.
@@ -210,13 +220,13 @@ def bench_readers(args: argparse.Namespace) -> str:
             for case in READER_CASES:
                 path = Path(tmp) / case.name
                 case.write(path, points)
-                ours_s, runs, cloud = _median_s(
+                ours_s, ours_cpu_s, runs, cloud = _median_s(
                     lambda p=path: read_input(p), args.repeat, args.budget)
                 if cloud.n_samples != n_points:
                     raise RuntimeError(f"{case.label}: read {cloud.n_samples} of {n_points}")
                 o3d_cells = ["-", "-"]
                 if open3d is not None:
-                    o3d_s, o3d_runs, o3d_cloud = _median_s(
+                    o3d_s, _, o3d_runs, o3d_cloud = _median_s(
                         lambda p=path: open3d.io.read_point_cloud(str(p)),
                         args.repeat, args.budget)
                     runs = min(runs, o3d_runs)
@@ -225,7 +235,8 @@ def bench_readers(args: argparse.Namespace) -> str:
                             else f"read {n_o3d} points")
                     o3d_cells = [f"{o3d_s:.4f}", rate]
                 rows.append([case.label, f"{path.stat().st_size / 1e6:.1f}", f"{ours_s:.4f}",
-                             f"{n_points / ours_s / 1e6:.2f}", *o3d_cells, runs])
+                             f"{ours_cpu_s:.4f}", f"{n_points / ours_s / 1e6:.2f}", *o3d_cells,
+                             runs])
                 path.unlink()
             out += [f"### {n_points:,} points (median of up to {args.repeat} runs, "
                     f"{args.budget:g} s budget per case)", "", _markdown(headers, rows), ""]
