@@ -15,13 +15,18 @@ import struct
 import zlib
 from dataclasses import dataclass
 from types import ModuleType
-from typing import ClassVar, Literal, Protocol
+from typing import TYPE_CHECKING, ClassVar, Literal, Protocol
 
-from core.camera import CameraPreset, Intrinsics
 from core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
-from core.inputs import DepthFrame, PointCloud
+
+if TYPE_CHECKING:  # annotations only: importing the readers' registry costs no numpy
+    from core.camera import CameraPreset, Intrinsics
+    from core.inputs import DepthFrame, PointCloud
 
 ReaderKind = Literal["depth", "points"]
+
+#: How raw depth values encode distance (:mod:`core.readers._depth` decodes them).
+DEPTH_ENCODINGS: tuple[str, ...] = ("uint16", "sun", "nyu_disparity", "metres")
 
 #: Exceptions third-party decoders raise on malformed or truncated bytes. A
 #: reader catches these around its library call and re-raises them as

@@ -7,6 +7,7 @@ import importlib.metadata
 import io
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -97,9 +98,26 @@ def _pcd_bytes(
 ) -> bytes:
     columns = np.column_stack([points, np.arange(len(points))])[:, : len(fields)]
     cloud = pypcd4.PointCloud.from_points(columns, fields, (np.float32,) * len(fields))
+    return _save_pcd(cloud, encoding)
+
+
+def _save_pcd(cloud: pypcd4.PointCloud, encoding: pypcd4.Encoding) -> bytes:
+    """``cloud.save``, but binary_compressed even when LZF does not make the data smaller.
+
+    pypcd4 writes plain binary instead when LZF output is not smaller (random
+    floats), which would leave the compressed path untested.
+    """
     buffer = io.BytesIO()
     cloud.save(buffer, encoding=encoding)
-    return buffer.getvalue()
+    if encoding != pypcd4.Encoding.BINARY_COMPRESSED or cloud.metadata.points == 0:
+        return buffer.getvalue()
+    import lzf  # python-neo-lzf, pypcd4's own dependency
+
+    data = cloud.pc_data
+    raw = b"".join(np.ascontiguousarray(data[name]).tobytes() for name in data.dtype.names)
+    packed = lzf.compress(raw, 2 * len(raw) + 64)
+    header = cloud.metadata.compose_header(data=encoding).encode()
+    return header + np.array([len(packed), len(raw)], "<u4").tobytes() + packed
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:
@@ -238,6 +256,181 @@ def test_npy_points(tmp_path):
     cloud = read_input(_npy_bytes(points), name="p.npy")
     assert isinstance(cloud, PointCloud)
     np.testing.assert_array_equal(cloud.points_input, points.astype(np.float64))
+
+
+# ------------------------------------------------- fast paths against the libraries
+
+
+def _plyfile_xyz(data: bytes) -> np.ndarray:
+    """What plyfile reads from ``data``: the vertices' x, y, z as float64 (the reference)."""
+    vertex = PlyData.read(io.BytesIO(data))["vertex"].data
+    return np.column_stack([vertex["x"], vertex["y"], vertex["z"]]).astype(np.float64)
+
+
+def _pypcd4_xyz(data: bytes) -> np.ndarray:
+    cloud = pypcd4.PointCloud.from_fileobj(io.BufferedReader(io.BytesIO(data)))
+    return np.asarray(cloud.numpy(("x", "y", "z")), dtype=np.float64)
+
+
+def _ply_custom(
+    points: np.ndarray, fields: list[tuple[str, str]], *, text: bool, byte_order: str = "<",
+    faces: bool = False, before: np.ndarray | None = None,
+) -> bytes:
+    """A PLY of ``points`` with the vertex properties ``fields`` (x, y, z among them)."""
+    rng = np.random.default_rng(1)
+    vertex = np.zeros(len(points), dtype=fields)
+    for name, kind in fields:
+        if name in ("x", "y", "z"):
+            vertex[name] = points[:, "xyz".index(name)]
+        else:
+            vertex[name] = rng.integers(0, 200, len(points)).astype(kind)
+    elements = [] if before is None else [PlyElement.describe(before, "camera")]
+    elements.append(PlyElement.describe(vertex, "vertex"))
+    if faces:
+        face = np.empty(3, dtype=[("vertex_indices", "O")])
+        for i in range(3):
+            face["vertex_indices"][i] = np.arange(i, i + 3 + i, dtype=np.int32)
+        elements.append(PlyElement.describe(face, "face"))
+    buffer = io.BytesIO()
+    PlyData(elements, text=text, byte_order=byte_order).write(buffer)
+    return buffer.getvalue()
+
+
+def _ply_with_list_in_vertex(points: np.ndarray) -> bytes:
+    vertex = np.empty(len(points), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("ids", "O")])
+    vertex["x"], vertex["y"], vertex["z"] = points.T
+    for i in range(len(points)):
+        vertex["ids"][i] = np.arange(i % 3, dtype=np.int32)
+    buffer = io.BytesIO()
+    PlyData([PlyElement.describe(vertex, "vertex")], byte_order="<").write(buffer)
+    return buffer.getvalue()
+
+
+XYZ_F4 = [("x", "f4"), ("y", "f4"), ("z", "f4")]
+PLY_LAYOUTS = {
+    "xyz_float": XYZ_F4,
+    "xyz_double": [("x", "f8"), ("y", "f8"), ("z", "f8")],
+    "colours_after": [*XYZ_F4, ("red", "u1"), ("green", "u1"), ("blue", "u1")],
+    "normals_before": [("nx", "f4"), ("ny", "f4"), ("nz", "f4"), *XYZ_F4],
+    "interleaved": [("red", "u1"), ("x", "f8"), ("q", "i2"), ("y", "f8"), ("z", "f4"),
+                    ("w", "u4")],
+}
+
+
+@pytest.mark.parametrize("layout", list(PLY_LAYOUTS))
+@pytest.mark.parametrize("faces", [False, True], ids=["no_faces", "faces"])
+@pytest.mark.parametrize(
+    ("text", "byte_order"), [(False, "<"), (False, ">"), (True, "=")],
+    ids=["binary_le", "binary_be", "ascii"],
+)
+def test_ply_fast_path_equals_plyfile(monkeypatch, layout, faces, text, byte_order):
+    data = _ply_custom(_points(300), PLY_LAYOUTS[layout], text=text, byte_order=byte_order,
+                       faces=faces)
+    expected = _plyfile_xyz(data)
+    monkeypatch.setitem(sys.modules, "plyfile", None)  # the fast path must not need it
+    cloud = read_input(data, name="t.ply")
+    assert cloud.points_input.dtype == np.float64
+    np.testing.assert_array_equal(cloud.points_input, expected)
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_ply_fixed_element_before_the_vertices(monkeypatch, text):
+    camera = np.zeros(2, dtype=[("view_px", "f4"), ("view_py", "f4"), ("id", "u1")])
+    data = _ply_custom(_points(50), PLY_LAYOUTS["colours_after"], text=text, faces=True,
+                       before=camera)
+    expected = _plyfile_xyz(data)
+    monkeypatch.setitem(sys.modules, "plyfile", None)
+    np.testing.assert_array_equal(read_input(data, name="t.ply").points_input, expected)
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_ply_lists_before_or_in_the_vertices_go_to_plyfile(text):
+    tags = np.empty(2, dtype=[("ids", "O")])
+    tags["ids"][0], tags["ids"][1] = np.arange(3, dtype=np.int32), np.arange(1, dtype=np.int32)
+    points = _points(40)
+    vertex = np.zeros(len(points), dtype=XYZ_F4)
+    vertex["x"], vertex["y"], vertex["z"] = points.T
+    buffer = io.BytesIO()
+    PlyData([PlyElement.describe(tags, "tags"), PlyElement.describe(vertex, "vertex")],
+            text=text).write(buffer)
+    for data in (buffer.getvalue(), _ply_with_list_in_vertex(points)):
+        np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
+                                      _plyfile_xyz(data))
+
+
+def test_ply_crlf_header_and_lines():
+    data = (b"ply\r\nformat ascii 1.0\r\ncomment crlf\r\nelement vertex 2\r\n"
+            b"property float x\r\nproperty float y\r\nproperty float z\r\nend_header\r\n"
+            b"1 2 3\r\n4 5 6.5\r\n")
+    np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
+                                  [[1, 2, 3], [4, 5, 6.5]])
+    np.testing.assert_array_equal(read_input(data, name="t.ply").points_input,
+                                  _plyfile_xyz(data))
+
+
+_PCD_LAYOUTS: dict[str, tuple[tuple[str, ...], tuple[Any, ...], tuple[int, ...]]] = {
+    "xyz": (("x", "y", "z"), (np.float32,) * 3, (1, 1, 1)),
+    "xyz_rgb": (("x", "y", "z", "rgb"), (np.float32,) * 3 + (np.uint32,), (1, 1, 1, 1)),
+    "count_before_double": (("normal", "x", "y", "z", "rgb"),
+                            (np.float32, np.float64, np.float64, np.float64, np.float32),
+                            (3, 1, 1, 1, 1)),
+    "count_between": (("i", "x", "hist", "y", "z"),
+                      (np.uint8, np.float32, np.float32, np.float32, np.float32),
+                      (1, 1, 4, 1, 1)),
+}
+
+
+def _pcd_layout_bytes(layout: str, encoding: pypcd4.Encoding, n: int = 300) -> bytes:
+    """A PCD written by pypcd4 with the fields of ``layout`` (COUNT > 1 included)."""
+    names, types, counts = _PCD_LAYOUTS[layout]
+    points = _points(n)
+    rng = np.random.default_rng(2)
+    columns = []
+    for name, kind, count in zip(names, types, counts, strict=True):
+        for _ in range(count):
+            value = points[:, "xyz".index(name)] if name in "xyz" else rng.integers(0, 200, n)
+            columns.append(np.asarray(value).astype(kind))
+    metadata = pypcd4.MetaData(
+        fields=names, size=[np.dtype(t).itemsize for t in types],
+        type=[np.dtype(t).kind.upper() for t in types], count=counts,
+        width=n, points=n,
+    )
+    cloud = pypcd4.PointCloud(metadata, np.rec.fromarrays(columns, dtype=metadata.build_dtype()))
+    return _save_pcd(cloud, encoding)
+
+
+@pytest.mark.parametrize("layout", list(_PCD_LAYOUTS))
+@pytest.mark.parametrize(
+    "encoding",
+    [pypcd4.Encoding.ASCII, pypcd4.Encoding.BINARY, pypcd4.Encoding.BINARY_COMPRESSED],
+    ids=lambda e: e.value,
+)
+def test_pcd_fast_path_equals_pypcd4(monkeypatch, layout, encoding):
+    data = _pcd_layout_bytes(layout, encoding)
+    assert f"DATA {encoding.value}\n".encode() in data
+    expected = _pypcd4_xyz(data)
+    monkeypatch.setitem(sys.modules, "pypcd4", None)  # the fast path must not need it
+    cloud = read_input(data, name="t.pcd")
+    assert cloud.points_input.dtype == np.float64
+    np.testing.assert_array_equal(cloud.points_input, expected)
+
+
+def test_pcd_count_defaults_to_one_and_padding_fields_are_skipped():
+    """The spec: no COUNT line means 1 each; PCL pads rows with fields named ``_``."""
+    rows = np.zeros(3, dtype=[("x", "<f4"), ("_", "<u4"), ("y", "<f4"), ("z", "<f4"),
+                              ("__", "<u2")])
+    rows["x"], rows["y"], rows["z"] = [1, 4, 7], [2, 5, 8], [3, 6, 9]
+    header = (b"VERSION 0.7\nFIELDS x _ y z _\nSIZE 4 4 4 4 2\nTYPE F U F F U\n"
+              b"WIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA binary\n")
+    cloud = read_input(header + rows.tobytes(), name="t.pcd")
+    np.testing.assert_array_equal(cloud.points_input, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+
+
+def test_xyz_non_ascii_text_still_reads():
+    """Non-ASCII UTF-8 (a BOM, a header in French) takes the decoding path."""
+    data = "\ufeffx;y;z;température\n1;2;3;20\n4;5;6;21\n".encode()
+    np.testing.assert_array_equal(read_input(data, name="t.csv").points_input,
+                                  [[1, 2, 3], [4, 5, 6]])
 
 
 # ------------------------------------------------------------------------ depth maps
@@ -537,6 +730,112 @@ def test_pcd_errors():
     _raises(InvalidInput, "pcd", source=bad_header, name="t.pcd")
 
 
+PLY_XYZ_HEADER = (b"ply\nformat %s 1.0\nelement vertex %s\nproperty float x\n"
+                  b"property float y\nproperty float z\n%send_header\n")
+
+
+@pytest.mark.parametrize("file_format", [b"binary_little_endian", b"ascii"])
+def test_ply_huge_declared_counts_are_refused_before_allocating(file_format):
+    plus = PLY_XYZ_HEADER % (file_format, b"+1099511627776", b"") + b"1 2 3\n"
+    _raises(InvalidInput, "1099511627776 vertices", source=plus, name="t.ply")
+    _raises(InputTooLarge, "1099511627776", "1000", source=plus, name="t.ply",
+            limits=ReadLimits(max_points=1000))
+    faces = b"element face 1099511627776\nproperty list uchar int vertex_indices\n"
+    huge_faces = PLY_XYZ_HEADER % (file_format, b"1", faces) + (
+        b"1 2 3\n" if file_format == b"ascii" else np.zeros(3, "<f4").tobytes())
+    _raises(InvalidInput, "1099511627776 'face' rows", source=huge_faces, name="t.ply")
+    negative = PLY_XYZ_HEADER % (file_format, b"-3", b"") + b"1 2 3\n"
+    _raises(InvalidInput, "-3", "0 or more", source=negative, name="t.ply")
+
+
+def test_ply_rows_without_properties_cannot_make_plyfile_loop():
+    """A list in the vertex element sends the file to plyfile, which walks rows one by one."""
+    data = _ply_with_list_in_vertex(_points(5))
+    end = data.index(b"end_header\n")
+    data = data[:end] + b"element nothing 1099511627776\n" + data[end:]
+    started = time.perf_counter()
+    _raises(InvalidInput, "1099511627776", "no properties", source=data, name="t.ply")
+    assert time.perf_counter() - started < 0.5
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_ply_truncated_names_declared_and_found(text):
+    good = _ply_bytes(_points(100), text=text, extra=False)
+    body = good.index(b"end_header\n") + len(b"end_header\n")
+    if text:
+        cut = good[:body] + b"".join(good[body:].splitlines(keepends=True)[:40])
+    else:
+        cut = good[: body + 40 * 12 + 5]  # 40 vertices and part of one
+    _raises(InvalidInput, "declares 100 vertices", "holds 40", source=cut, name="t.ply")
+
+
+def test_ply_blank_line_in_ascii_vertices_is_refused():
+    data = PLY_XYZ_HEADER % (b"ascii", b"2", b"element face 1\nproperty list uchar int v\n")
+    _raises(InvalidInput, "ply", source=data + b"1 2 3\n\n4 5 6\n3 0 1 1\n", name="t.ply")
+
+
+def test_pcd_huge_count_is_refused_cheaply():
+    for data_type in (b"ascii", b"binary", b"binary_compressed"):
+        header = (b"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\n"
+                  b"SIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 10000000\nWIDTH 1\nHEIGHT 1\n"
+                  b"VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 1\nDATA %s\n" % data_type)
+        data = header + b"0" * (204 - len(header))
+        assert len(data) == 204
+        started = time.perf_counter()
+        with pytest.raises(InvalidInput):
+            read_input(data, name="t.pcd")
+        assert time.perf_counter() - started < 0.5, data_type  # no 10 M-field dtype built
+
+
+def test_pcd_header_must_agree_with_itself():
+    base = {"FIELDS": "x y z", "SIZE": "4 4 4", "TYPE": "F F F", "COUNT": "1 1 1",
+            "WIDTH": "2", "HEIGHT": "1", "POINTS": "2"}
+
+    def pcd(**changes: str) -> bytes:
+        entries = {**base, **changes}
+        lines = "".join(f"{key} {value}\n" for key, value in entries.items() if value)
+        return f"VERSION 0.7\n{lines}DATA ascii\n1 2 3\n4 5 6\n".encode()
+
+    assert read_input(pcd(), name="t.pcd").n_samples == 2
+    _raises(InvalidInput, "COUNT has 2 entries", source=pcd(COUNT="1 1"), name="t.pcd")
+    _raises(InvalidInput, "SIZE has 4 entries", source=pcd(SIZE="4 4 4 4"), name="t.pcd")
+    _raises(InvalidInput, "2 x 3 = 6 points", "POINTS is 2", source=pcd(HEIGHT="3"),
+            name="t.pcd")
+    _raises(InvalidInput, "POINTS is 3", source=pcd(POINTS="3"), name="t.pcd")
+    _raises(InvalidInput, "COUNT 3", source=pcd(COUNT="1 3 1"), name="t.pcd")
+    _raises(InvalidInput, "no POINTS", source=pcd(POINTS=""), name="t.pcd")
+    _raises(InvalidInput, "TYPE 'F' and SIZE 2", source=pcd(SIZE="4 2 4"), name="t.pcd")
+
+
+def test_pcd_truncated_names_declared_and_found():
+    good = _pcd_bytes(_points(300), pypcd4.Encoding.BINARY)
+    body = good.index(b"DATA binary\n") + 12
+    cut = good[: body + 200 * 16]
+    _raises(InvalidInput, "truncated", "declares 300 points", "holds 200", source=cut,
+            name="t.pcd")
+    text = _pcd_bytes(_points(300), pypcd4.Encoding.ASCII)
+    lines = text.split(b"\n")
+    header_lines = next(i for i, line in enumerate(lines) if line.startswith(b"DATA")) + 1
+    cut = b"\n".join(lines[: header_lines + 120]) + b"\n"
+    _raises(InvalidInput, "truncated", "declares 300 points", "holds 120", source=cut,
+            name="t.pcd")
+
+
+def test_pcd_compressed_sizes_are_checked_before_decompressing():
+    good = _pcd_bytes(_points(300), pypcd4.Encoding.BINARY_COMPRESSED)
+    body = good.index(b"DATA binary_compressed\n") + 23
+    compressed, uncompressed = np.frombuffer(good, "<u4", count=2, offset=body)
+    assert uncompressed == 300 * 16
+    wrong = bytearray(good)
+    wrong[body + 4 : body + 8] = np.uint32(uncompressed + 4).tobytes()
+    _raises(InvalidInput, f"declares {uncompressed + 4} bytes uncompressed",
+            source=bytes(wrong), name="t.pcd")
+    _raises(InvalidInput, "truncated", f"{compressed} compressed bytes",
+            source=good[: body + 8 + compressed // 2], name="t.pcd")
+    garbage = good[: body + 8] + b"\xff" * int(compressed)
+    _raises(InvalidInput, "LZF", source=garbage, name="t.pcd")
+
+
 def test_text_errors():
     _raises(InvalidInput, "three", source=b"1 2\n3 4\n", name="t.xyz")
     _raises(InvalidInput, "three", source=b"1 2 3\n4 five 6\n", name="t.xyz")
@@ -703,9 +1002,10 @@ def test_importing_readers_loads_no_decoder_library():
 
 
 def test_missing_dependency_gives_an_install_hint(monkeypatch):
+    # A list property in the vertex element: only plyfile reads that.
+    data = _ply_with_list_in_vertex(_points(5))
     monkeypatch.setitem(sys.modules, "plyfile", None)  # makes `import plyfile` fail
-    _raises(UnsupportedFormat, "pip install plyfile",
-            source=_ply_bytes(_points(5), text=True, extra=False), name="t.ply")
+    _raises(UnsupportedFormat, "pip install plyfile", source=data, name="t.ply")
 
 
 class _FooReader:
