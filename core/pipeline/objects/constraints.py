@@ -254,10 +254,10 @@ EVIDENCE = ("score", "faces_seen", "log10_samples", "log10_volume", "thinnest_m"
 #: The logistic map from evidence to confidence: intercept, then one weight
 #: per ``EVIDENCE`` entry. Fitted by ``bench/calibrate.py --seed 1`` on the
 #: benchmark family's seed 1 (generator v3: 200 clouds and 200 depth frames,
-#: 2015 cuboids, 1325 of them true objects); expected calibration error 0.020
+#: 1663 cuboids, 1325 of them true objects); expected calibration error 0.017
 #: there. The seed-0 family and the real S3DIS room are held out to check it.
-CALIBRATION = (-4.5649, -2.6702, 7.9598, 0.5072, 0.7358, 6.2228, -0.6283, -1.1448, -2.0621,
-               -0.9958, -1.5600, 0.1947, -0.0377)
+CALIBRATION = (-2.0708, 0.3972, 7.7534, 0.6117, 2.1039, 2.0967, -2.0786, -1.0841, -1.1601,
+               0.2371, 0.4924, -0.2106, -0.5336)
 
 
 def evidence(box: Candidate, score: float, depth_frame: bool) -> NDArray[np.float64]:
