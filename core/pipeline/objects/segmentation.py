@@ -419,11 +419,11 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int, voxel: float,
     pieces, count = ndimage.label(upper, structure=np.ones((3, 3, 3)))
     rest = mask.copy()
     out: list[NDArray[np.bool_]] = []
-    backs = _back_columns(pieces, count, best, outline, voxel)
+    in_back, backs = _back_columns(pieces, count, best, outline, voxel)
     for k in range(1, count + 1):
-        piece = pieces == k
-        if (piece.any(axis=2) & backs).any():
+        if in_back[k - 1]:
             continue
+        piece = pieces == k
         if (_is_item(piece, mask, best, outline, item_max)
                 or _stands_on(piece, mask, best, outline, voxel, min_voxels)):
             # The item's own bottom layer rests in the support's top layer
@@ -444,9 +444,11 @@ def _split_stacked(mask: NDArray[np.bool_], item_max: int, voxel: float,
 
 
 def _back_columns(pieces: NDArray[np.int32], count: int, best: int,
-                  outline: tuple[int, int, int, int], voxel: float) -> NDArray[np.bool_]:
-    """The columns of the support's own back, among the pieces above it (see
-    :func:`_backs`); all False when it has none.
+                  outline: tuple[int, int, int, int], voxel: float
+                  ) -> tuple[list[bool], NDArray[np.bool_]]:
+    """Which pieces above the support belong to its own back (see
+    :func:`_backs`: the back's pieces and any in their columns), and the
+    back's columns (all False when it has none).
 
     Parameters
     ----------
@@ -455,16 +457,22 @@ def _back_columns(pieces: NDArray[np.int32], count: int, best: int,
 
     Returns
     -------
-    (nx, ny) bool
+    in_back : (count,) bool, piece k at index k - 1
+    backs : (nx, ny) bool
     """
-    columns = [pieces == k for k in range(1, count + 1)]
-    tops = [int(np.flatnonzero(c.any(axis=(0, 1))).max()) for c in columns]
-    flat = [c.any(axis=2) for c in columns]
+    flat, tops = [], []
+    for k, (sx, sy, sz) in enumerate(ndimage.find_objects(pieces, max_label=count), start=1):
+        own = pieces[sx, sy, sz] == k  # within the piece's bounding box only
+        columns = np.zeros(pieces.shape[:2], dtype=bool)
+        columns[sx, sy] = own.any(axis=2)
+        flat.append(columns)
+        tops.append(sz.start + int(np.flatnonzero(own.any(axis=(0, 1))).max()))
     backs = np.zeros(pieces.shape[:2], dtype=bool)
-    for piece, is_back in zip(flat, _backs(flat, tops, best, outline, voxel), strict=True):
-        if is_back:
-            backs |= piece
-    return backs
+    for columns, flag in zip(flat, _backs(flat, tops, best, outline, voxel), strict=True):
+        if flag:
+            backs |= columns
+    # A piece in the back's columns is part of it too (a fringe of its top).
+    return [bool((columns & backs).any()) for columns in flat], backs
 
 
 def _backs(columns: list[NDArray[np.bool_]], tops: list[int], seat: int,
