@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter1d
-from scipy.signal import find_peaks
 
 #: Histogram bins per bandwidth for the density of offsets.
 _BINS_PER_BANDWIDTH = 4
@@ -38,6 +37,32 @@ class PlaneHypothesis:
     support: float
     n_samples: int
     tolerance: float
+
+
+def local_maxima(values: NDArray[np.float64], height: float) -> NDArray[np.intp]:
+    """Indices of the local maxima of ``values`` at least ``height`` high, ascending.
+
+    ``scipy.signal.find_peaks(values, height=height)[0]`` exactly: a peak is
+    higher than its neighbours on both sides; a flat top is one peak, at its
+    middle (rounded down); the ends of the array are never peaks. Written
+    here because importing ``scipy.signal`` costs over a second per process
+    (it pulls in ``scipy.stats``), and this is all the pipeline needs of it.
+    """
+    if len(values) < 3:
+        return np.empty(0, dtype=np.intp)
+    step = np.diff(values)
+    # Runs of equal values between a rise and a fall: index of the last
+    # strict change before each position, from a running maximum.
+    changed = np.flatnonzero(step != 0)
+    if len(changed) < 2:
+        return np.empty(0, dtype=np.intp)
+    rises = step[changed] > 0
+    # A rise into changed[i] + 1 followed (after a flat run) by a fall out of changed[i + 1].
+    top = rises[:-1] & ~rises[1:]
+    left = changed[:-1][top] + 1
+    right = changed[1:][top]
+    peaks = (left + right) // 2
+    return peaks[values[peaks] >= height]
 
 
 def offset_modes(
@@ -77,7 +102,7 @@ def offset_modes(
     # Mass within +-1 bandwidth of a peak is about 0.68 of the kernel-smoothed
     # density times its width; compare with the least support wanted.
     mass_scale = np.sqrt(2 * np.pi) * _BINS_PER_BANDWIDTH
-    peaks, _ = find_peaks(density, height=min_support / mass_scale)
+    peaks = local_maxima(density, min_support / mass_scale)
     if len(peaks) == 0:
         return np.empty(0)
     modes = lo + (peaks + 0.5) * bin_width

@@ -241,6 +241,12 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
     )
 
 
+#: ``cell_grid`` counts on a dense grid up to this many cells per point (or
+#: ``MIN_DENSE_CELLS``), and sorts the points' cell keys beyond.
+DENSE_CELL_FACTOR = 4
+MIN_DENSE_CELLS = 1 << 22
+
+
 def cell_grid(
     points: NDArray[np.float64], cell_size: float
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
@@ -261,8 +267,18 @@ def cell_grid(
     dims = keys.max(axis=0) + 1
     # One integer per cell: a 1-D unique is far cheaper than a row-wise one.
     flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, cell_of_point, counts = np.unique(flat, return_inverse=True, return_counts=True)
-    cell_of_point = cell_of_point.reshape(-1)
+    n_cells = int(np.prod(dims))
+    if n_cells <= max(DENSE_CELL_FACTOR * len(points), MIN_DENSE_CELLS):
+        # A room's grid is small: a dense count and a rank per occupied cell
+        # give np.unique's answer (cells in key order) without sorting the points.
+        per_cell = np.bincount(flat, minlength=n_cells)
+        occupied = per_cell > 0
+        rank = np.cumsum(occupied, dtype=np.int64) - 1
+        cell_of_point = rank[flat]
+        counts = per_cell[occupied]
+    else:
+        _, cell_of_point, counts = np.unique(flat, return_inverse=True, return_counts=True)
+        cell_of_point = cell_of_point.reshape(-1)
     sums = np.stack(
         [np.bincount(cell_of_point, weights=points[:, c], minlength=len(counts)) for c in range(3)],
         axis=1,

@@ -148,21 +148,46 @@ class Footprint:
     opening: NDArray[np.bool_] | None = None
 
     def contains(self, xy: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.bool_]:
-        """Whether aligned (x, y) points lie inside, grown by ``margin`` m. (K, 2) -> (K,)."""
+        """Whether aligned (x, y) points lie inside, grown by ``margin`` m. (K, 2) -> (K,).
+
+        A point is inside when one of the corners of its ``margin`` square is:
+        four lookups in the cell raster, padded with outside cells so that no
+        index needs a bounds check.
+        """
+        padded = np.pad(self.inside, 1).ravel()
+        width = self.inside.shape[1] + 2
+        shifts = (-margin, margin) if margin else (0.0,)
+        # searchsorted - 1 is the cell, -1 and len - 1 are outside: +1 lands in the padding.
+        cols = [_count_below(self.xs, xy[:, 0] + d) * width for d in shifts]
+        rows = [_count_below(self.ys, xy[:, 1] + d) for d in shifts]
         result = np.zeros(len(xy), dtype=bool)
-        for dx in (-margin, margin) if margin else (0.0,):
-            for dy in (-margin, margin) if margin else (0.0,):
-                i = np.searchsorted(self.xs, xy[:, 0] + dx) - 1
-                j = np.searchsorted(self.ys, xy[:, 1] + dy) - 1
-                ok = (i >= 0) & (i < self.inside.shape[0]) & (j >= 0) & (j < self.inside.shape[1])
-                hit = np.zeros(len(xy), dtype=bool)
-                hit[ok] = self.inside[i[ok], j[ok]]
-                result |= hit
+        for i in cols:
+            for j in rows:
+                result |= padded[i + j]
         return result
 
     @property
     def area(self) -> float:
         return polygon_area(self.polygon)
+
+
+#: Up to this many edges, counting comparisons beats a binary search per value.
+FEW_EDGES = 64
+
+
+def _count_below(edges: NDArray[np.float64], values: NDArray[np.float64]) -> NDArray[np.intp]:
+    """``np.searchsorted(edges, values)`` (how many edges lie below each value).
+
+    A room's grid has a few dozen edges at most; one comparison pass per edge
+    is branch-free and several times faster than a binary search per value
+    for hundreds of thousands of values.
+    """
+    if len(edges) > FEW_EDGES:
+        return np.searchsorted(edges, values)
+    count = np.zeros(len(values), dtype=np.intp)
+    for edge in edges:
+        count += edge < values
+    return count
 
 
 def polygon_area(polygon: tuple[tuple[float, float], ...]) -> float:
