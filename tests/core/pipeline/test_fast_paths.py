@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from core.pipeline.planes import local_maxima
 from core.pipeline import preprocess
+from core.pipeline.planes import local_maxima
 from core.pipeline.preprocess import cell_grid
 from core.pipeline.structure import Footprint
 
