@@ -10,6 +10,8 @@ mixture with a uniform background), where there are no seams at all.
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
@@ -142,6 +144,26 @@ def axial_mean_shift(
     return modes
 
 
+@cache
+def _search_directions() -> tuple[NDArray[np.float64], cKDTree, NDArray[np.intp],
+                                  NDArray[np.float64]]:
+    """The mode search's directions, their tree (both signs), each one's
+    ``SMOOTH_NEIGHBOURS`` nearest and the cosines to them: the same for every
+    input, so built once per process."""
+    candidates = fibonacci_sphere(N_SEARCH_DIRECTIONS)
+    both = np.vstack([candidates, -candidates])
+    tree = cKDTree(both)
+    _, nb = tree.query(candidates, k=SMOOTH_NEIGHBOURS)
+    cos = np.einsum("jc,jkc->jk", candidates, both[nb])
+    for array in (candidates, nb, cos):
+        array.setflags(write=False)
+    return candidates, tree, nb, cos
+
+
+#: Directions over which the mode search's histogram is smoothed.
+SMOOTH_NEIGHBOURS = 40
+
+
 def direction_modes(
     normals: NDArray[np.float64],
     weights: NDArray[np.float64],
@@ -162,14 +184,10 @@ def direction_modes(
     modes : (K, 3) float64, unit, input frame
     support : (K,) float64: kernel density at each mode
     """
-    candidates = fibonacci_sphere(N_SEARCH_DIRECTIONS)
+    candidates, tree, nb, cos = _search_directions()
     n_dir = len(candidates)
-    tree = cKDTree(np.vstack([candidates, -candidates]))
     _, nearest = tree.query(normals)
     hist = np.bincount(nearest % n_dir, weights=weights, minlength=n_dir)
-    k_smooth = 40
-    _, nb = tree.query(candidates, k=k_smooth)
-    cos = np.einsum("jc,jkc->jk", candidates, np.vstack([candidates, -candidates])[nb])
     kernel = watson_kernel(cos, kappa)
     density = (hist[nb % n_dir] * kernel).sum(axis=1)
     nb_density = density[nb[:, 1:9] % n_dir]

@@ -150,20 +150,9 @@ def depth_normals(
     normals_cam : (H, W, 3) float64, camera frame; NaN where undefined
     """
     size = 2 * step + 1
-    weight = valid.astype(np.float64)
-    count = ndimage.uniform_filter(weight, size=size, mode="constant")
-    smooth = np.empty_like(points_cam)
-    for c in range(3):
-        channel = np.where(valid, points_cam[..., c], 0.0)
-        smooth[..., c] = ndimage.uniform_filter(channel, size=size, mode="constant")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        smooth = np.nan_to_num(smooth / count[..., None], nan=0.0, posinf=0.0, neginf=0.0)
-    enough = valid & (count > 0.5)
     s = step
-    dx = np.zeros_like(smooth)
-    dy = np.zeros_like(smooth)
-    dx[:, s:-s] = smooth[:, 2 * s :] - smooth[:, : -2 * s]
-    dy[s:-s, :] = smooth[2 * s :, :] - smooth[: -2 * s, :]
+    count = ndimage.uniform_filter(valid.astype(np.float64), size=size, mode="constant")
+    enough = valid & (count > 0.5)
     ok = np.zeros_like(valid)
     ok[s:-s, s:-s] = (
         enough[s:-s, 2 * s :]
@@ -171,19 +160,36 @@ def depth_normals(
         & enough[2 * s :, s:-s]
         & enough[: -2 * s, s:-s]
     )
+    has_count = count > 0
+    # Channel by channel (contiguous (H, W) planes): the smoothed position, then
+    # its central differences across and down the image.
+    dx = np.zeros((3, *valid.shape))
+    dy = np.zeros((3, *valid.shape))
+    for c in range(3):
+        channel = ndimage.uniform_filter(np.where(valid, points_cam[..., c], 0.0), size=size,
+                                         mode="constant")
+        smooth = np.divide(channel, count, out=np.zeros_like(channel), where=has_count)
+        smooth[~np.isfinite(smooth)] = 0.0
+        np.subtract(smooth[:, 2 * s :], smooth[:, : -2 * s], out=dx[c][:, s:-s])
+        np.subtract(smooth[2 * s :, :], smooth[: -2 * s, :], out=dy[c][s:-s, :])
     # A neighbour across a depth edge would tilt the normal: require the four
     # differences to be short compared with the depth.
-    z = np.where(valid, points_cam[..., 2], np.nan)
-    limit = 6.0 * s * np.nan_to_num(z, nan=0.0) / 500.0 + 0.05
-    ok &= (np.linalg.norm(dx, axis=-1) < limit * 2) & (np.linalg.norm(dy, axis=-1) < limit * 2)
-    normals = np.cross(dx, dy)
+    z = points_cam[..., 2]
+    limit = 6.0 * s * np.where(valid & np.isfinite(z), z, 0.0) / 500.0 + 0.05
+    ok &= (np.sqrt(dx[0] ** 2 + dx[1] ** 2 + dx[2] ** 2) < limit * 2)
+    ok &= (np.sqrt(dy[0] ** 2 + dy[1] ** 2 + dy[2] ** 2) < limit * 2)
+    normals = np.empty((*valid.shape, 3))
+    normals[..., 0] = dx[1] * dy[2] - dx[2] * dy[1]
+    normals[..., 1] = dx[2] * dy[0] - dx[0] * dy[2]
+    normals[..., 2] = dx[0] * dy[1] - dx[1] * dy[0]
     norm = np.linalg.norm(normals, axis=-1)
     ok &= valid & (norm > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        normals = normals / norm[..., None]
-    facing = np.einsum("hwc,hwc->hw", normals, np.nan_to_num(points_cam)) > 0
-    normals[facing] *= -1.0
-    normals[~ok] = np.nan
+        normals /= norm[..., None]
+    # Invalid pixels (NaN positions) are not ok and end up NaN whichever way they face.
+    with np.errstate(invalid="ignore"):
+        facing = np.einsum("hwc,hwc->hw", normals, points_cam) > 0
+    normals *= np.where(ok, np.where(facing, -1.0, 1.0), np.nan)[..., None]
     return normals
 
 

@@ -268,16 +268,21 @@ def _label_samples(
     element = np.full(n_valid, -1, dtype=np.int32)
     inside = footprint.contains(aligned[:, :2], margin=params.outlier_margin)
 
+    # Per axis, once: whether a sample's normal faces along it (no normal: False).
+    facing = [np.abs(np.nan_to_num(normals[:, axis])) >= cos_label for axis in range(3)]
+    near_without_normal = tol * NO_NORMAL_FACTOR
+    # Contiguous coordinate columns: every wall reads two of them.
+    columns = [np.ascontiguousarray(aligned[:, axis]) for axis in range(3)]
+
     def claim(dist: NDArray[np.float64], axis: int, mask: NDArray[np.bool_], code: int,
               index: int) -> None:
-        agrees = np.where(has_normal, np.abs(np.nan_to_num(normals[:, axis])) >= cos_label,
-                          dist <= tol * NO_NORMAL_FACTOR)
+        agrees = np.where(has_normal, facing[axis], dist <= near_without_normal)
         hit = mask & agrees & (dist <= tol) & (dist < best_dist)
         best_dist[hit] = dist[hit]
         labels[hit] = code
         element[hit] = index
 
-    z = aligned[:, 2]
+    z = columns[2]
     floor_mask = inside
     if floor_scatter:
         below = inside & (z < floor.height) & (z >= floor.height - tol)
@@ -292,17 +297,17 @@ def _label_samples(
     if ceiling is not None:
         claim(np.abs(z - ceiling.height), 2, inside, LABEL_CEILING, 1)
         next_index = 2
+    in_height = (z >= floor.height - params.outlier_margin) & (z <= top + params.outlier_margin)
     for k, wall in enumerate(walls):
         axis = wall.axis_index
-        t = aligned[:, 1 - axis]
+        t = columns[1 - axis]
         margin = params.outlier_margin
         in_span = (t >= wall.start - margin) & (t <= wall.end + margin)
-        in_height = (z >= floor.height - margin) & (z <= top + margin)
-        claim(np.abs(aligned[:, axis] - wall.offset), axis, in_span & in_height, LABEL_WALL,
+        claim(np.abs(columns[axis] - wall.offset), axis, in_span & in_height, LABEL_WALL,
               next_index + k)
     for k, wall in enumerate(walls):
-        layer = _wall_layer(aligned, normals, has_normal, labels == LABEL_CLUTTER, wall,
-                            floor.height, top, tol, params)
+        layer = _wall_layer(columns, facing[wall.axis_index], labels == LABEL_CLUTTER, wall,
+                            floor.height, top, tol)
         labels[layer] = LABEL_WALL
         element[layer] = next_index + k
     next_index += len(walls)
@@ -347,15 +352,13 @@ LAYER_SPAN = 0.6
 
 
 def _wall_layer(
-    aligned: NDArray[np.float64],
-    normals_aligned: NDArray[np.float64],
-    has_normal: NDArray[np.bool_],
+    columns: list[NDArray[np.float64]],
+    facing: NDArray[np.bool_],
     free: NDArray[np.bool_],
     wall: Wall,
     floor_z: float,
     top_z: float,
     tol: NDArray[np.float64],
-    params: Parameters,
 ) -> NDArray[np.bool_]:
     """Samples of a wall's surface that stand off its plane (real walls are not flat).
 
@@ -368,16 +371,12 @@ def _wall_layer(
     cabinet front does none of these (and a cabinet stands further off).
     """
     axis = wall.axis_index
-    d = aligned[:, axis] - wall.offset
-    t = aligned[:, 1 - axis]
-    z = aligned[:, 2]
-    cos_label = np.cos(np.radians(LABEL_NORMAL_DEG))
-    facing = np.where(has_normal, np.abs(np.nan_to_num(normals_aligned[:, axis])) >= cos_label,
-                      False)
-    candidate = (free & facing & (np.abs(d) > tol) & (np.abs(d) <= LAYER_DEPTH)
+    t, z = columns[1 - axis], columns[2]
+    d = np.abs(columns[axis] - wall.offset)
+    candidate = (free & facing & (d > tol) & (d <= LAYER_DEPTH)
                  & (t >= wall.start) & (t <= wall.end) & (z >= floor_z) & (z <= top_z))
     index = np.flatnonzero(candidate)
-    out = np.zeros(len(aligned), dtype=bool)
+    out = np.zeros(len(z), dtype=bool)
     if len(index) < 10:
         return out
     it = ((t[index] - wall.start) / LAYER_CELL).astype(np.int64)

@@ -121,16 +121,24 @@ def _free_space(
     targets = points[::stride]
     lengths = np.linalg.norm(targets - viewpoint, axis=1)
     steps = int(np.ceil(float(lengths.max()) / voxel))
-    free = np.zeros(tuple(dims), dtype=bool)
+    free = np.zeros(int(np.prod(dims)), dtype=bool)
     fractions = (np.arange(steps) + 0.5) / steps
+    offsets_voxels = ((targets - viewpoint) / voxel).astype(np.float32)
+    start = ((viewpoint - origin) / voxel).astype(np.float32)
+    dims32 = dims.astype(np.int32)
+    reach = lengths - 1.5 * voxel
     for chunk in np.array_split(fractions, max(1, steps // 16)):
         # Stop a voxel and a half short of each surface.
-        along = viewpoint + chunk[:, None, None] * (targets - viewpoint)[None, :, :]
-        short = chunk[:, None] * lengths[None, :] < lengths[None, :] - 1.5 * voxel
-        cells = np.floor((along[short] - origin) / voxel).astype(np.int64)
-        ok = np.all((cells >= 0) & (cells < dims), axis=1)
-        free[cells[ok, 0], cells[ok, 1], cells[ok, 2]] = True
-    return free
+        short = chunk[:, None] * lengths[None, :] < reach[None, :]
+        ray, target = np.nonzero(short)
+        # In voxel units from the grid's corner, in float32 (a ray's cells, not
+        # its millimetres, matter): half the memory traffic of float64.
+        along = start + chunk[ray, None].astype(np.float32) * offsets_voxels[target]
+        cells = along.astype(np.int32)
+        ok = np.all((along >= 0) & (cells < dims32), axis=1)
+        cells = cells[ok]
+        free[(cells[:, 0] * dims32[1] + cells[:, 1]) * dims32[2] + cells[:, 2]] = True
+    return free.reshape(tuple(dims))
 
 
 def _free_grid(
