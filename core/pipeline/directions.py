@@ -10,6 +10,7 @@ mixture with a uniform background), where there are no seams at all.
 
 from __future__ import annotations
 
+import math
 from functools import cache
 
 import numpy as np
@@ -26,7 +27,10 @@ N_SEARCH_DIRECTIONS = 3000
 
 def watson_kernel(dots: NDArray[np.float64], kappa: float) -> NDArray[np.float64]:
     """Axial (Watson) kernel of cosines ``dots``: ``exp(kappa (dots^2 - 1))``, 1 on the axis."""
-    return np.exp(kappa * (dots * dots - 1.0))
+    out = dots * dots
+    out -= 1.0
+    out *= kappa
+    return np.exp(out, out=out)
 
 
 def closest_rotation(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -74,11 +78,16 @@ def azimuth_zenith(
     return np.stack([azimuth, zenith], axis=1)
 
 
+#: Normals whose density places the chart's pole: its broad kernel (kappa 20)
+#: needs few.
+SEAM_SAMPLES = 1500
+
+
 def seam_free_chart(normals: NDArray[np.float64]) -> NDArray[np.float64]:
     """A rotation whose pole and azimuth seam avoid the clusters of ``normals``."""
     candidates = fibonacci_sphere(600)
     # Where the clusters are does not need every normal: an even subset will do.
-    subset = normals[:: max(1, len(normals) // 4000)]
+    subset = normals[:: max(1, len(normals) // SEAM_SAMPLES)]
     density = axial_density(candidates, subset, np.ones(len(subset)), kappa=20.0)
     pole = candidates[int(np.argmin(density))]
     helper = np.array([1.0, 0.0, 0.0]) if abs(pole[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -248,10 +257,14 @@ def horizontal_pair(
     kernel = np.exp(kappa * (np.cos(delta) - 1.0))
     density = np.real(np.fft.ifft(np.fft.fft(hist) * np.fft.fft(kernel)))
     theta = float((int(np.argmax(density)) + 0.5) * (2.0 * np.pi / n_bins) / 4.0)
+    # cos and sin of 4 (psi - theta) from those of 4 psi: no transcendental
+    # function of every normal inside the loop but the kernel's exp.
+    cos4, sin4 = np.cos(4.0 * psi), np.sin(4.0 * psi)
     for _ in range(50):
-        kernel = np.exp(kappa * (np.cos(4.0 * (psi - theta)) - 1.0)) * w
-        shift = 4.0 * (psi - theta)
-        step = np.arctan2(kernel @ np.sin(shift), kernel @ np.cos(shift))
+        c, s = math.cos(4.0 * theta), math.sin(4.0 * theta)
+        cos_shift = cos4 * c + sin4 * s
+        kernel = np.exp(kappa * (cos_shift - 1.0)) * w
+        step = math.atan2(float(kernel @ (sin4 * c - cos4 * s)), float(kernel @ cos_shift))
         theta += step / 4.0
         if abs(step) < 1e-12:
             break
@@ -267,18 +280,24 @@ def kmeans_em_directions(
     rng: np.random.Generator,
     iterations: int = 40,
     kappa: float = 40.0,
+    max_samples: int = 8000,
 ) -> NDArray[np.float64]:
     """Three major directions by k-means-initialised EM (thesis 3.3.1, 3.5).
 
     k-means (``scipy.cluster.vq.kmeans2``, seeded) on the seam-free
     (azimuth, zenith) features gives the start; EM then fits a mixture of
     three Watson components on the sphere plus a uniform component for
-    normals of clutter, and the three means are orthonormalised.
+    normals of clutter, and the three means are orthonormalised. Both run on
+    an evenly strided subset of at most ``max_samples`` normals.
 
     Returns
     -------
     aligned_from_input : (3, 3) float64 rotation whose rows are the three directions
     """
+    # Three directions and their spread are well determined by a few thousand
+    # normals: an even subset keeps the forty EM passes cheap on any input.
+    stride = max(1, len(normals) // max_samples)
+    normals, weights = normals[::stride], weights[::stride]
     chart = seam_free_chart(normals)
     features = azimuth_zenith(normals, chart)
     # Embed the chart features so that the azimuth's period does not matter.
