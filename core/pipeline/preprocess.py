@@ -310,15 +310,77 @@ def knn_normals(
     k = min(k, len(points))
     tree = cKDTree(points)
     _, neighbours = tree.query(points, k=k, workers=-1)
-    local = points[neighbours]
-    local = local - local.mean(axis=1, keepdims=True)
-    covariance = np.einsum("mki,mkj->mij", local, local) / k
-    eigenvalues, eigenvectors = np.linalg.eigh(covariance)
-    normals = eigenvectors[:, :, 0]
-    total = eigenvalues.sum(axis=1)
+    # Coordinates as (3, M, k) planes, centred on each neighbourhood's mean.
+    local = np.moveaxis(points[neighbours], 2, 0)
+    local -= local.mean(axis=2, keepdims=True)
+    covariance = np.empty((len(points), 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            covariance[:, i, j] = covariance[:, j, i] = np.einsum(
+                "mk,mk->m", local[i], local[j]) / k
+    smallest, normals = smallest_eigenpairs(covariance)
+    total = np.trace(covariance, axis1=1, axis2=2)
     with np.errstate(invalid="ignore", divide="ignore"):
-        curvature = np.where(total > 0, eigenvalues[:, 0] / total, 1.0)
+        curvature = np.where(total > 0, np.maximum(smallest, 0.0) / total, 1.0)
     return normals, curvature
+
+
+def smallest_eigenpairs(
+    matrices: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Smallest eigenvalue and its unit eigenvector of symmetric 3x3 matrices.
+
+    The eigenvalues in closed form (the trigonometric solution of the
+    characteristic cubic), the eigenvector as the longest cross product of
+    two rows of ``A - lambda I``: a few passes over the array where
+    ``np.linalg.eigh`` calls LAPACK once per matrix (tens of times slower for
+    the ~10^5 neighbourhoods of a room). Matrices whose smallest eigenvalue
+    is not well separated (isotropic or line-like neighbourhoods) go
+    through ``eigh``.
+
+    Parameters
+    ----------
+    matrices : (M, 3, 3) float64, symmetric
+
+    Returns
+    -------
+    values : (M,) float64
+    vectors : (M, 3) float64, unit, sign arbitrary
+    """
+    a, b, c = matrices[:, 0, 0], matrices[:, 1, 1], matrices[:, 2, 2]
+    d, e, f = matrices[:, 0, 1], matrices[:, 1, 2], matrices[:, 0, 2]
+    q = (a + b + c) / 3.0
+    off = d * d + e * e + f * f
+    p = np.sqrt(((a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * off) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    ba, bb, bc = (a - q) / safe, (b - q) / safe, (c - q) / safe
+    bd, be, bf = d / safe, e / safe, f / safe
+    half_det = 0.5 * (ba * (bb * bc - be * be) - bd * (bd * bc - be * bf)
+                      + bf * (bd * be - bb * bf))
+    phi = np.arccos(np.clip(half_det, -1.0, 1.0)) / 3.0
+    values = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    middle = q + 2.0 * p * np.cos(phi - 2.0 * np.pi / 3.0)
+    rows = matrices - values[:, None, None] * np.eye(3)
+    crosses = np.stack([np.cross(rows[:, 0], rows[:, 1]), np.cross(rows[:, 0], rows[:, 2]),
+                        np.cross(rows[:, 1], rows[:, 2])], axis=1)
+    lengths = np.linalg.norm(crosses, axis=2)
+    best = np.argmax(lengths, axis=1)
+    take = np.arange(len(matrices))
+    longest = lengths[take, best]
+    vectors = crosses[take, best] / np.where(longest > 0, longest, 1.0)[:, None]
+    # The cross products lose precision as the two smallest eigenvalues meet.
+    spread = np.maximum(middle - values, 0.0)
+    unsure = (p <= 0) | (spread <= EIGEN_SEPARATION * np.maximum(p, 1e-300)) | (longest <= 0)
+    if unsure.any():
+        exact_values, exact_vectors = np.linalg.eigh(matrices[unsure])
+        values[unsure] = exact_values[:, 0]
+        vectors[unsure] = exact_vectors[:, :, 0]
+    return values, vectors
+
+
+#: ``smallest_eigenpairs`` trusts its closed form when the two smallest
+#: eigenvalues are at least this far apart, relative to the matrix's spread.
+EIGEN_SEPARATION = 1e-3
 
 
 #: Least raw points in a cell for its scatter to measure the scan's noise.

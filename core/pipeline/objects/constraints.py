@@ -362,11 +362,23 @@ def label_samples(
     object_of_sample : (K,) int32: indices into ``cuboids``
     """
     object_of_sample = np.full(len(points_aligned), -1, dtype=np.int32)
+    if not cuboids:
+        return object_of_sample
+    # Contiguous columns: six comparisons of 1-D arrays per box, not a
+    # reduction over rows of a (K, 3) array.
+    x, y, z = (np.ascontiguousarray(points_aligned[:, axis]) for axis in range(3))
+    free = np.ones(len(points_aligned), dtype=bool)
     for k, cuboid in enumerate(cuboids):
-        lo = cuboid.lo - margin
-        hi = cuboid.hi + margin
-        inside = np.all((points_aligned >= lo) & (points_aligned <= hi), axis=1)
-        object_of_sample[inside & (object_of_sample < 0)] = k
+        lo = np.asarray(cuboid.lo) - margin
+        hi = np.asarray(cuboid.hi) + margin
+        inside = (x >= lo[0]) & (x <= hi[0])
+        inside &= y >= lo[1]
+        inside &= y <= hi[1]
+        inside &= z >= lo[2]
+        inside &= z <= hi[2]
+        inside &= free
+        object_of_sample[inside] = k
+        free &= ~inside
     return object_of_sample
 
 
