@@ -1,4 +1,4 @@
-"""Speed benchmark (issue 11): how fast inputs are read and how fast the command starts.
+"""Speed benchmark: reconstruction time per stage, readers, start-up, beside the Open3D baseline.
 
 One function per mode; a mode prints markdown tables to stdout. The code
 measured is whatever ``import core`` finds first, so the same script times
@@ -9,6 +9,9 @@ Modes::
     python bench/speed.py --readers              # 1.5 M and 100 k point files, every format
     python bench/speed.py --readers --points 100000 --repeat 3 --no-open3d
     python bench/speed.py --startup              # manhattan-mesh --version, import service.cli
+    python bench/speed.py --frame                # 640x480 depth frame per stage, + GLB, Open3D
+    python bench/speed.py --clouds               # rooms of 100k-10M points, peak RSS, Open3D
+    python bench/speed.py --cli                  # whole-process reconstruct of a frame, Open3D
 
 ``--readers`` writes random room-sized clouds (metres) in a temporary
 directory as binary PLY (float32 with colours, float64), binary and
@@ -25,6 +28,22 @@ many runs it got.
 cumulative time in ``python -X importtime -c "import service.cli"``, and says
 which heavy optional libraries a ``reconstruct`` of a depth frame (the default
 ``json`` export) imports.
+
+``--frame`` times ``reconstruct`` on ``--frames`` depth frames of the
+benchmark family (seed ``--seed``), ``--repeat`` times each, after a warm-up
+run: the median per stage (``Scene.timings_ms``), the total, the total with a
+GLB export (solids and file bytes), and the Open3D baseline
+(``bench/o3d_baseline.py``) on the same frames in the same run.
+
+``--clouds`` generates one L-shaped living room per ``--cloud-points`` count
+(the project's generator, seed ``--seed``), saves it, and runs ``reconstruct``
+in a fresh interpreter per size, so that each size's peak RSS is its own;
+Open3D runs the same file the same way (up to ``--o3d-max-points``). The
+``s per M pts`` column shows how time grows with size.
+
+``--cli`` times the whole ``manhattan-mesh reconstruct`` process on a family
+depth frame saved as ``.npy`` (scene.json, and with ``--format glb``) beside a
+whole-process Open3D script that loads the same file and writes its scene.
 """
 
 from __future__ import annotations
@@ -345,12 +364,240 @@ def bench_startup(args: argparse.Namespace) -> str:
     return "\n".join(out)
 
 
+# --- --frame ------------------------------------------------------------------------------
+
+#: Stages of ``reconstruct`` as ``Scene.timings_ms`` names them, in pipeline order.
+STAGES = ("prepare", "frame", "structure", "labels", "objects")
+
+
+def _family_frames(n: int, seed: int) -> list[Any]:
+    """The first ``n`` 640x480 depth frames (not organised clouds) of the family of ``seed``."""
+    from core.inputs import DepthFrame
+    from core.synthetic import family_case
+
+    frames = []
+    index = 0
+    while len(frames) < n:
+        case = family_case(seed, "depth", index)
+        if isinstance(case.data, DepthFrame):
+            frames.append(case.data)
+        index += 1
+    return frames
+
+
+def _glb_bytes(result: Any) -> bytes:
+    from exporters.base import ExportOptions, render, solids_for
+    from exporters.registry import get_exporter
+
+    options = ExportOptions()
+    return render(get_exporter("glb"), result, options, solids_for(result, options))
+
+
+def _ratio(theirs: float | None, ours: float) -> str:
+    return f"{theirs / ours:.1f}x" if theirs is not None and ours > 0 else "-"
+
+
+def bench_frame(args: argparse.Namespace) -> str:
+    """In-process time per stage of a 640x480 depth frame, and with a GLB, beside Open3D."""
+    import resource
+
+    from core.pipeline.reconstruct import reconstruct
+
+    frames = _family_frames(args.frames, args.seed)
+    open3d, o3d_note = (None, "Open3D skipped (--no-open3d)") if args.no_open3d \
+        else _load_open3d()
+    reconstruct(frames[0])  # warm: first calls build caches
+    _glb_bytes(reconstruct(frames[0]))
+    stages: dict[str, list[float]] = {name: [] for name in STAGES}
+    totals: list[float] = []
+    with_glb: list[float] = []
+    theirs: list[float] = []
+    for _ in range(args.repeat):
+        for frame in frames:
+            started = time.perf_counter()
+            result = reconstruct(frame)
+            totals.append(time.perf_counter() - started)
+            _glb_bytes(result)
+            with_glb.append(time.perf_counter() - started)
+            for name, ms in result.scene.timings_ms:
+                stages.setdefault(name, []).append(ms / 1000.0)
+            if open3d is not None:
+                from bench.o3d_baseline import reconstruct_o3d
+
+                started = time.perf_counter()
+                reconstruct_o3d(frame)
+                theirs.append(time.perf_counter() - started)
+    o3d_s = statistics.median(theirs) if theirs else None
+    rows = [[f"`{name}`", f"{1000 * statistics.median(v):.1f}"] for name, v in stages.items()
+            if v]
+    ours = statistics.median(totals)
+    rows += [["**scene (total)**", f"**{1000 * ours:.1f}**"],
+             ["scene + GLB", f"{1000 * statistics.median(with_glb):.1f}"],
+             ["Open3D baseline", f"{1000 * o3d_s:.1f}" if o3d_s is not None else "-"],
+             ["Open3D / ours", _ratio(o3d_s, ours)]]
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return "\n".join([
+        _header("frame"), f"  {o3d_note}", "",
+        f"### 640x480 depth frame, in-process (median ms over {len(frames)} family frames x "
+        f"{args.repeat} runs; peak RSS of this process {peak_mb:.0f} MB)", "",
+        _markdown(["stage", "median ms"], rows), ""])
+
+
+# --- --clouds -----------------------------------------------------------------------------
+
+#: Point counts of ``--clouds`` unless ``--cloud-points`` says otherwise.
+DEFAULT_CLOUD_POINTS = (100_000, 300_000, 1_000_000, 3_000_000, 10_000_000)
+#: Run in a fresh interpreter on a saved cloud: ``reconstruct`` (or the Open3D
+#: baseline) ``repeat`` times; prints one JSON line with the times, the stage
+#: times of the last run and the process's peak RSS.
+_CLOUD_CHILD = """
+import json, resource, sys, time
+import numpy as np
+from core.inputs import PointCloud
+points = np.load({path!r})
+cloud = PointCloud(points, source="bench")
+if {baseline!r}:
+    from bench.o3d_baseline import reconstruct_o3d as run
+else:
+    from core.pipeline.reconstruct import reconstruct as run
+# Warm up on an even tenth-of-a-percent subset: first calls import and build caches.
+run(PointCloud(points[:: max(1, len(points) // 30000)], source="warm-up"))
+times, stages = [], []
+for _ in range({repeat}):
+    started = time.perf_counter()
+    result = run(cloud)
+    times.append(time.perf_counter() - started)
+    stages = list(result.scene.timings_ms)
+    if sum(times) > {budget}:
+        break
+print(json.dumps({{"times": times, "stages": stages, "objects": len(result.scene.objects),
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+
+
+def _cloud_run(path: Path, baseline: bool, args: argparse.Namespace) -> dict[str, Any]:
+    import json
+
+    code = _CLOUD_CHILD.format(path=str(path), baseline=baseline, repeat=args.repeat,
+                               budget=args.budget)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (os.environ.get("PYTHONPATH"), str(REPO)) if p)}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tempfile.gettempdir(), env=env, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"cloud run failed: {done.stderr.strip().splitlines()[-1:]}")
+    result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return result
+
+
+def bench_clouds(args: argparse.Namespace) -> str:
+    """In-process time per stage and peak RSS of rooms of 100k to 10M points, beside Open3D."""
+    from core.synthetic import make_room, sample_cloud
+
+    open3d, o3d_note = (None, "Open3D skipped (--no-open3d)") if args.no_open3d \
+        else _load_open3d()
+    headers = ["points", *STAGES, "total s", "s per M pts", "peak RSS MB", "objects",
+               "Open3D s", "Open3D / ours", "runs"]
+    rows = []
+    base: tuple[int, float] | None = None
+    with tempfile.TemporaryDirectory(prefix="mm-speed-") as tmp:
+        for n_points in args.cloud_points:
+            gen = np.random.default_rng(args.seed)
+            room = make_room("l_shaped", gen, furniture="living")
+            cloud, _ = sample_cloud(room, gen, n_points=n_points)
+            path = Path(tmp) / "cloud.npy"
+            np.save(path, cloud.points_input)
+            del cloud
+            ours = _cloud_run(path, False, args)
+            ours_s = statistics.median(ours["times"])
+            stage_s = dict(ours["stages"])
+            theirs = "-"
+            ratio = "-"
+            if open3d is not None and n_points <= args.o3d_max_points:
+                o3d = _cloud_run(path, True, args)
+                o3d_s = statistics.median(o3d["times"])
+                theirs, ratio = f"{o3d_s:.2f}", _ratio(o3d_s, ours_s)
+            # n log n from the smallest size: the time this size would take at that rate.
+            if base is None:
+                base = (n_points, ours_s)
+            rows.append([f"{n_points:,}", *(f"{stage_s.get(name, 0.0) / 1000:.2f}"
+                                           for name in STAGES),
+                         f"**{ours_s:.2f}**", f"{ours_s / (n_points / 1e6):.2f}",
+                         f"{ours['peak_mb']:.0f}", ours["objects"], theirs, ratio,
+                         len(ours["times"])])
+            path.unlink()
+    return "\n".join([
+        _header("clouds"), f"  {o3d_note}", "",
+        f"### Generated L-shaped living room, in-process `reconstruct` (fresh process per size; "
+        f"median of up to {args.repeat} runs, {args.budget:g} s budget; stage seconds of the "
+        f"last run; Open3D up to {args.o3d_max_points:,} points)", "",
+        _markdown(headers, rows), ""])
+
+
+# --- --cli --------------------------------------------------------------------------------
+
+#: The Open3D baseline as a user's script would run it, whole process: load the
+#: frame, reconstruct, write the scene's JSON.
+_O3D_SCRIPT = """
+import json, sys
+import numpy as np
+from core.camera import Intrinsics
+from core.inputs import DepthFrame
+from bench.o3d_baseline import reconstruct_o3d
+from core.contract import scene_to_dict
+frame = DepthFrame(np.load(sys.argv[1]), Intrinsics({fx}, {fy}, {cx}, {cy}), source=sys.argv[1])
+result = reconstruct_o3d(frame)
+open(sys.argv[2], "w").write(json.dumps(scene_to_dict(result.scene)))
+"""
+
+
+def bench_cli(args: argparse.Namespace) -> str:
+    """Whole-process ``manhattan-mesh reconstruct`` of a depth frame, beside Open3D."""
+    frame = _family_frames(1, args.seed)[0]
+    k = frame.intrinsics
+    script = _console_script()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (os.environ.get("PYTHONPATH"), str(REPO)) if p)}
+    with tempfile.TemporaryDirectory(prefix="mm-speed-") as tmp:
+        path = Path(tmp) / "frame.npy"
+        np.save(path, frame.depth_m)
+        ours = [*script, "reconstruct", str(path), "--intrinsics",
+                f"{k.fx},{k.fy},{k.cx},{k.cy}", "--out", str(Path(tmp) / "out"), "--quiet"]
+        commands = [("`manhattan-mesh reconstruct frame.npy` (scene.json)", ours),
+                    ("the same with `--format glb`", [*ours, "--format", "glb"])]
+        rows = []
+        ours_s = None
+        for label, argv in commands:
+            seconds = _process_s(argv, args.repeat)
+            ours_s = seconds if ours_s is None else ours_s
+            rows.append([label, f"{seconds:.3f}", "-"])
+        if not args.no_open3d:
+            code = _O3D_SCRIPT.format(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy)
+            argv = [sys.executable, "-c", code, str(path), str(Path(tmp) / "o3d.json")]
+            times = []
+            for _ in range(args.repeat):
+                started = time.perf_counter()
+                subprocess.run(argv, check=True, capture_output=True, cwd=tempfile.gettempdir(),
+                               env=env)
+                times.append(time.perf_counter() - started)
+            o3d_s = statistics.median(times)
+            rows.append(["Open3D baseline script (load, reconstruct, write JSON)",
+                         f"{o3d_s:.3f}", _ratio(o3d_s, ours_s or 0.0)])
+    return "\n".join([
+        _header("cli"), "",
+        f"### Whole process on a 640x480 depth frame (wall clock, median of {args.repeat})", "",
+        _markdown(["command", "s", "Open3D / ours"], rows), ""])
+
+
 # --- main --------------------------------------------------------------------------------
 
 #: Mode flag -> function; each prints one markdown section. Add a mode here.
 MODES: dict[str, Callable[[argparse.Namespace], str]] = {
     "readers": bench_readers,
     "startup": bench_startup,
+    "frame": bench_frame,
+    "clouds": bench_clouds,
+    "cli": bench_cli,
 }
 
 
@@ -365,8 +612,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="runs per measurement (median; default 5)")
     parser.add_argument("--budget", type=float, default=30.0, metavar="S",
                         help="--readers: stop repeating a case after S seconds (default 30)")
-    parser.add_argument("--seed", type=int, default=0, help="--readers: seed of the points")
-    parser.add_argument("--no-open3d", action="store_true", help="--readers: skip Open3D")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the generated inputs")
+    parser.add_argument("--no-open3d", action="store_true", help="skip Open3D")
+    parser.add_argument("--frames", type=int, default=6, metavar="N",
+                        help="--frame: family depth frames timed (default 6)")
+    parser.add_argument("--cloud-points", type=int, nargs="+",
+                        default=list(DEFAULT_CLOUD_POINTS), metavar="N",
+                        help="--clouds: point counts (default 100k 300k 1M 3M 10M)")
+    parser.add_argument("--o3d-max-points", type=int, default=3_000_000, metavar="N",
+                        help="--clouds: run Open3D up to N points (default 3M)")
     args = parser.parse_args(argv)
     chosen = [name for name in MODES if getattr(args, name)]
     if not chosen:

@@ -50,6 +50,13 @@ class Parameters:
         k of the k-nearest-neighbour PCA normals for point clouds.
     max_points_for_frame : int
         Cap on the samples used to estimate the frame (a seeded subset).
+    dense_cloud_points : int
+        A cloud of at least this many points is worked on as the means of its
+        ``dense_cloud_cell`` cells: every point takes the label and element of
+        its cell (a dense scan's millions of points then cost what a few
+        hundred thousand do). 0 never does.
+    dense_cloud_cell : float
+        That cell, m.
     axis_inlier_angle_deg : float
         A normal within this angle of an axis belongs to it (clustering and
         plane hypotheses).
@@ -123,6 +130,8 @@ class Parameters:
     max_cell_size: float = 0.2
     normal_neighbours: int = 16
     max_points_for_frame: int = 60_000
+    dense_cloud_points: int = 1_000_000
+    dense_cloud_cell: float = 0.02
     axis_inlier_angle_deg: float = 15.0
     refine_inlier_angle_deg: float = 6.0
     validation_patches: int = 60
@@ -161,7 +170,7 @@ class Parameters:
                 raise InvalidInput(f"parameter {f.name} must be a whole number, got {value!r}")
         positive = [
             "depth_max", "consistency_tolerance", "max_downsample_step", "cell_size",
-            "max_cell_size", "normal_neighbours", "max_points_for_frame",
+            "max_cell_size", "normal_neighbours", "max_points_for_frame", "dense_cloud_cell",
             "axis_inlier_angle_deg", "refine_inlier_angle_deg", "validation_patches",
             "validation_patch_size", "validation_angle_deg", "plane_bandwidth",
             "plane_tolerance", "min_plane_area", "wall_min_height", "min_room_height",

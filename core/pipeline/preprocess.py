@@ -8,6 +8,7 @@ k-nearest-neighbour PCA normals.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,7 +56,8 @@ class Samples:
         A normal for each valid sample at the down-sampled scale; NaN where
         none could be computed.
     full_index : (K,) int64
-        Flat index of each valid sample in the input (pixel or point order).
+        Flat index of each valid sample in the input (pixel or point order);
+        for a dense cloud's cell means, their row (``full_of_input`` maps).
     full_sigma : (K,) float64, m
         Expected noise of each valid sample (depth: the sensor model; clouds:
         the noise measured in the scan, :func:`cloud_noise`).
@@ -70,6 +72,11 @@ class Samples:
         Samples in the input (H*W or N).
     step : float
         Pixel stride (depth) or cell size in m (clouds) used.
+    full_of_input : (N,) int64 or None
+        For a dense cloud (``Parameters.dense_cloud_points``) the full rows are
+        cell means: the row each input point is represented by, -1 for a
+        non-finite point. None when the full rows are input samples
+        themselves (``full_index``).
     """
 
     kind: str
@@ -86,6 +93,7 @@ class Samples:
     full_at_border: NDArray[np.bool_]
     n_input: int
     step: float
+    full_of_input: NDArray[np.int64] | None = None
 
 
 def axial_noise(depth_m: NDArray[np.float64], params: Parameters) -> NDArray[np.float64]:
@@ -247,6 +255,17 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
     )
 
 
+def column_min(values: NDArray[Any]) -> NDArray[Any]:
+    """``values.min(axis=0)`` of an (N, C) array, a column at a time (several times
+    faster for millions of rows than numpy's reduction across them)."""
+    return np.array([values[:, c].min() for c in range(values.shape[1])])
+
+
+def column_max(values: NDArray[Any]) -> NDArray[Any]:
+    """``values.max(axis=0)`` of an (N, C) array, a column at a time."""
+    return np.array([values[:, c].max() for c in range(values.shape[1])])
+
+
 #: ``cell_grid`` counts on a dense grid up to this many cells per point (or
 #: ``MIN_DENSE_CELLS``), and sorts the points' cell keys beyond.
 DENSE_CELL_FACTOR = 4
@@ -269,10 +288,19 @@ def cell_grid(
     cell_of_point : (N,) int64: the cell each point fell into
     counts : (C,) int64: points per cell
     """
-    keys = np.floor((points - points.min(axis=0)) / cell_size).astype(np.int64)
-    dims = keys.max(axis=0) + 1
+    # Offsets from the lowest corner are >= 0, so truncation is the floor; in
+    # place, as a room's millions of points make every temporary costly.
+    scaled = points - column_min(points)
+    scaled /= cell_size
+    keys = scaled.astype(np.int64)
+    del scaled
+    dims = column_max(keys) + 1
     # One integer per cell: a 1-D unique is far cheaper than a row-wise one.
-    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    flat = keys[:, 0] * dims[1]
+    flat += keys[:, 1]
+    flat *= dims[2]
+    flat += keys[:, 2]
+    del keys
     n_cells = int(np.prod(dims))
     if n_cells <= max(DENSE_CELL_FACTOR * len(points), MIN_DENSE_CELLS):
         # A room's grid is small: a dense count and a rank per occupied cell
@@ -383,6 +411,8 @@ def smallest_eigenpairs(
 EIGEN_SEPARATION = 1e-3
 
 
+#: The scan's noise is measured on an even subset of at most this many raw points.
+NOISE_MAX_POINTS = 2_000_000
 #: Least raw points in a cell for its scatter to measure the scan's noise.
 NOISE_CELL_POINTS = 8
 #: The noise is this percentile of the cells' scatter across their surface
@@ -443,15 +473,19 @@ NOISY_QUARTILE = 0.1
 def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Samples:
     """Density control on a cell grid and k-NN normals for a point cloud (thesis 4.1)."""
     points = cloud.points_input
-    finite = np.isfinite(points).all(axis=1)
-    full_index = np.flatnonzero(finite).astype(np.int64)
-    full_points = points[finite]
+    finite = np.isfinite(points[:, 0]) & np.isfinite(points[:, 1]) & np.isfinite(points[:, 2])
+    if finite.all():
+        full_index = np.arange(len(points), dtype=np.int64)
+        full_points = points
+    else:
+        full_index = np.flatnonzero(finite).astype(np.int64)
+        full_points = points[finite]
     if len(full_points) < MIN_SAMPLES:
         raise InvalidInput(
             f"point cloud from {cloud.source} has {len(full_points)} finite points; "
             f"expected at least {MIN_SAMPLES}"
         )
-    extent = np.ptp(full_points, axis=0)
+    extent = column_max(full_points) - column_min(full_points)
     if float(extent.max()) < 0.5:
         raise InvalidInput(
             f"point cloud spans only {extent.max():.3g} m; expected a room in metres "
@@ -462,6 +496,14 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
             f"point cloud spans {extent.max():.3g} m; expected a room in metres "
             "(coordinates in millimetres?)"
         )
+    raw_points = full_points
+    full_of_input = None
+    if 0 < params.dense_cloud_points <= len(full_points):
+        # A dense scan: the means of small cells stand for its points from here on.
+        full_points, rep_of_point, _ = cell_grid(raw_points, params.dense_cloud_cell)
+        full_of_input = np.full(len(points), -1, dtype=np.int64)
+        full_of_input[full_index] = rep_of_point
+        full_index = np.arange(len(full_points), dtype=np.int64)  # labels go by full_of_input
     cell_points, cell_of_point, _ = cell_grid(full_points, cell_size)
     if len(cell_points) < MIN_SAMPLES:
         raise InvalidInput(
@@ -474,8 +516,10 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
     quartile = float(np.percentile(curvature, 25))
     flat = (float(np.clip(3.0 * quartile, MAX_PLANAR_CURVATURE, MAX_NOISY_CURVATURE))
             if quartile <= NOISY_QUARTILE else MAX_PLANAR_CURVATURE)
-    _, noise_cell, noise_counts = cell_grid(full_points, NOISE_CELL_FACTOR * cell_size)
-    noise = cloud_noise(full_points, noise_cell, len(noise_counts))
+    # The noise is the raw points' scatter; a dense scan's even subset has plenty.
+    noisy = raw_points[:: max(1, len(raw_points) // NOISE_MAX_POINTS)]
+    _, noise_cell, noise_counts = cell_grid(noisy, NOISE_CELL_FACTOR * cell_size)
+    noise = cloud_noise(noisy, noise_cell, len(noise_counts))
     return Samples(
         kind="points",
         points_input=cell_points,
@@ -491,4 +535,5 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
         full_at_border=np.zeros(len(full_points), dtype=bool),
         n_input=cloud.n_samples,
         step=float(cell_size),
+        full_of_input=full_of_input,
     )

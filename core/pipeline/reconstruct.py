@@ -855,10 +855,20 @@ def _reconstruct(
     shape = data.depth_m.shape if isinstance(data, DepthFrame) else (data.n_samples,)
     labels = np.full(int(np.prod(shape)), LABEL_UNUSED, dtype=np.uint8)
     element = np.full(int(np.prod(shape)), -1, dtype=np.int32)
-    labels[samples.full_index] = labels_valid
-    element[samples.full_index] = element_valid
-    points_all = np.full((int(np.prod(shape)), 3), np.nan)
-    points_all[samples.full_index] = samples.full_points_input
+    if samples.full_of_input is not None:  # a dense cloud: each point as its cell's mean
+        assert isinstance(data, PointCloud)
+        represented = samples.full_of_input >= 0
+        labels[represented] = labels_valid[samples.full_of_input[represented]]
+        element[represented] = element_valid[samples.full_of_input[represented]]
+        points_all = data.points_input
+    else:
+        labels[samples.full_index] = labels_valid
+        element[samples.full_index] = element_valid
+        if len(samples.full_index) == len(labels):  # every sample valid: already in order
+            points_all = samples.full_points_input
+        else:
+            points_all = np.full((len(labels), 3), np.nan)
+            points_all[samples.full_index] = samples.full_points_input
 
     r = frame.aligned_from_input
     scene = Scene(
