@@ -6,14 +6,23 @@ the upload until the finished job is back (end to end), the job's own
 timings (read, reconstruct, save), and the first (generated) and second
 (cached) download of GLB and USDZ. Prints medians, milliseconds.
 
+With ``--clients 1 4 8`` it instead runs a server with ``--workers`` worker
+processes and, for each client count, that many threads posting the kitchen
+frame with ``Prefer: wait`` until ``--requests`` requests are done: requests
+per second and the p50/p95/p99 of the end-to-end latency. ``--soak N`` then
+posts N more and prints the resident memory of the server and its worker
+processes (the whole process tree, from ``/proc``) before and after.
+
 Usage::
 
     python bench/service_latency.py --repeat 5
+    python bench/service_latency.py --clients 1 4 8 --requests 40 --soak 1000
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import os
 import shutil
 import signal
@@ -49,25 +58,112 @@ def _median(values: list[float]) -> str:
     return f"{statistics.median(values):8.1f}" if values else "       -"
 
 
-def run(repeat: int) -> list[str]:
+def _start(workers: int) -> tuple[subprocess.Popen[bytes], str, Path]:
     data_dir = Path(tempfile.mkdtemp(prefix="mm-latency-"))
     port = _free_port()
     server = subprocess.Popen(
         [str(Path(sys.executable).parent / "manhattan-mesh"), "serve", "--port", str(port),
-         "--data-dir", str(data_dir), "--workers", "1"],
+         "--data-dir", str(data_dir), "--workers", str(workers)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ),
     )
     base = f"http://127.0.0.1:{port}"
+    with httpx.Client(base_url=base, timeout=10) as client:
+        for _ in range(300):
+            try:
+                if client.get("/readyz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+    return server, base, data_dir
+
+
+def _stop(server: subprocess.Popen[bytes], data_dir: Path) -> None:
+    server.send_signal(signal.SIGTERM)
+    try:
+        server.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        server.kill()
+    shutil.rmtree(data_dir, ignore_errors=True)
+
+
+def _tree_rss_mb(pid: int) -> float:
+    """Resident memory of ``pid`` and all its descendants, MB (Linux ``/proc``)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(entry.name))
+    total_kb = 0
+    todo = [pid]
+    while todo:
+        current = todo.pop()
+        todo.extend(children.get(current, []))
+        try:
+            for line in (Path("/proc") / str(current) / "status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total_kb += int(line.split()[1])
+        except OSError:
+            continue
+    return total_kb / 1024
+
+
+def _post_frame(base: str) -> float:
+    name, fields = INPUTS["depth frame (kitchen, 640x480)"]
+    payload = (REAL / name).read_bytes()
+    started = time.perf_counter()
+    with httpx.Client(base_url=base, timeout=300) as client:
+        response = client.post("/v1/reconstructions", files={"file": (name, payload)},
+                               data=fields, headers={"Prefer": "wait=300"})
+    job: dict[str, Any] = response.json()
+    if job.get("status") != "succeeded":
+        raise SystemExit(f"job {job.get('status')}: {job.get('error') or job}")
+    return time.perf_counter() - started
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, round(q / 100 * (len(ordered) - 1)))]
+
+
+def concurrency(clients: list[int], requests: int, workers: int, soak: int) -> list[str]:
+    server, base, data_dir = _start(workers)
+    lines = [f"Service throughput: the kitchen depth frame (640x480), {workers} workers, "
+             f"{requests} requests per row, Prefer: wait ({base})", "",
+             "| clients | requests/s | p50 s | p95 s | p99 s |", "| --- | --- | --- | --- | --- |"]
+    try:
+        _post_frame(base)  # warm: the workers import and build their caches once
+        for n in clients:
+            started = time.perf_counter()
+            with concurrent.futures.ThreadPoolExecutor(n) as pool:
+                latencies = list(pool.map(lambda _: _post_frame(base), range(requests)))
+            elapsed = time.perf_counter() - started
+            lines.append(f"| {n} | {requests / elapsed:.2f} | {_percentile(latencies, 50):.2f} | "
+                         f"{_percentile(latencies, 95):.2f} | {_percentile(latencies, 99):.2f} |")
+        if soak:
+            before = _tree_rss_mb(server.pid)
+            started = time.perf_counter()
+            with concurrent.futures.ThreadPoolExecutor(max(clients)) as pool:
+                list(pool.map(lambda _: _post_frame(base), range(soak)))
+            after = _tree_rss_mb(server.pid)
+            lines += ["", f"Memory over {soak} more requests ({max(clients)} clients, "
+                      f"{time.perf_counter() - started:.0f} s): server and workers "
+                      f"{before:.0f} MB before, {after:.0f} MB after "
+                      f"({after - before:+.0f} MB)"]
+    finally:
+        _stop(server, data_dir)
+    return lines
+
+
+def run(repeat: int) -> list[str]:
+    server, base, data_dir = _start(1)
     lines = []
     try:
         with httpx.Client(base_url=base, timeout=180) as client:
-            for _ in range(200):
-                try:
-                    if client.get("/readyz").status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                time.sleep(0.1)
             header = (f"{'input':<40} {'end-to-end':>10} {'read':>8} {'recon':>8} {'save':>8} "
                       f"{'glb new':>8} {'glb hit':>8} {'usdz new':>8} {'usdz hit':>8}")
             lines += [f"Service latency, medians of {repeat} runs, ms ({base})", header]
@@ -98,20 +194,24 @@ def run(repeat: int) -> list[str]:
                 lines.append(f"{label:<40} " + " ".join(
                     _median(cols[k]).rjust(10 if k == "end" else 8) for k in order))
     finally:
-        server.send_signal(signal.SIGTERM)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            server.kill()
-        shutil.rmtree(data_dir, ignore_errors=True)
+        _stop(server, data_dir)
     return lines
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--clients", type=int, nargs="+", metavar="N",
+                        help="concurrent clients per row (throughput mode), e.g. 1 4 8")
+    parser.add_argument("--requests", type=int, default=40, help="requests per row (40)")
+    parser.add_argument("--workers", type=int, default=2, help="server workers (2)")
+    parser.add_argument("--soak", type=int, default=0, metavar="N",
+                        help="then N more requests, and the memory before and after")
     args = parser.parse_args(argv)
-    print("\n".join(run(args.repeat)))
+    if args.clients:
+        print("\n".join(concurrency(args.clients, args.requests, args.workers, args.soak)))
+    else:
+        print("\n".join(run(args.repeat)))
     return 0
 
 

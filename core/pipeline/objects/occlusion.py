@@ -220,10 +220,10 @@ def carve_into_unseen(
     voxel = params.object_voxel
     viewpoint = np.asarray(room.viewpoint, dtype=np.float64)
     valid = np.asarray(np.isfinite(points).all(axis=1))
-    grid = _free_grid(points[valid], viewpoint, voxel)
-    if grid is None:
-        return
-    sight = _lines_of_sight(points, valid, candidates, viewpoint, voxel)
+    # The free space and the lines of sight are built when a first face needs
+    # them: most views leave no side face to carve.
+    grid: _FreeGrid | None = None
+    sight: _LinesOfSight | None = None
     max_steps = int(params.max_attach_depth / voxel)
     for number, box in enumerate(candidates):
         observed = set(faces_observed(points[box.index], box.lo, box.hi,
@@ -242,6 +242,11 @@ def carve_into_unseen(
                 # nearer object's silhouette; the back is always unseen.
                 if abs(ray[axis]) > CARVE_MAX_RAY_COS:
                     continue
+                if grid is None or sight is None:
+                    grid = _free_grid(points[valid], viewpoint, voxel)
+                    if grid is None:
+                        return
+                    sight = _lines_of_sight(points, valid, candidates, viewpoint, voxel)
                 moved = _unseen_steps(box, number, axis, side, grid, sight, cut_by_view,
                                       max_steps)
                 if moved:
