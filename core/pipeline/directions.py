@@ -140,15 +140,19 @@ def axial_mean_shift(
     modes : (K, 3) float64, unit
     """
     modes = start.copy()
+    active = np.arange(len(modes))  # modes still moving; a settled one is left as it is
     for _ in range(iterations):
-        dots = modes @ normals.T  # (K, M)
+        current = modes[active]
+        dots = current @ normals.T  # (K, M)
         kernel = watson_kernel(dots, kappa) * weights
-        shifted = (kernel * np.sign(dots)) @ normals
+        kernel *= np.sign(dots)
+        shifted = kernel @ normals
         norm = np.linalg.norm(shifted, axis=1, keepdims=True)
-        new = np.where(norm > 0, shifted / np.maximum(norm, 1e-300), modes)
-        moved = np.abs(np.abs(np.einsum("kc,kc->k", new, modes)) - 1.0).max()
-        modes = new
-        if moved < 1e-10:
+        new = np.where(norm > 0, shifted / np.maximum(norm, 1e-300), current)
+        moved = np.abs(np.abs(np.einsum("kc,kc->k", new, current)) - 1.0)
+        modes[active] = new
+        active = active[moved >= 1e-10]
+        if len(active) == 0:
             break
     return modes
 

@@ -238,6 +238,24 @@ MIN_FLOOR_REACH = 0.005
 MIN_SCATTER_SAMPLES = 200
 
 
+def rotate(points: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``points @ r.T`` for (N, 3) points and a (3, 3) rotation, as a C-ordered array.
+
+    numpy's matmul of an (N, 3) array by a 3x3 one is several times slower
+    than the product of the transposes; the result is the same to the last
+    bit or two.
+    """
+    return np.ascontiguousarray((r @ points.T).T)
+
+
+@dataclass(frozen=True, slots=True)
+class _Aligned:
+    """Every valid sample's position and normal in the aligned frame, computed once."""
+
+    points: NDArray[np.float64]  # (K, 3), aligned frame, m
+    normals: NDArray[np.float64]  # (K, 3), aligned frame, unit or NaN
+
+
 def _label_samples(
     samples: Samples,
     r: NDArray[np.float64],
@@ -248,6 +266,7 @@ def _label_samples(
     params: Parameters,
     oblique_walls: tuple[ObliqueWall, ...] = (),
     floor_scatter: bool = False,
+    full: _Aligned | None = None,
 ) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
     """Label every valid sample (contract codes) and the element it belongs to.
 
@@ -257,8 +276,9 @@ def _label_samples(
     robust sigmas): the base of a chair 1-2 cm above a floor scanned to
     half a centimetre is not floor.
     """
-    aligned = samples.full_points_input @ r.T
-    normals = samples.full_normals_input @ r.T
+    full = full or _Aligned(rotate(samples.full_points_input, r),
+                            rotate(samples.full_normals_input, r))
+    aligned, normals = full.points, full.normals
     has_normal = np.isfinite(normals[:, 0])
     tol = params.plane_tolerance + 3.0 * samples.full_sigma
     cos_label = np.cos(np.radians(LABEL_NORMAL_DEG))
@@ -470,8 +490,8 @@ class Structure:
 
 def _structure(samples: Samples, frame: FrameResult, params: Parameters) -> Structure:
     r = frame.aligned_from_input
-    aligned = samples.points_input @ r.T
-    normals = samples.normals_input @ r.T
+    aligned = rotate(samples.points_input, r)
+    normals = rotate(samples.normals_input, r)
     z = aligned[:, 2]
     notes: list[str] = []
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
@@ -669,10 +689,12 @@ def _objects(
     labels: NDArray[np.uint8],
     element: NDArray[np.int32],
     n_oblique: int = 0,
+    full: _Aligned | None = None,
 ) -> tuple[Cuboid, ...]:
     """Step 11: cuboids for what is left; samples inside one become label 4 (in place)."""
-    aligned = samples.full_points_input @ r.T
-    normals = samples.full_normals_input @ r.T
+    full = full or _Aligned(rotate(samples.full_points_input, r),
+                            rotate(samples.full_normals_input, r))
+    aligned, normals = full.points, full.normals
     z = aligned[:, 2]
     top = ceiling.height if ceiling is not None else float(np.percentile(z, 99.5))
     room = RoomBounds(
@@ -845,13 +867,17 @@ def _reconstruct(
                                         structure.footprint)
     warnings.extend(structure.warnings)
     with timer.stage("labels", 0.8):
+        r = frame.aligned_from_input
+        full = _Aligned(rotate(samples.full_points_input, r),
+                        rotate(samples.full_normals_input, r))
         labels_valid, element_valid = _label_samples(
-            samples, frame.aligned_from_input, floor, ceiling, walls, footprint, params,
-            structure.oblique_walls, floor_scatter=not isinstance(data, DepthFrame),
+            samples, r, floor, ceiling, walls, footprint, params,
+            structure.oblique_walls, floor_scatter=not isinstance(data, DepthFrame), full=full,
         )
     with timer.stage("objects", 0.9):
-        objects = _objects(samples, frame.aligned_from_input, floor, ceiling, walls, params,
-                           labels_valid, element_valid, len(structure.oblique_walls))
+        objects = _objects(samples, r, floor, ceiling, walls, params, labels_valid,
+                           element_valid, len(structure.oblique_walls), full=full)
+        del full
     shape = data.depth_m.shape if isinstance(data, DepthFrame) else (data.n_samples,)
     labels = np.full(int(np.prod(shape)), LABEL_UNUSED, dtype=np.uint8)
     element = np.full(int(np.prod(shape)), -1, dtype=np.int32)
