@@ -33,7 +33,8 @@ logger = logging.getLogger(__name__)
 
 #: Modules the forkserver imports once, so every child starts warm.
 PRELOAD = [
-    "numpy", "scipy.spatial", "scipy.ndimage", "core.pipeline", "core.readers",
+    "numpy", "scipy.spatial", "scipy.ndimage", "core.pipeline", "core.pipeline.warm",
+    "core.readers",
     "core.solids", "exporters.registry", "exporters.gltf", "exporters.usd", "exporters.obj",
     "exporters.ply", "exporters.labels", "exporters.json", "service.worker",
 ]

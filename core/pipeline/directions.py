@@ -158,7 +158,7 @@ def axial_mean_shift(
 
 
 @cache
-def _search_directions() -> tuple[NDArray[np.float64], cKDTree, NDArray[np.intp],
+def search_directions() -> tuple[NDArray[np.float64], cKDTree, NDArray[np.intp],
                                   NDArray[np.float64]]:
     """The mode search's directions, their tree (both signs), each one's
     ``SMOOTH_NEIGHBOURS`` nearest and the cosines to them: the same for every
@@ -197,7 +197,7 @@ def direction_modes(
     modes : (K, 3) float64, unit, input frame
     support : (K,) float64: kernel density at each mode
     """
-    candidates, tree, nb, cos = _search_directions()
+    candidates, tree, nb, cos = search_directions()
     n_dir = len(candidates)
     _, nearest = tree.query(normals)
     hist = np.bincount(nearest % n_dir, weights=weights, minlength=n_dir)
