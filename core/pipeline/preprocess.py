@@ -288,18 +288,23 @@ def cell_grid(
     cell_of_point : (N,) int64: the cell each point fell into
     counts : (C,) int64: points per cell
     """
-    # Offsets from the lowest corner are >= 0, so truncation is the floor; in
-    # place, as a room's millions of points make every temporary costly.
-    scaled = points - column_min(points)
-    scaled /= cell_size
-    keys = scaled.astype(np.int64)
-    del scaled
-    dims = column_max(keys) + 1
+    # Offsets from the lowest corner are >= 0, so truncation is the floor; a
+    # column at a time, as a room's millions of points make every (N, 3)
+    # temporary costly.
+    lo = column_min(points)
+    keys = []
+    for c in range(3):
+        column = points[:, c] - lo[c]
+        column /= cell_size
+        keys.append(column.astype(np.int64))
+        del column
+    dims = np.array([int(k.max()) + 1 for k in keys])
     # One integer per cell: a 1-D unique is far cheaper than a row-wise one.
-    flat = keys[:, 0] * dims[1]
-    flat += keys[:, 1]
+    flat = keys[0]
+    flat *= dims[1]
+    flat += keys[1]
     flat *= dims[2]
-    flat += keys[:, 2]
+    flat += keys[2]
     del keys
     n_cells = int(np.prod(dims))
     if n_cells <= max(DENSE_CELL_FACTOR * len(points), MIN_DENSE_CELLS):
@@ -501,8 +506,11 @@ def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Sa
     if 0 < params.dense_cloud_points <= len(full_points):
         # A dense scan: the means of small cells stand for its points from here on.
         full_points, rep_of_point, _ = cell_grid(raw_points, params.dense_cloud_cell)
-        full_of_input = np.full(len(points), -1, dtype=np.int64)
-        full_of_input[full_index] = rep_of_point
+        if len(raw_points) == len(points):
+            full_of_input = rep_of_point
+        else:
+            full_of_input = np.full(len(points), -1, dtype=np.int64)
+            full_of_input[full_index] = rep_of_point
         full_index = np.arange(len(full_points), dtype=np.int64)  # labels go by full_of_input
     cell_points, cell_of_point, _ = cell_grid(full_points, cell_size)
     if len(cell_points) < MIN_SAMPLES:
