@@ -276,9 +276,12 @@ def _console_script() -> list[str]:
 
 def _run(argv: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
     """Run from a neutral directory: ``python -c`` puts the working directory first on
-    sys.path, which would pick this checkout over the one PYTHONPATH names."""
+    sys.path, which would pick this checkout over the one PYTHONPATH names. This
+    checkout goes last on the child's PYTHONPATH, for ``bench`` (the baseline)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (os.environ.get("PYTHONPATH"), str(REPO)) if p)}
     return subprocess.run(argv, check=check, capture_output=True, text=True,
-                          cwd=tempfile.gettempdir())
+                          cwd=tempfile.gettempdir(), env=env)
 
 
 def _process_s(argv: Sequence[str], repeat: int) -> float:
@@ -375,7 +378,7 @@ def _family_frames(n: int, seed: int) -> list[Any]:
     from core.inputs import DepthFrame
     from core.synthetic import family_case
 
-    frames = []
+    frames: list[Any] = []
     index = 0
     while len(frames) < n:
         case = family_case(seed, "depth", index)
@@ -480,10 +483,7 @@ def _cloud_run(path: Path, baseline: bool, args: argparse.Namespace) -> dict[str
 
     code = _CLOUD_CHILD.format(path=str(path), baseline=baseline, repeat=args.repeat,
                                budget=args.budget)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        p for p in (os.environ.get("PYTHONPATH"), str(REPO)) if p)}
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          cwd=tempfile.gettempdir(), env=env, check=False)
+    done = _run([sys.executable, "-c", code], check=False)
     if done.returncode != 0:
         raise RuntimeError(f"cloud run failed: {done.stderr.strip().splitlines()[-1:]}")
     result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
@@ -556,8 +556,6 @@ def bench_cli(args: argparse.Namespace) -> str:
     frame = _family_frames(1, args.seed)[0]
     k = frame.intrinsics
     script = _console_script()
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        p for p in (os.environ.get("PYTHONPATH"), str(REPO)) if p)}
     with tempfile.TemporaryDirectory(prefix="mm-speed-") as tmp:
         path = Path(tmp) / "frame.npy"
         np.save(path, frame.depth_m)
@@ -574,13 +572,7 @@ def bench_cli(args: argparse.Namespace) -> str:
         if not args.no_open3d:
             code = _O3D_SCRIPT.format(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy)
             argv = [sys.executable, "-c", code, str(path), str(Path(tmp) / "o3d.json")]
-            times = []
-            for _ in range(args.repeat):
-                started = time.perf_counter()
-                subprocess.run(argv, check=True, capture_output=True, cwd=tempfile.gettempdir(),
-                               env=env)
-                times.append(time.perf_counter() - started)
-            o3d_s = statistics.median(times)
+            o3d_s = _process_s(argv, args.repeat)
             rows.append(["Open3D baseline script (load, reconstruct, write JSON)",
                          f"{o3d_s:.3f}", _ratio(o3d_s, ours_s or 0.0)])
     return "\n".join([

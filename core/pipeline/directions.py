@@ -157,6 +157,10 @@ def axial_mean_shift(
     return modes
 
 
+#: Directions over which the mode search's histogram is smoothed.
+SMOOTH_NEIGHBOURS = 40
+
+
 @cache
 def search_directions() -> tuple[NDArray[np.float64], cKDTree, NDArray[np.intp],
                                   NDArray[np.float64]]:
@@ -171,10 +175,6 @@ def search_directions() -> tuple[NDArray[np.float64], cKDTree, NDArray[np.intp],
     for array in (candidates, nb, cos):
         array.setflags(write=False)
     return candidates, tree, nb, cos
-
-
-#: Directions over which the mode search's histogram is smoothed.
-SMOOTH_NEIGHBOURS = 40
 
 
 def direction_modes(

@@ -51,8 +51,7 @@ def local_maxima(values: NDArray[np.float64], height: float) -> NDArray[np.intp]
     if len(values) < 3:
         return np.empty(0, dtype=np.intp)
     step = np.diff(values)
-    # Runs of equal values between a rise and a fall: index of the last
-    # strict change before each position, from a running maximum.
+    # Only the strict changes matter: a flat run between them is one peak's top.
     changed = np.flatnonzero(step != 0)
     if len(changed) < 2:
         return np.empty(0, dtype=np.intp)

@@ -255,10 +255,15 @@ class _Aligned:
     points: NDArray[np.float64]  # (K, 3), aligned frame, m
     normals: NDArray[np.float64]  # (K, 3), aligned frame, unit or NaN
 
+    @classmethod
+    def of(cls, samples: Samples, r: NDArray[np.float64]) -> _Aligned:
+        """The full-resolution samples rotated by ``r`` (aligned_from_input)."""
+        return cls(rotate(samples.full_points_input, r), rotate(samples.full_normals_input, r))
+
 
 def _label_samples(
     samples: Samples,
-    r: NDArray[np.float64],
+    full: _Aligned,
     floor: Floor,
     ceiling: Ceiling | None,
     walls: tuple[Wall, ...],
@@ -266,7 +271,6 @@ def _label_samples(
     params: Parameters,
     oblique_walls: tuple[ObliqueWall, ...] = (),
     floor_scatter: bool = False,
-    full: _Aligned | None = None,
 ) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
     """Label every valid sample (contract codes) and the element it belongs to.
 
@@ -276,8 +280,6 @@ def _label_samples(
     robust sigmas): the base of a chair 1-2 cm above a floor scanned to
     half a centimetre is not floor.
     """
-    full = full or _Aligned(rotate(samples.full_points_input, r),
-                            rotate(samples.full_normals_input, r))
     aligned, normals = full.points, full.normals
     has_normal = np.isfinite(normals[:, 0])
     tol = params.plane_tolerance + 3.0 * samples.full_sigma
@@ -681,7 +683,7 @@ def _rooms(footprint: Footprint, walls: tuple[Wall, ...]) -> tuple[RoomOutline, 
 
 def _objects(
     samples: Samples,
-    r: NDArray[np.float64],
+    full: _Aligned,
     floor: Floor,
     ceiling: Ceiling | None,
     walls: tuple[Wall, ...],
@@ -689,11 +691,8 @@ def _objects(
     labels: NDArray[np.uint8],
     element: NDArray[np.int32],
     n_oblique: int = 0,
-    full: _Aligned | None = None,
 ) -> tuple[Cuboid, ...]:
     """Step 11: cuboids for what is left; samples inside one become label 4 (in place)."""
-    full = full or _Aligned(rotate(samples.full_points_input, r),
-                            rotate(samples.full_normals_input, r))
     aligned, normals = full.points, full.normals
     z = aligned[:, 2]
     top = ceiling.height if ceiling is not None else float(np.percentile(z, 99.5))
@@ -866,26 +865,26 @@ def _reconstruct(
     floor, ceiling, walls, footprint = (structure.floor, structure.ceiling, structure.walls,
                                         structure.footprint)
     warnings.extend(structure.warnings)
+    r = frame.aligned_from_input
     with timer.stage("labels", 0.8):
-        r = frame.aligned_from_input
-        full = _Aligned(rotate(samples.full_points_input, r),
-                        rotate(samples.full_normals_input, r))
+        full = _Aligned.of(samples, r)
         labels_valid, element_valid = _label_samples(
-            samples, r, floor, ceiling, walls, footprint, params,
-            structure.oblique_walls, floor_scatter=not isinstance(data, DepthFrame), full=full,
+            samples, full, floor, ceiling, walls, footprint, params,
+            structure.oblique_walls, floor_scatter=not isinstance(data, DepthFrame),
         )
     with timer.stage("objects", 0.9):
-        objects = _objects(samples, r, floor, ceiling, walls, params, labels_valid,
-                           element_valid, len(structure.oblique_walls), full=full)
-        del full
+        objects = _objects(samples, full, floor, ceiling, walls, params, labels_valid,
+                           element_valid, len(structure.oblique_walls))
+        del full  # two (K, 3) arrays: a dense cloud's are hundreds of MB
     shape = data.depth_m.shape if isinstance(data, DepthFrame) else (data.n_samples,)
     labels = np.full(int(np.prod(shape)), LABEL_UNUSED, dtype=np.uint8)
     element = np.full(int(np.prod(shape)), -1, dtype=np.int32)
     if samples.full_of_input is not None:  # a dense cloud: each point as its cell's mean
         assert isinstance(data, PointCloud)
         represented = samples.full_of_input >= 0
-        labels[represented] = labels_valid[samples.full_of_input[represented]]
-        element[represented] = element_valid[samples.full_of_input[represented]]
+        row = samples.full_of_input[represented]
+        labels[represented] = labels_valid[row]
+        element[represented] = element_valid[row]
         points_all = data.points_input
     else:
         labels[samples.full_index] = labels_valid
@@ -896,7 +895,6 @@ def _reconstruct(
             points_all = np.full((len(labels), 3), np.nan)
             points_all[samples.full_index] = samples.full_points_input
 
-    r = frame.aligned_from_input
     scene = Scene(
         input=InputInfo(
             kind="depth" if isinstance(data, DepthFrame) else "points",
