@@ -6,6 +6,8 @@ changed behind the pipeline's back.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,3 +147,34 @@ class PointCloud:
 
 
 InputData = DepthFrame | PointCloud
+
+
+def parse_vector3(text: str, what: str) -> tuple[float, float, float]:
+    """``"x,y,z"`` as three finite floats; InvalidInput naming ``what`` otherwise."""
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise InvalidInput(f"{what} must be three numbers X,Y,Z, got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def up_vector(values: Sequence[float] | NDArray[np.float64], what: str = "gravity"
+              ) -> NDArray[np.float64]:
+    """A vector pointing up (an IMU's, say), any frame, as a unit vector of that frame.
+
+    Raises InvalidInput unless it is three finite numbers, not all zero. It is
+    scaled by its largest component first, so ``1e308,1e308,1e308`` is as good
+    an up as ``1,1,1`` (its length alone would overflow).
+    """
+    vector = np.asarray(values, dtype=np.float64).reshape(-1)
+    if vector.shape != (3,) or not np.isfinite(vector).all():
+        raise InvalidInput(f"{what} must be three finite numbers, got {values!r}")
+    largest = float(np.abs(vector).max())
+    if largest < 1e-300:
+        raise InvalidInput(f"{what} must be a non-zero vector (pointing up), got {values!r}")
+    vector = vector / largest
+    unit: NDArray[np.float64] = vector / float(np.linalg.norm(vector))
+    return unit

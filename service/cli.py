@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
 import time
 import warnings
@@ -92,18 +91,6 @@ def _depth_encodings() -> str:
 
 
 # --- parsing option values (InvalidInput, so they share the one-line error path) --------
-
-
-def parse_vector3(text: str, what: str) -> tuple[float, float, float]:
-    """``"x,y,z"`` as three finite floats."""
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise InvalidInput(f"{what} must be three numbers X,Y,Z, got {text!r}")
-    return values[0], values[1], values[2]
 
 
 def parse_params(pairs: Sequence[str]) -> Parameters:
@@ -251,6 +238,7 @@ def _reconstruct_and_write(
 
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
     from core.camera import Intrinsics, get_camera_preset
+    from core.inputs import parse_vector3
 
     # Everything that can be checked without reading the input is checked first.
     exporters = parse_formats(args.format)

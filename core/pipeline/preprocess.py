@@ -201,6 +201,77 @@ def depth_normals(
     return normals
 
 
+def check_depth(frame: DepthFrame, params: Parameters) -> NDArray[np.bool_]:
+    """The valid-pixel mask (:func:`clean_depth`), once the frame is known to be usable.
+
+    Raises InvalidInput when fewer than ``MIN_SAMPLES`` pixels are valid, or
+    when every valid pixel holds the same depth: no sensor sees a room as one
+    constant value (a flat image, a wrong file or encoding).
+    """
+    depth = frame.depth_m
+    valid = clean_depth(depth, params)
+    n_valid = int(valid.sum())
+    if n_valid < MIN_SAMPLES:
+        raise InvalidInput(
+            f"only {n_valid} of {depth.size} depth pixels are valid within "
+            f"{params.depth_min}-{params.depth_max} m; expected at least {MIN_SAMPLES} "
+            "(wrong depth scale or encoding?)"
+        )
+    values = depth[valid]
+    if float(values.min()) == float(values.max()):
+        raise InvalidInput(
+            f"every one of the {n_valid} valid depth pixels is {float(values[0]):.6g} m; "
+            "expected the varying depth of a room (a constant image: the wrong file or "
+            "encoding?)"
+        )
+    return valid
+
+
+def check_cloud(cloud: PointCloud) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The finite points' indices and the points, once the cloud is known to be usable.
+
+    Raises InvalidInput when fewer than ``MIN_SAMPLES`` points are finite, or
+    when they span less than 0.5 m or more than 1 km (a room in metres spans
+    neither: identical points, another unit).
+    """
+    points = cloud.points_input
+    finite = np.isfinite(points[:, 0]) & np.isfinite(points[:, 1]) & np.isfinite(points[:, 2])
+    if finite.all():
+        full_index = np.arange(len(points), dtype=np.int64)
+        full_points = points
+    else:
+        full_index = np.flatnonzero(finite).astype(np.int64)
+        full_points = points[finite]
+    if len(full_points) < MIN_SAMPLES:
+        raise InvalidInput(
+            f"point cloud from {cloud.source} has {len(full_points)} finite points; "
+            f"expected at least {MIN_SAMPLES}"
+        )
+    extent = column_max(full_points) - column_min(full_points)
+    if float(extent.max()) < 0.5:
+        raise InvalidInput(
+            f"point cloud spans only {extent.max():.3g} m; expected a room in metres "
+            "(coordinates in another unit?)"
+        )
+    if float(extent.max()) > 1000.0:
+        raise InvalidInput(
+            f"point cloud spans {extent.max():.3g} m; expected a room in metres "
+            "(coordinates in millimetres?)"
+        )
+    return full_index, full_points
+
+
+def check_input(data: DepthFrame | PointCloud, params: Parameters) -> None:
+    """The checks a reconstruction makes before its work, alone (the service's upload).
+
+    Raises InvalidInput as :func:`check_depth` or :func:`check_cloud` would.
+    """
+    if isinstance(data, DepthFrame):
+        check_depth(data, params)
+    else:
+        check_cloud(data)
+
+
 def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
     """Clean, back-project, compute normals and down-sample a depth frame.
 
@@ -208,13 +279,7 @@ def prepare_depth(frame: DepthFrame, params: Parameters, step: int) -> Samples:
     full-resolution map (thesis 3.2.3, Fig. 3.10).
     """
     depth = frame.depth_m
-    valid = clean_depth(depth, params)
-    if int(valid.sum()) < MIN_SAMPLES:
-        raise InvalidInput(
-            f"only {int(valid.sum())} of {depth.size} depth pixels are valid within "
-            f"{params.depth_min}-{params.depth_max} m; expected at least {MIN_SAMPLES} "
-            "(wrong depth scale or encoding?)"
-        )
+    valid = check_depth(frame, params)
     points_cam = backproject(np.where(valid, depth, np.nan), frame.intrinsics)
     normals_cam = depth_normals(points_cam, valid, step)
     has_normal = np.isfinite(normals_cam[..., 0])
@@ -478,29 +543,7 @@ NOISY_QUARTILE = 0.1
 def prepare_cloud(cloud: PointCloud, params: Parameters, cell_size: float) -> Samples:
     """Density control on a cell grid and k-NN normals for a point cloud (thesis 4.1)."""
     points = cloud.points_input
-    finite = np.isfinite(points[:, 0]) & np.isfinite(points[:, 1]) & np.isfinite(points[:, 2])
-    if finite.all():
-        full_index = np.arange(len(points), dtype=np.int64)
-        full_points = points
-    else:
-        full_index = np.flatnonzero(finite).astype(np.int64)
-        full_points = points[finite]
-    if len(full_points) < MIN_SAMPLES:
-        raise InvalidInput(
-            f"point cloud from {cloud.source} has {len(full_points)} finite points; "
-            f"expected at least {MIN_SAMPLES}"
-        )
-    extent = column_max(full_points) - column_min(full_points)
-    if float(extent.max()) < 0.5:
-        raise InvalidInput(
-            f"point cloud spans only {extent.max():.3g} m; expected a room in metres "
-            "(coordinates in another unit?)"
-        )
-    if float(extent.max()) > 1000.0:
-        raise InvalidInput(
-            f"point cloud spans {extent.max():.3g} m; expected a room in metres "
-            "(coordinates in millimetres?)"
-        )
+    full_index, full_points = check_cloud(cloud)
     raw_points = full_points
     full_of_input = None
     if 0 < params.dense_cloud_points <= len(full_points):

@@ -19,7 +19,7 @@ from scipy import ndimage
 
 from core.camera import fit_pinhole
 from core.errors import InvalidInput, ReconstructionFailed
-from core.inputs import DepthFrame, InputData, PointCloud
+from core.inputs import DepthFrame, InputData, PointCloud, up_vector
 from core.params import Parameters
 from core.pipeline.frame import (
     UpDecision,
@@ -819,13 +819,12 @@ def _reconstruct(
     gravity: tuple[float, float, float] | NDArray[np.float64] | None,
     progress: Progress | None,
 ) -> Reconstruction:
+    # As given (the scene records it), and as the unit vector the frame search uses.
     gravity_input: NDArray[np.float64] | None = None
+    gravity_up: NDArray[np.float64] | None = None
     if gravity is not None:
+        gravity_up = up_vector(gravity)
         gravity_input = np.asarray(gravity, dtype=np.float64).reshape(-1)
-        if gravity_input.shape != (3,) or not np.isfinite(gravity_input).all():
-            raise InvalidInput(f"gravity must be three finite numbers, got {gravity!r}")
-        if np.linalg.norm(gravity_input) < 1e-9:
-            raise InvalidInput("gravity must be a non-zero vector (pointing up)")
     rng = np.random.default_rng(params.seed)
     timer = _Timer(progress)
     warnings: list[str] = []
@@ -846,7 +845,7 @@ def _reconstruct(
         with timer.stage("prepare", 0.05):
             samples = _prepare(data, params, step)
         with timer.stage("frame", 0.3):
-            frame = estimate_frame(samples, params, rng, gravity_input)
+            frame = estimate_frame(samples, params, rng, gravity_up)
         if frame.validated or grow(step) > max_step + 1e-9:
             break
         log.info("frame not validated (agreement %.2f) at step %g; retrying", frame.agreement,
