@@ -9,20 +9,21 @@ worker processes (``service.runner``), never on the event loop.
 from __future__ import annotations
 
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from importlib import metadata
 from typing import Any
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request, Response
 from fastapi.middleware.cors import CORSMiddleware
 
 from service import errors
 from service.limits import BodyLimit
 from service.observability import Metrics, request_middleware
 from service.openapi import build_openapi
+from service.problems import problem
 from service.routers import meta, reconstructions
-from service.runner import Dispatcher, job_limits
+from service.runner import Decoders, Dispatcher, job_limits
 from service.schemas import Problem
 from service.settings import Settings, get_settings
 from service.state import ServiceState
@@ -54,6 +55,35 @@ def _version() -> str:
         return "0.0.0"
 
 
+def host_allowed(host: str, allowed: list[str]) -> bool:
+    """Whether a Host header (port dropped) is one of ``allowed`` (``*.x`` is x's subdomains)."""
+    name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
+    name = name.lower()
+    for pattern in allowed:
+        pattern = pattern.lower()
+        if name == pattern or (pattern.startswith("*.") and name.endswith(pattern[1:])):
+            return True
+    return False
+
+
+def host_check(allowed: list[str]) -> Callable[
+    [Request, Callable[[Request], Awaitable[Response]]], Awaitable[Response]
+]:
+    """HTTP middleware: a Host header not in ``allowed`` is a 400 problem."""
+
+    async def middleware(request: Request,
+                         call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        host = request.headers.get("host", "")
+        if not host_allowed(host, allowed):
+            return errors.problem_response(problem(
+                400, "invalid_host", "Invalid host",
+                f"the Host header {host!r} is not one this service answers to; expected one "
+                f"of {', '.join(allowed)} (MANHATTAN_MESH_ALLOWED_HOSTS)"), request)
+        return await call_next(request)
+
+    return middleware
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service as an ASGI app; ``settings`` default to the environment's."""
     settings = settings if settings is not None else get_settings()
@@ -62,9 +92,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     dispatcher = Dispatcher(
         store, settings.workers, settings.job_time_limit,
         job_limits(settings.max_upload_bytes, settings.max_points, settings.max_pixels),
-        on_finish=metrics.job_finished,
+        on_finish=metrics.job_finished, lease=settings.job_lease,
+        max_attempts=settings.max_attempts,
     )
-    state = ServiceState(settings, store, dispatcher, metrics)
+    decoders = Decoders(settings.max_decodes, settings.decode_time_limit,
+                        settings.decode_memory_bytes)
+    state = ServiceState(settings, store, dispatcher, metrics, decoders)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -83,12 +116,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(
         title="manhattan-mesh", version=_version(), description=DESCRIPTION,
         openapi_tags=TAGS, lifespan=lifespan,
+        docs_url="/docs" if settings.docs else None,
+        redoc_url="/redoc" if settings.docs else None,
     )
     app.state.service = state
     errors.install(app)
     # Bodies past the upload limit (plus room for the form's other fields) are
-    # cut off as they arrive, before they are spooled to disk: a 413 problem.
-    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + 1024 * 1024)
+    # cut off as they arrive, before they are spooled to disk: a 413 problem; a
+    # body that stalls is a 408.
+    app.add_middleware(BodyLimit, max_upload_bytes=settings.max_upload_bytes,
+                       timeout=settings.body_timeout)
+    if settings.allowed_hosts:
+        app.middleware("http")(host_check(settings.allowed_hosts))
     app.middleware("http")(request_middleware(metrics))
     if settings.cors_origins:
         app.add_middleware(

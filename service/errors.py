@@ -7,6 +7,7 @@ FastAPI's own errors (validation, 404 routes, 405) get the same shape.
 from __future__ import annotations
 
 import logging
+import re
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -15,6 +16,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from core.errors import ReconError
+from service.limits import BodyTimeout
 from service.problems import PROBLEM_MEDIA_TYPE, problem, problem_of
 
 logger = logging.getLogger(__name__)
@@ -52,9 +54,29 @@ _HTTP_CODES = {
     401: ("unauthorized", "Unauthorized"),
     404: ("not_found", "Not found"),
     405: ("method_not_allowed", "Method not allowed"),
+    408: ("request_timeout", "Request timeout"),
     406: ("not_acceptable", "Not acceptable"),
     413: ("input_too_large", "Input too large"),
 }
+
+
+_HTTP_METHODS = ("get", "put", "post", "delete", "options", "head", "patch", "trace")
+
+
+def allowed_methods(app: Any, path: str) -> list[str]:
+    """Every method ``app`` answers on ``path``, sorted: its OpenAPI document's, and the
+    methods of its own top-level routes (``/docs``, ``/openapi.json``)."""
+    methods: set[str] = set()
+    for template, operations in app.openapi().get("paths", {}).items():
+        pattern = "".join("[^/]+" if part.startswith("{") else re.escape(part)
+                          for part in re.split(r"(\{[^/}]+\})", template))
+        if re.fullmatch(pattern, path):
+            methods |= {m.upper() for m in operations if m in _HTTP_METHODS}
+    for route in app.routes:
+        regex, route_methods = getattr(route, "path_regex", None), getattr(route, "methods", None)
+        if regex is not None and route_methods and regex.match(path):
+            methods |= set(route_methods)
+    return sorted(methods)
 
 
 def install(app: FastAPI) -> None:
@@ -86,10 +108,21 @@ def install(app: FastAPI) -> None:
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         if exc.status_code == 404 and detail == "Not Found":
             detail = f"there is no resource at {request.url.path}"
+        headers = dict(getattr(exc, "headers", None) or {})
         if exc.status_code == 405:
-            detail = f"{request.method} is not allowed on {request.url.path}"
+            allowed = allowed_methods(request.app, request.url.path)
+            # Starlette names only the first route of the path; RFC 9110 15.5.6 wants all.
+            headers["Allow"] = ", ".join(allowed)
+            detail = (f"{request.method} is not allowed on {request.url.path}; it allows "
+                      f"{', '.join(allowed)}")
         return problem_response(problem(exc.status_code, code, title, detail), request,
-                                getattr(exc, "headers", None))
+                                headers or None)
+
+    @app.exception_handler(BodyTimeout)
+    async def _body_timeout(request: Request, exc: BodyTimeout) -> JSONResponse:
+        return problem_response(
+            problem(408, "request_timeout", "Request timeout", exc.detail), request,
+            {"Connection": "close"})
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -35,6 +35,7 @@ from core.camera import CAMERA_PRESETS
 from core.contract import load_schema
 from core.params import Parameters
 from core.readers import DEPTH_ENCODINGS, list_formats
+from service.routers.common import PROBLEMS
 
 UPLOAD_SCHEMA = "ReconstructionUpload"
 #: The media type of any bytes: first in the content of a binary download.
@@ -217,7 +218,12 @@ def build_openapi(app: FastAPI, auth_required: bool = False) -> dict[str, Any]:
         for method, operation in operations.items():
             if "operationId" in operation:
                 operation["operationId"] = _route_name(operation["operationId"], path, method)
-            responses = operation.get("responses", {})
+            responses = operation.setdefault("responses", {})
+            # What any request can get: a Host not allowed (400), a bug (500); and a
+            # body that stops arriving (408) where there is a body.
+            everywhere = (400, 408, 500) if method in ("post", "put", "patch") else (400, 500)
+            for status, entry in PROBLEMS(everywhere).items():
+                responses.setdefault(str(status), entry)
             if "422" in responses:
                 responses["422"] = problem_422
             if operation.get("operationId") == "get_export" and "200" in responses:

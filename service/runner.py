@@ -7,8 +7,14 @@ its time limit is killed; its job is failed with a problem document and the
 server goes on.
 
 :class:`Dispatcher` is a thread in the server: it claims queued jobs from
-the store while fewer than ``workers`` run, starts :func:`service.worker.run_job`
-for each, and watches them.
+the store while a process slot is free, starts :func:`service.worker.run_job`
+for each, renews their leases while they live, and watches them. Exports
+take the same slots (:meth:`Dispatcher.call`), ahead of queued jobs.
+
+Every child holds the read end of a pipe whose write end only the server
+holds (the lifeline), and asks the kernel to kill it when its parent dies:
+when the server dies, however it dies, its children die with it, and their
+jobs' leases run out, so a restarted service runs them again, once.
 """
 
 from __future__ import annotations
@@ -62,15 +68,29 @@ def warm_up() -> None:
     try:
         multiprocessing.forkserver.ensure_running()
         # A first child makes the server finish its imports before any job waits on them.
-        process = context().Process(target=_noop, daemon=True)  # type: ignore[attr-defined]
+        process = context().Process(  # type: ignore[attr-defined]
+            target=_noop, args=(lifeline(),), daemon=True)
         process.start()
         process.join(timeout=60)
     except Exception:  # a later job will try again and report what fails
         logger.exception("could not start the worker forkserver")
 
 
-def _noop() -> None:
+def _noop(lifeline: multiprocessing.connection.Connection | None = None) -> None:
     """A child that does nothing (warm-up)."""
+
+
+_LIFELINE: tuple[multiprocessing.connection.Connection,
+                 multiprocessing.connection.Connection] | None = None
+
+
+def lifeline() -> multiprocessing.connection.Connection:
+    """The read end of this process's lifeline, to hand to a child (:func:`hold_on`)."""
+    global _LIFELINE
+    with _CONTEXT_LOCK:
+        if _LIFELINE is None:
+            _LIFELINE = multiprocessing.Pipe(duplex=False)
+        return _LIFELINE[0]
 
 
 class ChildFailed(Exception):
@@ -90,8 +110,10 @@ def _describe_exit(code: int | None) -> str:
     return f"exited with status {code}"
 
 
-def _call(conn: multiprocessing.connection.Connection, fn: Callable[..., Any],
+def _call(conn: multiprocessing.connection.Connection,
+          line: multiprocessing.connection.Connection, fn: Callable[..., Any],
           args: tuple[Any, ...]) -> None:
+    worker.hold_on(line)
     try:
         conn.send(("ok", fn(*args)))
     except Exception as exc:
@@ -109,7 +131,8 @@ def call_in_process(fn: Callable[..., Any], args: tuple[Any, ...], timeout: floa
     """
     ctx = context()
     receiver, sender = ctx.Pipe(duplex=False)
-    process = ctx.Process(target=_call, args=(sender, fn, args), daemon=True)  # type: ignore[attr-defined]
+    process = ctx.Process(target=_call, args=(sender, lifeline(), fn, args),  # type: ignore[attr-defined]
+                          daemon=True)
     process.start()
     sender.close()
     try:
@@ -138,39 +161,113 @@ def call_in_process(fn: Callable[..., Any], args: tuple[Any, ...], timeout: floa
     ))
 
 
+class DecodersBusy(Exception):
+    """Every decoding slot is taken (503 with Retry-After)."""
+
+
+#: Longest an upload waits for a decoding slot before its 503, s.
+DECODE_WAIT = 5.0
+
+
+class Decoders:
+    """Uploads decoded and checked in child processes, at most ``size`` at once.
+
+    An upload waits up to ``wait`` s for a slot (a burst of ordinary uploads
+    gets through); past that it is refused, so decoder bombs cannot queue up.
+
+    Each child has ``time_limit`` seconds and ``memory_bytes`` of address
+    space beyond its start; a crash, a hang or a memory bomb costs only that
+    child and comes back as a 4xx problem document (the file's fault).
+    """
+
+    def __init__(self, size: int, time_limit: float, memory_bytes: int,
+                 wait: float = DECODE_WAIT,
+                 decode: Callable[..., str] = worker.check_upload) -> None:
+        self.size = size
+        self.wait = wait
+        #: What a child runs: ``decode(path, request, limits, memory_bytes) -> kind``.
+        self.decode = decode
+        self.time_limit = time_limit
+        self.memory_bytes = memory_bytes
+        self._slots = threading.BoundedSemaphore(size)
+
+    def check(self, path: str, request: dict[str, Any], limits: dict[str, int],
+              name: str) -> str:
+        """``"depth"`` or ``"points"``; ChildFailed with a 4xx problem, or DecodersBusy."""
+        if not self._slots.acquire(timeout=self.wait):
+            raise DecodersBusy(f"{self.size} uploads (the limit, MANHATTAN_MESH_MAX_DECODES) "
+                               f"were being decoded for all of {self.wait:g} s")
+        try:
+            kind: str = call_in_process(
+                self.decode, (path, request, limits, self.memory_bytes),
+                self.time_limit, f"decoding {name}")
+            return kind
+        except ChildFailed as exc:
+            code = exc.problem["type"].rsplit(":", 1)[-1]
+            if code == "time_limit":
+                raise ChildFailed(problem(
+                    422, "decode_time_limit", "Upload could not be decoded",
+                    f"decoding {name} took longer than {self.time_limit:g} s "
+                    "(MANHATTAN_MESH_DECODE_TIME_LIMIT) and was stopped; expected a file "
+                    "whose declared sizes fit its bytes")) from None
+            if code == "worker_crashed":
+                raise ChildFailed(problem(
+                    422, "decoder_crashed", "Upload could not be decoded",
+                    f"the decoder crashed on {name} ({exc.problem['detail']}); the file is "
+                    "malformed in a way its reader does not survive")) from None
+            raise
+        finally:
+            self._slots.release()
+
+
+class SlotsBusy(Exception):
+    """No process slot came free in time for an export (503 with Retry-After)."""
+
+
 @dataclass
 class _Running:
     job_id: str
     process: BaseProcess
     started: float
+    token: str
+    renewed: float
 
 
 class Dispatcher:
-    """Runs queued jobs in at most ``workers`` child processes, each within ``time_limit`` s."""
+    """Runs queued jobs and exports in at most ``workers`` child processes.
+
+    A job runs within ``time_limit`` s under a lease of ``lease`` s that this
+    dispatcher renews while its child lives; jobs whose lease ran out (left by
+    a service that died) are queued again, up to ``max_attempts`` starts.
+    """
 
     def __init__(self, store: JobStore, workers: int, time_limit: float,
                  limits: dict[str, int],
-                 on_finish: Callable[[str, str, float], None] | None = None) -> None:
+                 on_finish: Callable[[str, str, float], None] | None = None,
+                 lease: float = 30.0, max_attempts: int = 3) -> None:
         self.store = store
         self.workers = workers
         self.time_limit = time_limit
         self.limits = limits
         self.on_finish = on_finish
+        self.lease = lease
+        self.max_attempts = max_attempts
         self._running: dict[str, _Running] = {}
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
+        #: Process slots: a job or an export holds one while its child runs.
+        self._slots = threading.Semaphore(workers)
+        self._exports_waiting = 0
+        self._next_sweep = 0.0
 
     # --- life cycle ------------------------------------------------------------------
 
     def start(self) -> None:
         # Start the forkserver (and its imports) now, not on the first upload.
         threading.Thread(target=warm_up, name="forkserver-warm-up", daemon=True).start()
-        requeued = self.store.requeue_running()
-        if requeued:
-            logger.info("requeued %d job(s) left running by the last run: %s",
-                        len(requeued), ", ".join(requeued))
+        self._sweep()
         self._thread = threading.Thread(target=self._loop, name="dispatcher", daemon=True)
         self._thread.start()
 
@@ -191,7 +288,7 @@ class Dispatcher:
                 entry.process.kill()
                 entry.process.join()
         if running:
-            self.store.requeue_running()
+            self.store.release([entry.job_id for entry in running])
 
     @property
     def alive(self) -> bool:
@@ -212,6 +309,28 @@ class Dispatcher:
         if entry is not None:
             entry.process.kill()
             entry.process.join()
+            self._slots.release()
+
+    def call(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float, what: str,
+             wait: float) -> Any:
+        """:func:`call_in_process` in one of the job slots, ahead of queued jobs.
+
+        Raises :class:`SlotsBusy` when no slot comes free within ``wait`` s.
+        """
+        with self._lock:
+            self._exports_waiting += 1
+        try:
+            if not self._slots.acquire(timeout=wait):
+                raise SlotsBusy(f"all {self.workers} worker processes stayed busy for "
+                                f"{wait:g} s")
+        finally:
+            with self._lock:
+                self._exports_waiting -= 1
+        try:
+            return call_in_process(fn, args, timeout, what)
+        finally:
+            self._slots.release()
+            self._wake.set()
 
     # --- the loop --------------------------------------------------------------------
 
@@ -219,30 +338,67 @@ class Dispatcher:
         while not self._stop.is_set():
             try:
                 self._reap()
+                self._renew()
+                if time.monotonic() >= self._next_sweep:
+                    self._sweep()
                 self._fill()
             except Exception:  # the dispatcher must outlive any one failure
                 logger.exception("dispatcher tick failed")
             self._wake.wait(0.05)
             self._wake.clear()
 
+    def _sweep(self) -> None:
+        """Queue again the jobs whose lease ran out; fail those started too often."""
+        self._next_sweep = time.monotonic() + min(self.lease / 3, 5.0)
+        requeued, exhausted = self.store.requeue_expired(self.max_attempts,
+                                                         keep=self.running_ids())
+        if requeued:
+            logger.info("requeued %d job(s) whose worker stopped: %s",
+                        len(requeued), ", ".join(requeued))
+        for job_id in exhausted:
+            logger.warning("job %s failed (retries_exhausted)", job_id)
+            if self.on_finish is not None:
+                self.on_finish("failed", "retries_exhausted", 0.0)
+
+    def _renew(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            due = [e for e in self._running.values() if now - e.renewed > self.lease / 3]
+        for entry in due:
+            if self.store.renew(entry.job_id, entry.token, self.lease):
+                entry.renewed = now
+                continue
+            record = self.store.get(entry.job_id)
+            if record is None or not record.done:
+                # Deleted, or no longer under this child's lease: it must not go on.
+                logger.warning("job %s lost its lease; its worker is stopped", entry.job_id)
+                entry.process.kill()
+
     def _fill(self) -> None:
         while not self._stop.is_set():
             with self._lock:
-                if len(self._running) >= self.workers:
-                    return
-            record = self.store.claim_next()
-            if record is None:
+                if self._exports_waiting:
+                    return  # a waiting export takes the next free slot
+            if not self._slots.acquire(blocking=False):
                 return
+            record = self.store.claim_next(self.lease)
+            if record is None:
+                self._slots.release()
+                return
+            assert record.lease_token is not None
             process = context().Process(  # type: ignore[attr-defined]
                 target=worker.run_job,
                 args=(str(self.store.database), str(self.store.data_dir), record.id,
-                      self.limits),
+                      self.limits, record.lease_token, lifeline()),
                 name=f"job-{record.id[:8]}", daemon=True,
             )
-            process.start()
+            process.start()  # the first start waits for the forkserver's imports
+            self.store.renew(record.id, record.lease_token, self.lease)
             logger.info("job %s started (attempt %d)", record.id, record.attempts)
+            now = time.monotonic()
             with self._lock:
-                self._running[record.id] = _Running(record.id, process, time.monotonic())
+                self._running[record.id] = _Running(record.id, process, now,
+                                                    record.lease_token, now)
 
     def _reap(self) -> None:
         now = time.monotonic()
@@ -254,32 +410,40 @@ class Dispatcher:
                 if now - entry.started > self.time_limit:
                     process.kill()
                     process.join()
-                    self._forget(entry.job_id)
+                    if not self._forget(entry.job_id):
+                        continue
                     self.store.fail(entry.job_id, problem(
                         504, "time_limit", "Time limit exceeded",
                         f"the reconstruction took longer than {self.time_limit:g} s and was "
                         "stopped; a smaller input or a larger downsample_step may help",
-                    ))
+                    ), token=entry.token)
                     self._finished(entry, "failed", "time_limit")
                 continue
             process.join()
-            self._forget(entry.job_id)
+            if not self._forget(entry.job_id):
+                continue
             record = self.store.get(entry.job_id)
-            if record is not None and record.status == "running":
+            if (record is not None and record.status == "running"
+                    and record.lease_token == entry.token):
                 # The child died without reporting: a crash, never silently lost.
                 self.store.fail(entry.job_id, problem(
                     500, "worker_crashed", "Worker crashed",
                     f"the worker process {_describe_exit(process.exitcode)} "
                     "before finishing the reconstruction",
-                ))
+                ), token=entry.token)
                 self._finished(entry, "failed", "worker_crashed")
             elif record is not None:
                 reason = record.error["type"].rsplit(":", 1)[-1] if record.error else ""
                 self._finished(entry, record.status, reason)
 
-    def _forget(self, job_id: str) -> None:
+    def _forget(self, job_id: str) -> bool:
+        """Drop a finished child and free its slot; False if another thread did (cancel)."""
         with self._lock:
-            self._running.pop(job_id, None)
+            entry = self._running.pop(job_id, None)
+        if entry is None:
+            return False
+        self._slots.release()
+        return True
 
     def _finished(self, entry: _Running, status: str, reason: str) -> None:
         logger.info("job %s %s%s", entry.job_id, status, f" ({reason})" if reason else "")

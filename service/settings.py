@@ -73,7 +73,43 @@ class Settings(BaseSettings):
         60.0, ge=0, description="Longest `Prefer: wait=N` honoured, seconds."
     )
 
-    @field_validator("api_keys", "cors_origins", mode="before")
+    body_timeout: float = Field(
+        15.0, gt=0, description="A request body that sends nothing for this many seconds "
+        "is answered 408 and its connection closed.",
+    )
+    decode_time_limit: float = Field(
+        60.0, gt=0, description="An upload still being decoded (checked) after this many "
+        "seconds is refused (422).",
+    )
+    decode_memory_bytes: int = Field(
+        4 * 1024**3, ge=64 * 1024**2, description="Most memory an upload's decoding may "
+        "take (its child process's address space beyond what it starts with), bytes.",
+    )
+    max_decodes: int = Field(
+        2, ge=1, le=64, description="Uploads decoded at once (each in a child process); one "
+        "more is refused with 503 and Retry-After.",
+    )
+    job_lease: float = Field(
+        30.0, ge=1.0, description="A running job's lease, seconds: its worker renews it; a "
+        "job whose lease ran out (its worker died) is run again.",
+    )
+    max_attempts: int = Field(
+        3, ge=1, le=100, description="Runs a job may start; a job whose worker died this "
+        "many times fails with retries_exhausted.",
+    )
+    public_url: str | None = Field(
+        None, description="The service's public base URL (https://maps.example.com); links "
+        "and Location headers are absolute under it. Unset: they are relative paths, never "
+        "taken from the Host header.",
+    )
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Host header values accepted, comma-separated "
+        "(a leading *. matches subdomains); others get 400. Empty: any.",
+    )
+    docs: bool = Field(True, description="Serve /docs and /redoc (the OpenAPI document "
+                       "itself is always served).")
+
+    @field_validator("api_keys", "cors_origins", "allowed_hosts", mode="before")
     @classmethod
     def _comma_separated(cls, value: object) -> object:
         return _split(value)
@@ -94,6 +130,16 @@ class Settings(BaseSettings):
                     raise ValueError("an API key must be at least 16 characters")
                 hashed.append(hash_key(key))
         return hashed
+
+    @field_validator("public_url")
+    @classmethod
+    def _base_url(cls, url: str | None) -> str | None:
+        if url is None or not url.strip():
+            return None
+        url = url.strip().rstrip("/")
+        if not url.startswith(("http://", "https://")) or "?" in url or "#" in url:
+            raise ValueError("public_url must be an http:// or https:// URL without a query")
+        return url
 
     @property
     def database_path(self) -> Path:

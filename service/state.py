@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from fastapi import Request
 
 from service.observability import Metrics
-from service.runner import Dispatcher
+from service.runner import Decoders, Dispatcher
 from service.settings import Settings
 from service.store import JobStore
 
@@ -20,6 +20,7 @@ class ServiceState:
     store: JobStore
     dispatcher: Dispatcher
     metrics: Metrics
+    decoders: Decoders
     export_locks: defaultdict[str, threading.Lock] = field(
         default_factory=lambda: defaultdict(threading.Lock)
     )

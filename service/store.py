@@ -6,10 +6,13 @@ write progress while the server reads. A job is a row; its files are
 ``<data_dir>/jobs/<id>/``: the upload, ``scene.json``, ``result.npz`` (labels,
 element index and sample positions) and ``exports/``.
 
-Statuses go ``queued -> running -> succeeded | failed``. A job that was
-running when the service stopped is queued again when it starts
-(:meth:`JobStore.requeue_running`), so an accepted job is always finished or
-reported failed.
+Statuses go ``queued -> running -> succeeded | failed``. A running job holds
+a lease (a token and an expiry) that whoever runs it renews
+(:meth:`JobStore.renew`); only the holder of the token may finish it. A job
+whose lease ran out (its worker or its whole service died) is queued again
+(:meth:`JobStore.requeue_expired`), at most ``max_attempts`` starts in all,
+then failed with ``retries_exhausted``: an accepted job is always finished or
+reported failed, and never runs twice at once.
 """
 
 from __future__ import annotations
@@ -19,11 +22,13 @@ import shutil
 import sqlite3
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
+
+from service.problems import problem
 
 Status = Literal["queued", "running", "succeeded", "failed"]
 
@@ -47,7 +52,9 @@ CREATE TABLE IF NOT EXISTS jobs (
     request_hash TEXT NOT NULL,
     idempotency_key TEXT,
     error_json TEXT,
-    timings_json TEXT
+    timings_json TEXT,
+    lease_token TEXT,
+    lease_expires REAL
 );
 CREATE UNIQUE INDEX IF NOT EXISTS jobs_idempotency ON jobs (owner, idempotency_key)
     WHERE idempotency_key IS NOT NULL;
@@ -59,8 +66,11 @@ CREATE INDEX IF NOT EXISTS jobs_status ON jobs (status, seq);
 COLUMNS = (
     "id", "owner", "status", "created_at", "started_at", "finished_at", "progress", "stage",
     "attempts", "input_name", "input_format", "input_kind", "input_bytes", "request_json",
-    "request_hash", "idempotency_key", "error_json", "timings_json",
+    "request_hash", "idempotency_key", "error_json", "timings_json", "lease_token",
+    "lease_expires",
 )
+#: Columns added after the first release: (name, SQL type), added to older tables.
+ADDED_COLUMNS = (("lease_token", "TEXT"), ("lease_expires", "REAL"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +96,8 @@ class JobRecord:
     error: dict[str, Any] | None = None
     timings: dict[str, float] = field(default_factory=dict)
     seq: int = 0
+    lease_token: str | None = None
+    lease_expires: float | None = None
 
     @property
     def done(self) -> bool:
@@ -103,7 +115,16 @@ def _record(row: sqlite3.Row) -> JobRecord:
         idempotency_key=row["idempotency_key"],
         error=json.loads(row["error_json"]) if row["error_json"] else None,
         timings=json.loads(row["timings_json"]) if row["timings_json"] else {},
-        seq=row["seq"],
+        seq=row["seq"], lease_token=row["lease_token"], lease_expires=row["lease_expires"],
+    )
+
+
+def _retries_exhausted(max_attempts: int) -> dict[str, Any]:
+    """The problem of a job whose worker stopped ``max_attempts`` times."""
+    return problem(
+        500, "retries_exhausted", "Retries exhausted",
+        f"the job was started {max_attempts} times and its worker stopped each time before "
+        "finishing (a crash of the service or of its host); it is not run again",
     )
 
 
@@ -142,6 +163,10 @@ class JobStore:
         with self._connect() as db:
             db.execute("PRAGMA journal_mode = WAL")
             db.executescript(SCHEMA)
+            present = {row["name"] for row in db.execute("PRAGMA table_info(jobs)")}
+            for name, sql_type in ADDED_COLUMNS:
+                if name not in present:  # a data folder from an earlier version
+                    db.execute(f"ALTER TABLE jobs ADD COLUMN {name} {sql_type}")
 
     def ping_database(self) -> None:
         """Raise unless the database answers."""
@@ -179,7 +204,8 @@ class JobStore:
             "input_bytes": record.input_bytes,
             "request_json": json.dumps(record.request, sort_keys=True),
             "request_hash": record.request_hash, "idempotency_key": record.idempotency_key,
-            "error_json": None, "timings_json": None,
+            "error_json": None, "timings_json": None, "lease_token": None,
+            "lease_expires": None,
         }
         with self._connect() as db:
             try:
@@ -200,18 +226,29 @@ class JobStore:
         assert created is not None
         return created, True
 
-    def claim_next(self) -> JobRecord | None:
-        """The oldest queued job, now marked running (atomically), or None."""
+    def claim_next(self, lease: float) -> JobRecord | None:
+        """The oldest queued job, now running under a new lease of ``lease`` s, or None."""
         now = time.time()
         with self._connect() as db:
             row = db.execute(
                 "UPDATE jobs SET status = 'running', started_at = ?, progress = 0, "
-                "stage = 'starting', attempts = attempts + 1 "
+                "stage = 'starting', attempts = attempts + 1, lease_token = ?, "
+                "lease_expires = ? "
                 "WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) "
                 "AND status = 'queued' RETURNING *",
-                (now,),
+                (now, uuid.uuid4().hex, now + lease),
             ).fetchone()
         return _record(row) if row is not None else None
+
+    def renew(self, job_id: str, token: str, lease: float) -> bool:
+        """Extend the lease ``token`` holds by ``lease`` s from now; False if it holds none."""
+        with self._connect() as db:
+            cursor = db.execute(
+                "UPDATE jobs SET lease_expires = ? "
+                "WHERE id = ? AND lease_token = ? AND status = 'running'",
+                (time.time() + lease, job_id, token),
+            )
+            return cursor.rowcount == 1
 
     def set_progress(self, job_id: str, stage: str, fraction: float) -> None:
         with self._connect() as db:
@@ -220,39 +257,81 @@ class JobStore:
                 (stage, max(0.0, min(1.0, float(fraction))), job_id),
             )
 
-    def succeed(self, job_id: str, timings: dict[str, float]) -> bool:
-        """Mark a running job succeeded; False when it is no longer running (deleted, failed)."""
+    def succeed(self, job_id: str, timings: dict[str, float], token: str | None = None) -> bool:
+        """Mark a running job succeeded; False when it is no longer running (deleted,
+        failed) or, with ``token``, no longer under that lease."""
         with self._connect() as db:
             cursor = db.execute(
                 "UPDATE jobs SET status = 'succeeded', finished_at = ?, progress = 1, "
-                "stage = 'done', timings_json = ? WHERE id = ? AND status = 'running'",
-                (time.time(), json.dumps(timings, sort_keys=True), job_id),
+                "stage = 'done', timings_json = ?, lease_token = NULL, lease_expires = NULL "
+                "WHERE id = ? AND status = 'running' AND (? IS NULL OR lease_token = ?)",
+                (time.time(), json.dumps(timings, sort_keys=True), job_id, token, token),
             )
             return cursor.rowcount == 1
 
-    def fail(self, job_id: str, problem: dict[str, Any], timings: dict[str, float] | None = None
-             ) -> bool:
+    def fail(self, job_id: str, problem: dict[str, Any], timings: dict[str, float] | None = None,
+             token: str | None = None) -> bool:
         """Mark a queued or running job failed with a problem document.
 
-        ``stage`` keeps the stage it failed in.
+        ``stage`` keeps the stage it failed in. With ``token``, only while the
+        job runs under that lease.
         """
         with self._connect() as db:
             cursor = db.execute(
                 "UPDATE jobs SET status = 'failed', finished_at = ?, "
-                "error_json = ?, timings_json = ? WHERE id = ? AND status IN ('queued', 'running')",
+                "error_json = ?, timings_json = ?, lease_token = NULL, lease_expires = NULL "
+                "WHERE id = ? AND status IN ('queued', 'running') "
+                "AND (? IS NULL OR lease_token = ?)",
                 (time.time(), json.dumps(problem, sort_keys=True),
-                 json.dumps(timings or {}, sort_keys=True), job_id),
+                 json.dumps(timings or {}, sort_keys=True), job_id, token, token),
             )
             return cursor.rowcount == 1
 
-    def requeue_running(self) -> list[str]:
-        """Jobs left running by a stopped service go back to the queue; their ids."""
+    def requeue_expired(self, max_attempts: int, now: float | None = None,
+                        keep: Iterable[str] = ()) -> tuple[list[str], list[str]]:
+        """Running jobs whose lease ran out: queued again, or failed after ``max_attempts``.
+
+        ``keep`` are jobs the caller itself runs (its renewals may lag behind a
+        slow process start). Returns the ids queued again and the ids failed
+        with ``retries_exhausted``.
+        """
+        now = time.time() if now is None else now
         with self._connect() as db:
-            rows = db.execute(
-                "UPDATE jobs SET status = 'queued', progress = 0, stage = 'requeued', "
-                "started_at = NULL WHERE status = 'running' RETURNING id"
+            db.execute("BEGIN IMMEDIATE")
+            for job_id in keep:  # renewed first, so what follows leaves them alone
+                db.execute("UPDATE jobs SET lease_expires = MAX(COALESCE(lease_expires, 0), ?) "
+                           "WHERE id = ? AND status = 'running'", (now + 1.0, job_id))
+            exhausted = db.execute(
+                "UPDATE jobs SET status = 'failed', finished_at = ?, error_json = ?, "
+                "timings_json = '{}', lease_token = NULL, lease_expires = NULL "
+                "WHERE status = 'running' AND (lease_expires IS NULL OR lease_expires < ?) "
+                "AND attempts >= ? RETURNING id",
+                (now, json.dumps(_retries_exhausted(max_attempts), sort_keys=True), now,
+                 max_attempts),
             ).fetchall()
-        return [row["id"] for row in rows]
+            requeued = db.execute(
+                "UPDATE jobs SET status = 'queued', progress = 0, stage = 'requeued', "
+                "started_at = NULL, lease_token = NULL, lease_expires = NULL "
+                "WHERE status = 'running' AND (lease_expires IS NULL OR lease_expires < ?) "
+                "RETURNING id",
+                (now,),
+            ).fetchall()
+            db.execute("COMMIT")
+        return [row["id"] for row in requeued], [row["id"] for row in exhausted]
+
+    def release(self, job_ids: list[str]) -> list[str]:
+        """Running jobs given up on purpose (a service stopping) go back to the queue."""
+        released = []
+        with self._connect() as db:
+            for job_id in job_ids:
+                row = db.execute(
+                    "UPDATE jobs SET status = 'queued', progress = 0, stage = 'requeued', "
+                    "started_at = NULL, lease_token = NULL, lease_expires = NULL "
+                    "WHERE id = ? AND status = 'running' RETURNING id", (job_id,),
+                ).fetchone()
+                if row is not None:
+                    released.append(row["id"])
+        return released
 
     def delete(self, job_id: str) -> None:
         with self._connect() as db:

@@ -13,10 +13,14 @@ worker writes breaks the structured log.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
 import multiprocessing
 import os
+import resource
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -24,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from core.contract import scene_from_dict, scene_to_json
-from core.errors import ReconError
+from core.errors import InputTooLarge, ReconError
 from core.readers import ReadLimits, read_input
 from core.scene import Reconstruction
 from service.observability import configure_logging, request_id_var
@@ -53,6 +57,37 @@ def configure_child_logging() -> None:
     logging.captureWarnings(True)
 
 
+#: ``prctl`` option: a signal for this process when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+def hold_on(line: Any) -> None:
+    """In a child: die (SIGKILL) as soon as the server that started it is gone.
+
+    Two ways, as either alone can miss: the kernel's parent-death signal (the
+    parent is the forkserver, which exits when the server does), and a thread
+    that waits for the lifeline's end of file.
+    """
+    if multiprocessing.parent_process() is None:
+        return  # a test calling a child's function in its own process
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the lifeline alone
+        pass
+    if line is None:
+        return
+
+    def watch() -> None:
+        try:
+            line.poll(None)  # returns at end of file: the server closed it by dying
+        except (OSError, EOFError):
+            pass
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watch, name="lifeline", daemon=True).start()
+
+
 def input_path(job_dir: Path) -> Path:
     """The upload of a job (``input`` plus the uploaded file's suffix)."""
     found = sorted(job_dir.glob("input*"))
@@ -74,6 +109,49 @@ def read_request(path: Path, request: dict[str, Any], limits: ReadLimits) -> Any
         depth_encoding=read.get("depth_encoding"),
         limits=limits,
     )
+
+
+def limit_memory(extra_bytes: int) -> None:
+    """Cap this process's address space at what it uses now plus ``extra_bytes``.
+
+    A child of the forkserver starts with the preloaded libraries mapped, so
+    the cap is relative to that; an allocation past it is a MemoryError.
+    """
+    with open("/proc/self/statm", encoding="ascii") as statm:
+        used = int(statm.read().split()[0]) * resource.getpagesize()
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    cap = used + extra_bytes
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+
+
+def check_upload(path: str, request: dict[str, Any], limits: dict[str, int],
+                 memory_bytes: int) -> str:
+    """Decode an upload and make a reconstruction's first checks; ``"depth"`` or ``"points"``.
+
+    Runs in a child process (``service.runner.Decoders``) with its memory
+    capped at ``memory_bytes`` more than it starts with. Raises ReconError
+    (a 4xx) for a file that cannot be reconstructed: unreadable, too large,
+    too few valid samples, no extent, one constant depth.
+    """
+    from core.inputs import DepthFrame
+    from core.params import Parameters
+    from core.pipeline.preprocess import check_input
+
+    configure_child_logging()
+    if multiprocessing.parent_process() is not None:
+        limit_memory(memory_bytes)
+    try:
+        data = read_request(Path(path), request, ReadLimits(**limits))
+        check_input(data, Parameters.from_mapping(request.get("params", {})))
+    except MemoryError:
+        raise InputTooLarge(
+            f"decoding {request.get('input_name') or Path(path).name} needed more than "
+            f"{memory_bytes} bytes of memory (MANHATTAN_MESH_DECODE_MEMORY_BYTES); expected "
+            "a file whose declared sizes fit its bytes"
+        ) from None
+    return "depth" if isinstance(data, DepthFrame) else "points"
 
 
 def _write_atomically(path: Path, data: bytes) -> None:
@@ -100,11 +178,17 @@ def load_result(job_dir: Path) -> Reconstruction:
                               arrays["points_input"])
 
 
-def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int]) -> None:
-    """Reconstruct job ``job_id``: read its upload, run the pipeline, save, mark it done."""
+def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
+            token: str | None = None, lifeline: Any = None) -> None:
+    """Reconstruct job ``job_id``: read its upload, run the pipeline, save, mark it done.
+
+    ``token`` is the job's lease: the result is recorded only while the job is
+    still under it. ``lifeline`` is the server's (``service.runner.hold_on``).
+    """
     from core.params import Parameters
     from core.pipeline import reconstruct
 
+    hold_on(lifeline)
     configure_child_logging()
     store = JobStore(Path(database), Path(data_dir))
     record = store.get(job_id)
@@ -132,14 +216,16 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int]) -
         save_result(job_dir, result)
         timings["save_ms"] = round(1000 * (time.perf_counter() - t0), 2)
         timings["total_ms"] = round(1000 * (time.perf_counter() - started), 2)
-        store.succeed(job_id, timings)
+        if not store.succeed(job_id, timings, token):
+            logger.warning("job %s was finished elsewhere or deleted; its result is dropped",
+                           job_id)
     except Exception as exc:  # every failure is reported on the job, never lost
         if isinstance(exc, ReconError):  # the input's fault, said in the job's problem
             logger.warning("job %s failed: %s", job_id, exc)
         else:
             logger.exception("job %s failed", job_id)
         timings["total_ms"] = round(1000 * (time.perf_counter() - started), 2)
-        store.fail(job_id, problem_of(exc), timings)
+        store.fail(job_id, problem_of(exc), timings, token)
 
 
 def run_export(job_dir: str, name: str, options: dict[str, Any], out_path: str) -> int:

@@ -12,13 +12,18 @@ from service.problems import PROBLEM_MEDIA_TYPE
 from service.state import get_state
 
 _DESCRIPTIONS = {
+    400: "A Host header the service does not answer to (MANHATTAN_MESH_ALLOWED_HOSTS), or a "
+         "body that is not the multipart form it claims to be.",
     401: "No API key, or an unknown one.",
     404: "No such job (or another caller's), or no such export format.",
     409: "The job has not succeeded (yet).",
+    408: "The request body stopped arriving before it was complete.",
     413: "The upload exceeds a size limit (bytes, points or pixels).",
     415: "The upload is in no format the readers know, or not multipart/form-data.",
     422: "Invalid parameters or data.",
-    503: "The queue is full; retry after the Retry-After header's seconds.",
+    500: "An unexpected error (a bug in the service), as a problem document.",
+    503: "The queue is full, or every decoder is busy; retry after the Retry-After "
+         "header's seconds.",
     504: "The export took longer than its time limit.",
 }
 

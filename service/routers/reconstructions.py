@@ -20,18 +20,17 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from core.camera import Intrinsics, get_camera_preset
 from core.errors import InputTooLarge, InvalidInput
-from core.inputs import DepthFrame
+from core.inputs import parse_vector3, up_vector
 from core.params import Parameters
-from core.readers import SNIFF_BYTES, ReadLimits, sniff_format
+from core.readers import SNIFF_BYTES, sniff_format
 from exporters.base import ExportOptions, file_name, media_type
 from exporters.registry import available_names, get_exporter
 from service import worker
-from service.cli import parse_vector3
 from service.errors import ApiProblem
 from service.observability import request_id_var
 from service.openapi import UPLOAD_SCHEMA
 from service.routers.common import PROBLEMS, Caller
-from service.runner import ChildFailed, call_in_process
+from service.runner import ChildFailed, DecodersBusy, SlotsBusy, job_limits
 from service.schemas import Job, JobList
 from service.state import ServiceState, get_state
 from service.store import IdempotencyConflict, JobRecord
@@ -46,13 +45,21 @@ MAX_FIELD_BYTES = 64 * 1024
 #: Most non-file form parts.
 MAX_FIELDS = 200
 _COPY_CHUNK = 1 << 20
+#: Longest an export waits for a free worker process (exports go ahead of queued jobs), s.
+EXPORT_SLOT_WAIT = 30.0
+#: Largest list cursor: a job's sequence number is a signed 64-bit SQLite integer.
+MAX_CURSOR = 2**63 - 1
 
 
 # --- helpers ------------------------------------------------------------------------
 
 
 def _base(request: Request) -> str:
-    return str(request.base_url).rstrip("/")
+    """What links start with: the configured public URL, or nothing (relative links).
+
+    Never the request's Host header, which the client chooses.
+    """
+    return get_state(request).settings.public_url or ""
 
 
 def _job(state: ServiceState, request: Request, record: JobRecord) -> Job:
@@ -66,11 +73,9 @@ def _not_found(job_id: str) -> ApiProblem:
 
 
 def _vector3(text: str, what: str) -> list[float]:
-    values = list(parse_vector3(text, what))  # the command line's parser, the same message
-    if math.hypot(*values) < 1e-9:
-        # Checked now, as the pipeline would: a 422 on upload, not a failed job later.
-        raise InvalidInput(f"{what} must be a non-zero vector (pointing up), got {text!r}")
-    return values
+    values = parse_vector3(text, what)  # the command line's parser, the same message
+    up_vector(values, what)  # checked now, as the pipeline would: a 422, not a failed job
+    return list(values)
 
 
 def _text(value: Any) -> str:
@@ -91,6 +96,10 @@ def parse_request(fields: dict[str, str]) -> dict[str, Any]:
             document = json.loads(fields["params"])
         except json.JSONDecodeError as exc:
             raise InvalidInput(f"params must be a JSON object, got invalid JSON: {exc}") from exc
+        except RecursionError:
+            raise InvalidInput(
+                "params must be a JSON object of parameter names and values, got JSON nested "
+                "too deeply to read") from None
         if not isinstance(document, dict):
             raise InvalidInput(f"params must be a JSON object, got {type(document).__name__}")
         merged.update(document)
@@ -150,7 +159,8 @@ def _save_upload(upload: UploadFile, target: Path, max_bytes: int) -> tuple[int,
             size += len(chunk)
             if size > max_bytes:
                 raise InputTooLarge(
-                    f"the upload exceeds the limit of {max_bytes} bytes")
+                    f"the uploaded file holds more than {max_bytes} bytes; the limit is "
+                    f"{max_bytes} bytes (MANHATTAN_MESH_MAX_UPLOAD_BYTES)")
             digest.update(chunk)
             out.write(chunk)
     if size == 0:
@@ -207,7 +217,7 @@ UPLOAD_BODY = {
         201: {"model": Job, "description": "Done within `Prefer: wait` (or an earlier upload "
                                            "with this Idempotency-Key that is done)."},
         202: {"description": "Accepted: the job is queued; poll its Location."},
-        **PROBLEMS((401, 413, 415, 422, 503)),
+        **PROBLEMS((400, 401, 408, 413, 415, 422, 503)),
     },
     openapi_extra=UPLOAD_BODY,
 )
@@ -294,8 +304,16 @@ def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
     try:
         path = job_dir / f"input{_suffix(name)}"
         size, digest = _save_upload(upload, path, settings.max_upload_bytes)
-        limits = ReadLimits(settings.max_upload_bytes, settings.max_points, settings.max_pixels)
-        data = worker.read_request(path, job_request, limits)
+        limits = job_limits(settings.max_upload_bytes, settings.max_points,
+                            settings.max_pixels)
+        # Decoded and checked in a child (time and memory limits): never in this process.
+        try:
+            kind = state.decoders.check(str(path), job_request, limits, name)
+        except ChildFailed as exc:
+            raise ApiProblem.from_document(exc.problem) from None
+        except DecodersBusy as exc:
+            raise ApiProblem(503, "decoders_busy", "Busy decoding",
+                             f"{exc}; retry in about 1 s", headers={"Retry-After": "1"}) from None
         with open(path, "rb") as head:  # the signature only, not the whole upload again
             sniffed = sniff_format(head.read(SNIFF_BYTES), name)
         fmt = job_request["read"].get("input_format") or sniffed or "unknown"
@@ -307,7 +325,7 @@ def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
         record = JobRecord(
             id=job_id, owner=caller, status="queued", created_at=time.time(),
             input_name=name, input_format=str(fmt),
-            input_kind="depth" if isinstance(data, DepthFrame) else "points",
+            input_kind=kind,
             input_bytes=size, request=job_request, request_hash=request_hash,
             idempotency_key=idempotency_key,
         )
@@ -339,7 +357,8 @@ def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
 def list_reconstructions(
     request: Request, state: State, caller: Caller,
     limit: Annotated[int | None, Query(ge=1, le=1000, description="Jobs per page.")] = None,
-    cursor: Annotated[int, Query(ge=0, description="Opaque: from the `next` link.")] = 0,
+    cursor: Annotated[int, Query(ge=0, le=MAX_CURSOR,
+                                 description="Opaque: from the `next` link.")] = 0,
 ) -> JobList:
     """A page of the caller's jobs, oldest first; `next` links the following page."""
     size = limit or state.settings.page_size
@@ -387,7 +406,7 @@ EXPORT_RESPONSES: dict[int | str, dict[str, Any]] = {
         },
     },
     304: {"description": "Not modified (If-None-Match)."},
-    **PROBLEMS((401, 404, 409, 422, 504)),
+    **PROBLEMS((401, 404, 409, 422, 503, 504)),
 }
 
 
@@ -402,7 +421,8 @@ def get_export(
     detail: Annotated[str, Query(description="objects as cuboids or as detail meshes",
                                  pattern="^(cuboids|mesh)$")] = "cuboids",
     mtl: Annotated[bool, Query(description="obj: zip the OBJ with its MTL")] = True,
-    wall_thickness: Annotated[float, Query(ge=0.01, le=1.0, description="m")] = 0.1,
+    wall_thickness: Annotated[float, Query(ge=0.01, le=1.0, allow_inf_nan=False,
+                                           description="m")] = 0.1,
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """The export in `format`, generated once per option set and cached.
@@ -437,11 +457,16 @@ def get_export(
         if not path.exists():
             cache = "miss"
             try:
-                call_in_process(worker.run_export,
-                                (str(job_dir), exporter.name, json.loads(key), str(path)),
-                                state.settings.export_time_limit, f"the {exporter.name} export")
+                state.dispatcher.call(
+                    worker.run_export, (str(job_dir), exporter.name, json.loads(key), str(path)),
+                    state.settings.export_time_limit, f"the {exporter.name} export",
+                    wait=EXPORT_SLOT_WAIT)
             except ChildFailed as exc:
                 raise ApiProblem.from_document(exc.problem) from None
+            except SlotsBusy as exc:
+                raise ApiProblem(503, "workers_busy", "Workers busy",
+                                 f"the export could not start: {exc}; retry in about 5 s",
+                                 headers={"Retry-After": "5"}) from None
             path.with_suffix(path.suffix + ".etag").unlink(missing_ok=True)
         tag_file = path.with_suffix(path.suffix + ".etag")
         if not tag_file.exists():  # a new export, or a tag file lost

@@ -128,9 +128,10 @@ def ball_upload() -> Upload:
 
 @pytest.fixture(scope="session")
 def tiny_upload() -> Upload:
-    """Twenty points: read (and accepted) at once; for tests where nothing runs."""
+    """300 points in a 2 m cube: as few as an upload may hold (the pipeline's minimum is
+    200), read and accepted at once; for tests where nothing runs."""
     rng = np.random.default_rng(11)
-    return Upload("tiny.xyz", xyz_bytes(rng.uniform(-1, 1, size=(20, 3))))
+    return Upload("tiny.xyz", xyz_bytes(rng.uniform(-1, 1, size=(300, 3))))
 
 
 @pytest.fixture(scope="session")

@@ -41,9 +41,9 @@ def _time(text: str) -> datetime:
 
 
 def _path(url: str) -> str:
-    """The path of an absolute URL the service gave (TestClient's base is testserver)."""
-    assert url.startswith("http://testserver/"), url
-    return url.removeprefix("http://testserver")
+    """A link the service gave: with no public URL configured, a path from the root."""
+    assert url.startswith("/v1/"), url
+    return url
 
 
 # --- POST /v1/reconstructions -----------------------------------------------------------
@@ -58,7 +58,7 @@ def test_wait_answers_201_with_the_finished_job_and_its_scene(
     assert response.headers["content-type"] == "application/json"
     assert set(job) == JOB_KEYS
     assert re.fullmatch(r"[0-9a-f]{32}", job["id"])
-    assert response.headers["Location"] == f"http://testserver/v1/reconstructions/{job['id']}"
+    assert response.headers["Location"] == f"/v1/reconstructions/{job['id']}"
     assert job["links"]["self"] == response.headers["Location"]
     assert job["status"] == "succeeded" and job["progress"] == 1.0 and job["stage"] == "done"
     assert job["attempts"] == 1 and job["error"] is None
@@ -368,7 +368,7 @@ def test_simultaneous_uploads_never_overfill_the_queue(open_app: Any,
     """Eight uploads at once into a queue of 3: exactly 3 accepted, the rest 503."""
     from concurrent.futures import ThreadPoolExecutor
 
-    with open_app(dispatch=False, queue_size=3, job_time_limit=5) as full:
+    with open_app(dispatch=False, queue_size=3, job_time_limit=5, max_decodes=8) as full:
         with ThreadPoolExecutor(8) as pool:
             statuses = sorted(pool.map(lambda _: full.submit(tiny_upload).status_code,
                                        range(8)))

@@ -108,13 +108,13 @@ def test_jobs_survive_a_restart(open_app: Any, tmp_path: Path,
     # stopped while a worker had it), one queued.
     with open_app(data_dir=data_dir, dispatch=False) as first:
         was_running = first.submit(small_cloud_upload).json()["id"]
-        claimed = first.state.store.claim_next()
+        claimed = first.state.store.claim_next(lease=1.0)
         assert claimed is not None and claimed.id == was_running
         queued = first.submit(small_cloud_upload, seed="1").json()["id"]
         assert first.job(was_running)["status"] == "running"
         assert first.job(queued)["status"] == "queued"
-    # Second run on the same folder: both are run.
-    with open_app(data_dir=data_dir) as second:
+    # Second run on the same folder: both are run (the first once its lease has run out).
+    with open_app(data_dir=data_dir, job_lease=1.0) as second:
         done = {job_id: second.wait(job_id) for job_id in (was_running, queued)}
         for job in done.values():
             assert job["status"] == "succeeded", job["error"]

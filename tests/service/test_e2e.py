@@ -216,10 +216,20 @@ def test_restart_in_the_middle_of_a_queue(tmp_path: Path, clouds: list[Path]) ->
         assert client.get("/readyz").json()["queued"] == 0
 
 
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (Linux ``/proc``)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 def test_a_crashed_service_runs_its_unfinished_jobs_again(tmp_path: Path) -> None:
     data = tmp_path / "data"
-    first = start_server(data, workers=1)
+    lease = {"MANHATTAN_MESH_JOB_LEASE": "2"}
+    first = start_server(data, workers=1, env=lease)
     try:
         with first.client() as client:
             ids = [upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"] for _ in range(2)]
@@ -228,12 +238,19 @@ def test_a_crashed_service_runs_its_unfinished_jobs_again(tmp_path: Path) -> Non
                 assert time.monotonic() < deadline, "the first job never started"
                 time.sleep(0.02)
             before = {i: client.get(f"/v1/reconstructions/{i}").json()["status"] for i in ids}
+            children = first.descendants()  # the forkserver and the running job's worker
+        assert len(children) >= 2, children
         assert first.kill() == -signal.SIGKILL
+        # The server's processes die with it: no orphan goes on writing to the job.
+        deadline = time.monotonic() + 10
+        while alive := [pid for pid in children if _running(pid)]:
+            assert time.monotonic() < deadline, f"orphans still alive: {alive}"
+            time.sleep(0.05)
     finally:
         first.stop()
     assert not any(e["msg"] == "Application shutdown complete." for e in first.logs())
 
-    with live_server(data, workers=1) as second, second.client() as client:
+    with live_server(data, workers=1, env=lease) as second, second.client() as client:
         jobs = {i: wait_for_job(client, i) for i in ids}
         assert [job["status"] for job in jobs.values()] == ["succeeded", "succeeded"]
         # What the crash left running is queued again when the service starts.
