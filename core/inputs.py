@@ -149,6 +149,10 @@ class PointCloud:
 InputData = DepthFrame | PointCloud
 
 
+#: An up vector whose every component is smaller than this is taken for zero.
+MIN_UP_COMPONENT = 1e-9
+
+
 def parse_vector3(text: str, what: str) -> tuple[float, float, float]:
     """``"x,y,z"`` as three finite floats; InvalidInput naming ``what`` otherwise."""
     parts = [p for p in text.replace(" ", "").split(",") if p]
@@ -165,15 +169,16 @@ def up_vector(values: Sequence[float] | NDArray[np.float64], what: str = "gravit
               ) -> NDArray[np.float64]:
     """A vector pointing up (an IMU's, say), any frame, as a unit vector of that frame.
 
-    Raises InvalidInput unless it is three finite numbers, not all zero. It is
-    scaled by its largest component first, so ``1e308,1e308,1e308`` is as good
-    an up as ``1,1,1`` (its length alone would overflow).
+    Raises InvalidInput unless it is three finite numbers, one at least
+    ``MIN_UP_COMPONENT`` in size (smaller is a zero reading, not a direction). It
+    is scaled by its largest component first, so ``1e308,1e308,1e308`` is as
+    good an up as ``1,1,1`` (its length alone would overflow).
     """
     vector = np.asarray(values, dtype=np.float64).reshape(-1)
     if vector.shape != (3,) or not np.isfinite(vector).all():
         raise InvalidInput(f"{what} must be three finite numbers, got {values!r}")
     largest = float(np.abs(vector).max())
-    if largest < 1e-300:
+    if largest < MIN_UP_COMPONENT:
         raise InvalidInput(f"{what} must be a non-zero vector (pointing up), got {values!r}")
     vector = vector / largest
     unit: NDArray[np.float64] = vector / float(np.linalg.norm(vector))

@@ -42,6 +42,18 @@ UPLOAD_SCHEMA = "ReconstructionUpload"
 BINARY_MEDIA_TYPE = "application/octet-stream"
 
 
+#: OpenAPI links from an upload's answer to what can be done with its job.
+JOB_LINKS = {
+    name: {"operationId": operation, "parameters": {"job_id": "$response.body#/id"},
+           "description": description}
+    for name, operation, description in (
+        ("GetReconstruction", "get_reconstruction", "The job's status and scene."),
+        ("GetExport", "get_export", "An export of the job, once it has succeeded."),
+        ("DeleteReconstruction", "delete_reconstruction", "Delete the job and its files."),
+    )
+}
+
+
 def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in re.split(r"[_\W]+", name) if part)
 
@@ -119,9 +131,22 @@ def upload_schema() -> dict[str, Any]:
                        "named like the command line's.",
         "required": ["file"],
         "properties": properties,
-        "examples": [{"file": "(the bytes of frame.png)", "intrinsics": "585,585,320,240",
-                      "depth_scale": 1000, "cell_size": 0.04}],
+        # A real upload, so that the example is one the service accepts (a test sends it).
+        "examples": [{"file": example_cloud(), "input_format": "xyz", "cell_size": 0.1}],
     }
+
+
+def example_cloud() -> str:
+    """The upload of the OpenAPI example: a room's corner as ``x y z`` lines, metres.
+
+    A floor of 4 x 3 m and the two walls along it, 2.5 m high, sampled every
+    0.25 m (511 points, 8 kB): small, and a cloud the service reads and accepts.
+    """
+    steps = [i * 0.25 for i in range(17)]
+    floor = [(x, y, 0.0) for x in steps for y in steps[:13]]
+    wall_x = [(0.0, y, z) for y in steps[:13] for z in steps[1:11]]
+    wall_y = [(x, 0.0, z) for x in steps[1:] for z in steps[1:11]]
+    return "".join(f"{x:.2f} {y:.2f} {z:.2f}\n" for x, y, z in floor + wall_x + wall_y)
 
 
 #: How a sign reads in an enum member's name.
@@ -232,6 +257,10 @@ def build_openapi(app: FastAPI, auth_required: bool = False) -> dict[str, Any]:
                     t: {"schema": {"type": "string", "format": "binary"}}
                     for t in export_media_types()
                 }
+            if operation.get("operationId") == "create_reconstruction":
+                for status in ("201", "202"):
+                    if status in responses:
+                        responses[status]["links"] = JOB_LINKS
             if auth_required and operation.get("operationId") not in OPEN_OPERATIONS:
                 operation["security"] = [{"bearer": []}, {"apiKey": []}]
             for response in responses.values():
