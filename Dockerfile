@@ -22,6 +22,7 @@ COPY pyproject.toml README.md ./
 COPY core ./core
 COPY exporters ./exporters
 COPY service ./service
+COPY manhattan_mesh ./manhattan_mesh
 RUN pip install . && rm -rf /src/build
 
 USER manhattan

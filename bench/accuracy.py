@@ -48,7 +48,7 @@ from bench.metrics import (  # noqa: E402
     plane_residuals_m,
     summarise,
 )
-from core.synthetic import Case, benchmark_cases  # noqa: E402
+from manhattan_mesh.core.synthetic import Case, benchmark_cases  # noqa: E402
 
 REAL_DIR = REPO.parent / "shared" / "data" / "real"
 
@@ -71,10 +71,11 @@ Method = Callable[[Any], Any]
 def load_project() -> tuple[Method | None, str]:
     """``core.pipeline.reconstruct``, or None and why not."""
     try:
-        from core.pipeline import reconstruct  # type: ignore[attr-defined]
+        from manhattan_mesh.core.pipeline import reconstruct  # type: ignore[attr-defined]
     except Exception as exc:  # absent, or still being written
-        return None, f"core.pipeline.reconstruct is not available ({exc})"
-    return (lambda data: reconstruct(data, params=None, gravity=None)), "core.pipeline"
+        return None, f"manhattan_mesh.core.pipeline.reconstruct is not available ({exc})"
+    return ((lambda data: reconstruct(data, params=None, gravity=None)),
+            "manhattan_mesh.core.pipeline")
 
 
 def load_baseline(seed: int, threads: int) -> tuple[Method | None, str]:
@@ -243,7 +244,7 @@ def run_real(methods: dict[str, Method]) -> tuple[str, list[dict[str, Any]]]:
     """Run each method on every known file of the real data; a table and the rows."""
     lines = [f"Real data ({REAL_DIR}); walls: all / observed (the rest close the footprint)"]
     try:
-        from core.readers import read_input  # type: ignore[attr-defined]
+        from manhattan_mesh.core.readers import read_input  # type: ignore[attr-defined]
     except Exception as exc:  # absent, or still being written
         lines.append(f"  skipped: core.readers.read_input is not available ({exc})")
         return "\n".join(lines), []

@@ -49,8 +49,8 @@ def _init(config: Config) -> None:
 
 def cuboid_evidence(task: tuple[str, int]) -> tuple[list[list[float]], list[float], list[float]]:
     """One case: each cuboid's evidence, confidence in use and assigned IoU."""
-    import core.pipeline.objects as objects
-    from core.pipeline import reconstruct
+    import manhattan_mesh.core.pipeline.objects as objects
+    from manhattan_mesh.core.pipeline import reconstruct
 
     assert _CONFIG is not None
     try:
@@ -111,7 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
     parser.add_argument("--cache", type=Path, default=None, help="cached cases (bench/family.py)")
     args = parser.parse_args(argv)
-    from core.pipeline.objects.constraints import CALIBRATION, EVIDENCE
+    from manhattan_mesh.core.pipeline.objects.constraints import CALIBRATION, EVIDENCE
 
     config = Config(args.seed, 1.0, False, args.cache, True, False, 1)
     tasks = select(args.seed, args.clouds, args.frames, {})

@@ -26,11 +26,11 @@ if str(REPO) not in sys.path:  # run as a script: make ``bench`` importable
     sys.path.insert(0, str(REPO))
 
 from bench.accuracy import REAL_DIR, REAL_FILES  # noqa: E402
-from core.pipeline import reconstruct  # noqa: E402
-from core.readers import read_input  # noqa: E402
-from core.solids import build_solids  # noqa: E402
-from exporters.base import ExportOptions, file_name, render  # noqa: E402
-from exporters.registry import get_exporter, list_exporters  # noqa: E402
+from manhattan_mesh.core.pipeline import reconstruct  # noqa: E402
+from manhattan_mesh.core.readers import read_input  # noqa: E402
+from manhattan_mesh.core.solids import build_solids  # noqa: E402
+from manhattan_mesh.exporters.base import ExportOptions, file_name, render  # noqa: E402
+from manhattan_mesh.exporters.registry import get_exporter, list_exporters  # noqa: E402
 
 DEFAULT_FILES = ("7scenes_redkitchen_frame-000008.depth.png", "pcl_room_scan1.pcd")
 

@@ -54,9 +54,9 @@ from bench.metrics import (  # noqa: E402
     reliability_table,
     wilson_interval,
 )
-from core.camera import Intrinsics  # noqa: E402
-from core.inputs import DepthFrame, PointCloud  # noqa: E402
-from core.synthetic import (  # noqa: E402
+from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud  # noqa: E402
+from manhattan_mesh.core.synthetic import (  # noqa: E402
     FAMILY_VERSION,
     Blob,
     Box,
@@ -629,8 +629,9 @@ def run_all(tasks: Sequence[tuple[str, int]], config: Config, jobs: int,
     if context.get_start_method() == "forkserver":
         # Every worker forks from one server that imported the code once: a run uses one
         # version of the pipeline even while its files are being edited.
-        context.set_forkserver_preload(["__main__", "core.synthetic", "bench.metrics",
-                                        *(["core.pipeline"] if config.project else [])])
+        context.set_forkserver_preload([
+            "__main__", "manhattan_mesh.core.synthetic", "bench.metrics",
+            *(["manhattan_mesh.core.pipeline"] if config.project else [])])
     with context.Pool(jobs, initializer=_init_worker, initargs=(config,)) as pool:
         for result in pool.imap(run_task, tasks, chunksize=1):
             results.append(result)

@@ -35,9 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from core.camera import backproject
-from core.inputs import DepthFrame, PointCloud
-from core.scene import (
+from manhattan_mesh.core.camera import backproject
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_FLOOR,
     LABEL_OBJECT,
@@ -51,7 +51,7 @@ from core.scene import (
     Scene,
     Wall,
 )
-from core.synthetic import GroundTruth, signed_permutations
+from manhattan_mesh.core.synthetic import GroundTruth, signed_permutations
 
 FloatArray = NDArray[np.float64]
 

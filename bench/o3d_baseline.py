@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from core.inputs import DepthFrame, PointCloud
-from core.scene import (
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,

@@ -75,7 +75,7 @@ from bench.metrics import (  # noqa: E402
     reliability,
     reliability_table,
 )
-from core.scene import (  # noqa: E402
+from manhattan_mesh.core.scene import (  # noqa: E402
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,
@@ -535,7 +535,7 @@ class Runner:
 
 def _read(path: Path, options: dict[str, Any]) -> tuple[Any | None, str | None]:
     try:
-        from core.readers import read_input
+        from manhattan_mesh.core.readers import read_input
 
         return read_input(path, **options), None
     except Exception as exc:
@@ -841,7 +841,7 @@ def run_s3dis(runner: Runner, rotations: int, seed: int) -> tuple[str, dict[str,
         return _skip(title, f"{path} does not exist")
     if not runner.methods:
         return _skip(title, "no method to run")
-    from core.inputs import PointCloud
+    from manhattan_mesh.core.inputs import PointCloud
 
     with np.load(path) as npz:
         xyz = np.asarray(npz["xyz"], dtype=np.float64)
@@ -1326,8 +1326,8 @@ def organised_clouds(depth_frame: Any, seed: int) -> tuple[Any, Any]:
     organised : PointCloud, (H*W, 3) camera frame, NaN at invalid pixels, ``organised_shape=(H, W)``
     unorganised : PointCloud, its valid points in a seeded random order, no grid
     """
-    from core.camera import backproject
-    from core.inputs import PointCloud
+    from manhattan_mesh.core.camera import backproject
+    from manhattan_mesh.core.inputs import PointCloud
 
     points_cam = backproject(depth_frame.depth_m, depth_frame.intrinsics)
     h, w = points_cam.shape[:2]

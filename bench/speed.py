@@ -8,7 +8,7 @@ Modes::
 
     python bench/speed.py --readers              # 1.5 M and 100 k point files, every format
     python bench/speed.py --readers --points 100000 --repeat 3 --no-open3d
-    python bench/speed.py --startup              # manhattan-mesh --version, import service.cli
+    python bench/speed.py --startup              # --version, import manhattan_mesh.cli
     python bench/speed.py --frame                # 640x480 depth frame per stage, + GLB, Open3D
     python bench/speed.py --clouds               # rooms of 100k-10M points, peak RSS, Open3D
     python bench/speed.py --cli                  # whole-process reconstruct of a frame, Open3D
@@ -25,7 +25,7 @@ many runs it got.
 
 ``--startup`` runs each command ``--repeat`` times in a fresh interpreter
 (whole process, wall clock, median), lists the ten modules with the largest
-cumulative time in ``python -X importtime -c "import service.cli"``, and says
+cumulative time in ``python -X importtime -c "import manhattan_mesh.cli"``, and says
 which heavy optional libraries a ``reconstruct`` of a depth frame (the default
 ``json`` export) imports.
 
@@ -109,7 +109,7 @@ def _markdown(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def _header(mode: str) -> str:
-    import core
+    import manhattan_mesh.core as core
 
     return (f"manhattan-mesh speed benchmark, {mode}: core from {Path(core.__file__).parent}, "
             f"python {platform.python_version()}, numpy {np.__version__}, "
@@ -217,7 +217,7 @@ def _load_open3d() -> tuple[Any, str]:
 
 def bench_readers(args: argparse.Namespace) -> str:
     """Time ``read_input`` (and Open3D) on every point-cloud format at each point count."""
-    from core.readers import read_input
+    from manhattan_mesh.core.readers import read_input
 
     open3d, o3d_note = (None, "Open3D skipped (--no-open3d)") if args.no_open3d \
         else _load_open3d()
@@ -271,7 +271,7 @@ def _console_script() -> list[str]:
     if script.is_file():
         return [sys.executable, str(script)]
     found = shutil.which("manhattan-mesh")
-    return [sys.executable, found] if found else [sys.executable, "-m", "service.cli"]
+    return [sys.executable, found] if found else [sys.executable, "-m", "manhattan_mesh.cli"]
 
 
 def _run(argv: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
@@ -317,14 +317,14 @@ def _import_times(statement: str) -> list[tuple[str, int, int]]:
 #: json); prints the exit status and the heavy libraries it imported.
 _RECONSTRUCT_PROBE = """
 import sys
-from service.cli import main
+from manhattan_mesh.cli import main
 status = main({argv!r})
 print(status, " ".join(sorted({{n.split(".")[0] for n in sys.modules}} & set({heavy!r}))))
 """
 
 
 def _heavy_imports_of_reconstruct() -> str:
-    from core.synthetic import benchmark_cases
+    from manhattan_mesh.core.synthetic import benchmark_cases
 
     case = next(c for c in benchmark_cases(seed=0, quick=True, limit=1) if c.kind == "depth")
     k = case.data.intrinsics
@@ -346,18 +346,19 @@ def bench_startup(args: argparse.Namespace) -> str:
     script = _console_script()
     commands = [
         ("manhattan-mesh --version", [*script, "--version"]),
-        ('python -c "import service.cli"', [sys.executable, "-c", "import service.cli"]),
+        ('python -c "import manhattan_mesh.cli"',
+         [sys.executable, "-c", "import manhattan_mesh.cli"]),
         ('python -c "pass"', [sys.executable, "-c", "pass"]),
     ]
     rows = [[f"`{label}`", f"{_process_s(argv, args.repeat):.3f}"] for label, argv in commands]
-    where = _run([sys.executable, "-c", "import service.cli; print(service.cli.__file__)"])
+    where = _run([sys.executable, "-c", "import manhattan_mesh.cli as c; print(c.__file__)"])
     out = [_header("startup"), f"  console script: {' '.join(script)}",
-           f"  service.cli from {where.stdout.strip()}", "",
+           f"  manhattan_mesh.cli from {where.stdout.strip()}", "",
            f"### Whole process, s (median of {args.repeat})", "",
            _markdown(["command", "s"], rows), ""]
 
-    top = _import_times("import service.cli")[:10]
-    out += ['### Top 10 imports of `import service.cli` by cumulative time', "",
+    top = _import_times("import manhattan_mesh.cli")[:10]
+    out += ['### Top 10 imports of `import manhattan_mesh.cli` by cumulative time', "",
             _markdown(["module", "cumulative ms", "self ms"],
                       [[f"`{name}`", f"{cum / 1000:.1f}", f"{own / 1000:.1f}"]
                        for name, own, cum in top]), ""]
@@ -375,8 +376,8 @@ STAGES = ("prepare", "frame", "structure", "labels", "objects")
 
 def _family_frames(n: int, seed: int) -> list[Any]:
     """The first ``n`` 640x480 depth frames (not organised clouds) of the family of ``seed``."""
-    from core.inputs import DepthFrame
-    from core.synthetic import family_case
+    from manhattan_mesh.core.inputs import DepthFrame
+    from manhattan_mesh.core.synthetic import family_case
 
     frames: list[Any] = []
     index = 0
@@ -389,8 +390,8 @@ def _family_frames(n: int, seed: int) -> list[Any]:
 
 
 def _glb_bytes(result: Any) -> bytes:
-    from exporters.base import ExportOptions, render, solids_for
-    from exporters.registry import get_exporter
+    from manhattan_mesh.exporters.base import ExportOptions, render, solids_for
+    from manhattan_mesh.exporters.registry import get_exporter
 
     options = ExportOptions()
     return render(get_exporter("glb"), result, options, solids_for(result, options))
@@ -404,7 +405,7 @@ def bench_frame(args: argparse.Namespace) -> str:
     """In-process time per stage of a 640x480 depth frame, and with a GLB, beside Open3D."""
     import resource
 
-    from core.pipeline.reconstruct import reconstruct
+    from manhattan_mesh.core.pipeline.reconstruct import reconstruct
 
     frames = _family_frames(args.frames, args.seed)
     open3d, o3d_note = (None, "Open3D skipped (--no-open3d)") if args.no_open3d \
@@ -456,13 +457,13 @@ DEFAULT_CLOUD_POINTS = (100_000, 300_000, 1_000_000, 3_000_000, 10_000_000)
 _CLOUD_CHILD = """
 import json, resource, sys, time
 import numpy as np
-from core.inputs import PointCloud
+from manhattan_mesh.core.inputs import PointCloud
 points = np.load({path!r})
 cloud = PointCloud(points, source="bench")
 if {baseline!r}:
     from bench.o3d_baseline import reconstruct_o3d as run
 else:
-    from core.pipeline.reconstruct import reconstruct as run
+    from manhattan_mesh.core.pipeline.reconstruct import reconstruct as run
 # Warm up on an even tenth-of-a-percent subset: first calls import and build caches.
 run(PointCloud(points[:: max(1, len(points) // 30000)], source="warm-up"))
 times, stages = [], []
@@ -492,7 +493,7 @@ def _cloud_run(path: Path, baseline: bool, args: argparse.Namespace) -> dict[str
 
 def bench_clouds(args: argparse.Namespace) -> str:
     """In-process time per stage and peak RSS of rooms of 100k to 10M points, beside Open3D."""
-    from core.synthetic import make_room, sample_cloud
+    from manhattan_mesh.core.synthetic import make_room, sample_cloud
 
     open3d, o3d_note = (None, "Open3D skipped (--no-open3d)") if args.no_open3d \
         else _load_open3d()
@@ -541,10 +542,10 @@ def bench_clouds(args: argparse.Namespace) -> str:
 _O3D_SCRIPT = """
 import json, sys
 import numpy as np
-from core.camera import Intrinsics
-from core.inputs import DepthFrame
+from manhattan_mesh.core.camera import Intrinsics
+from manhattan_mesh.core.inputs import DepthFrame
 from bench.o3d_baseline import reconstruct_o3d
-from core.contract import scene_to_dict
+from manhattan_mesh.core.contract import scene_to_dict
 frame = DepthFrame(np.load(sys.argv[1]), Intrinsics({fx}, {fy}, {cx}, {cy}), source=sys.argv[1])
 result = reconstruct_o3d(frame)
 open(sys.argv[2], "w").write(json.dumps(scene_to_dict(result.scene)))

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from core.errors import InvalidInput
+from manhattan_mesh.core.errors import InvalidInput
 
 
 @dataclass(frozen=True, slots=True)

@@ -38,8 +38,8 @@ from typing import Any
 import jsonschema
 import numpy as np
 
-from core.errors import InvalidInput
-from core.scene import (
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.scene import (
     GEOMETRY_TOLERANCE,
     SCHEMA_VERSION,
     Ceiling,
@@ -418,7 +418,8 @@ def scene_to_json(scene: Scene) -> bytes:
 
 @lru_cache(maxsize=1)
 def _schema_text() -> str:
-    return resources.files("core").joinpath(SCHEMA_RESOURCE).read_text(encoding="utf-8")
+    package = resources.files("manhattan_mesh.core")
+    return package.joinpath(SCHEMA_RESOURCE).read_text(encoding="utf-8")
 
 
 def load_schema() -> dict[str, Any]:

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from core.camera import Intrinsics
-from core.errors import InvalidInput
+from manhattan_mesh.core.camera import Intrinsics
+from manhattan_mesh.core.errors import InvalidInput
 
 #: Depth above which a "metres" map is almost certainly in raw units (mm).
 _IMPLAUSIBLE_DEPTH_M = 100.0

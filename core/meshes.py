@@ -14,10 +14,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from core.errors import InvalidInput
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.options import DEFAULT_THICKNESS
 
 #: Default wall and slab thickness, m (issue 4).
-DEFAULT_THICKNESS = 0.1
 
 SolidKind = Literal["slab", "wall", "cuboid", "detail"]
 

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from core.errors import InvalidInput
+from manhattan_mesh.core.errors import InvalidInput
 
 _DOC_ENTRY = re.compile(r"^(?P<name>\w+) : (?P<type>.+)$")
 

@@ -13,7 +13,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from core.errors import InvalidInput
+from manhattan_mesh.core.errors import InvalidInput
 
 SCHEMA_VERSION = "1"
 

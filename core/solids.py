@@ -44,9 +44,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from core.errors import InvalidInput, SolidFailed
-from core.meshes import DEFAULT_THICKNESS, Solid, SolidKind, Solids, TriangleMesh
-from core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
+from manhattan_mesh.core.errors import InvalidInput, SolidFailed
+from manhattan_mesh.core.meshes import DEFAULT_THICKNESS, Solid, SolidKind, Solids, TriangleMesh
+from manhattan_mesh.core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
 
 #: Height of walls above the floor when there is no ceiling and nothing to measure, m.
 DEFAULT_WALL_HEIGHT = 2.5

@@ -68,10 +68,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from core.camera import Intrinsics, backproject
-from core.errors import InvalidInput
-from core.inputs import DepthFrame, PointCloud
-from core.scene import (
+from manhattan_mesh.core.camera import Intrinsics, backproject
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,

@@ -7,8 +7,8 @@ the solids it needs. This package imports the core, never the service (a test
 holds it to that).
 """
 
-from exporters.base import Exporter, ExportOptions, file_name, media_type, render
-from exporters.registry import ExporterInfo, get_exporter, list_exporters, refresh
+from manhattan_mesh.exporters.base import Exporter, ExportOptions, file_name, media_type, render
+from manhattan_mesh.exporters.registry import ExporterInfo, get_exporter, list_exporters, refresh
 
 __all__ = [
     "ExportOptions",

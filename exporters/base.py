@@ -13,18 +13,22 @@ requested frame and the metadata every format carries (:func:`element_metadata`)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Protocol, get_args
+from typing import Any, ClassVar, Protocol, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
-from core.errors import InvalidInput
-from core.meshes import DEFAULT_THICKNESS, Solid, Solids
-from core.scene import Ceiling, Cuboid, Element, Floor, ObliqueWall, Reconstruction
-
-Frame = Literal["input", "aligned"]
-Include = Literal["structure", "objects", "both"]
-Detail = Literal["cuboids", "mesh"]
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.meshes import Solid, Solids
+from manhattan_mesh.core.options import (
+    DEFAULT_THICKNESS,
+    MAX_THICKNESS,
+    MIN_THICKNESS,
+    Detail,
+    Frame,
+    Include,
+)
+from manhattan_mesh.core.scene import Ceiling, Cuboid, Element, Floor, ObliqueWall, Reconstruction
 
 #: Display colour of each class (linear RGB in 0-1), shared by every mesh format.
 CLASS_COLORS: dict[str, tuple[float, float, float]] = {
@@ -33,9 +37,6 @@ CLASS_COLORS: dict[str, tuple[float, float, float]] = {
     "wall": (0.75, 0.75, 0.72),
     "object": (0.20, 0.45, 0.80),
 }
-#: Bounds of ``ExportOptions.wall_thickness``, m.
-MIN_THICKNESS = 0.01
-MAX_THICKNESS = 1.0
 #: Colour of a class not in :data:`CLASS_COLORS` (a plugin's own label).
 OTHER_COLOR = (0.6, 0.6, 0.6)
 
@@ -161,7 +162,9 @@ def uses_solids(exporter: Exporter) -> bool:
 
 def solids_for(result: Reconstruction, options: ExportOptions) -> Solids:
     """The solids ``options`` call for: their wall thickness, detail meshes for ``detail=mesh``."""
-    from core.solids import build_solids  # manifold3d, only for formats that use solids
+    from manhattan_mesh.core.solids import (
+        build_solids,  # manifold3d, only for formats that use solids
+    )
 
     return build_solids(result, thickness=options.wall_thickness,
                         detail=options.detail == "mesh")

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from core.contract import scene_to_json
-from core.meshes import Solids
-from core.scene import Reconstruction
-from exporters.base import ExportOptions
+from manhattan_mesh.core.contract import scene_to_json
+from manhattan_mesh.core.meshes import Solids
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.exporters.base import ExportOptions
 
 
 class JsonExporter:

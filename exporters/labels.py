@@ -26,10 +26,10 @@ from typing import ClassVar
 import numpy as np
 from PIL import Image, PngImagePlugin
 
-from core.errors import InvalidInput
-from core.meshes import Solids
-from core.scene import LABEL_NAMES, Reconstruction
-from exporters.base import ExportOptions
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.meshes import Solids
+from manhattan_mesh.core.scene import LABEL_NAMES, Reconstruction
+from manhattan_mesh.exporters.base import ExportOptions
 
 #: Palette colour of each label code, 8-bit sRGB (unused black, outliers magenta).
 LABEL_COLORS: dict[int, tuple[int, int, int]] = {

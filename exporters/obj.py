@@ -26,9 +26,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from core.meshes import Solids
-from core.scene import Reconstruction
-from exporters.base import (
+from manhattan_mesh.core.meshes import Solids
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.exporters.base import (
     CLASS_COLORS,
     OTHER_COLOR,
     ExportItem,

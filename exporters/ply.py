@@ -27,8 +27,8 @@ from typing import ClassVar
 import numpy as np
 from plyfile import PlyData, PlyElement
 
-from core.meshes import Solids
-from core.scene import (
+from manhattan_mesh.core.meshes import Solids
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,
@@ -37,8 +37,8 @@ from core.scene import (
     LABEL_WALL,
     Reconstruction,
 )
-from exporters.base import ExportOptions
-from exporters.labels import LABEL_COLORS
+from manhattan_mesh.exporters.base import ExportOptions
+from manhattan_mesh.exporters.labels import LABEL_COLORS
 
 #: Label codes each ``include`` keeps.
 INCLUDED_LABELS: dict[str, tuple[int, ...]] = {

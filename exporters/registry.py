@@ -29,10 +29,10 @@ from functools import lru_cache
 from importlib.metadata import EntryPoint, entry_points
 from typing import TYPE_CHECKING, Any, cast
 
-from core.errors import UnknownExporter
+from manhattan_mesh.core.errors import UnknownExporter
 
 if TYPE_CHECKING:
-    from exporters.base import Exporter
+    from manhattan_mesh.exporters.base import Exporter
 
 logger = logging.getLogger(__name__)
 
@@ -41,16 +41,16 @@ ENTRY_POINT_GROUP = "manhattan_mesh.exporters"
 
 #: Built-in exporters: registry name -> ``"module:Class"``, imported lazily.
 BUILTIN_EXPORTERS: dict[str, str] = {
-    "glb": "exporters.gltf:GlbExporter",
-    "gltf": "exporters.gltf:GltfExporter",
-    "json": "exporters.json:JsonExporter",
-    "labels": "exporters.labels:LabelsExporter",
-    "labels_png": "exporters.labels:LabelsPngExporter",
-    "obj": "exporters.obj:ObjExporter",
-    "ply": "exporters.ply:PlyExporter",
-    "usda": "exporters.usd:UsdaExporter",
-    "usdc": "exporters.usd:UsdcExporter",
-    "usdz": "exporters.usd:UsdzExporter",
+    "glb": "manhattan_mesh.exporters.gltf:GlbExporter",
+    "gltf": "manhattan_mesh.exporters.gltf:GltfExporter",
+    "json": "manhattan_mesh.exporters.json:JsonExporter",
+    "labels": "manhattan_mesh.exporters.labels:LabelsExporter",
+    "labels_png": "manhattan_mesh.exporters.labels:LabelsPngExporter",
+    "obj": "manhattan_mesh.exporters.obj:ObjExporter",
+    "ply": "manhattan_mesh.exporters.ply:PlyExporter",
+    "usda": "manhattan_mesh.exporters.usd:UsdaExporter",
+    "usdc": "manhattan_mesh.exporters.usd:UsdcExporter",
+    "usdz": "manhattan_mesh.exporters.usd:UsdzExporter",
 }
 
 BUILTIN_ORIGIN = "builtin"

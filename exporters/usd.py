@@ -69,10 +69,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pxr import Gf, Kind, Sdf, Tf, Usd, UsdGeom, UsdSemantics, UsdShade, Vt
 
-from core.errors import InvalidInput
-from core.meshes import Solids
-from core.scene import Cuboid, Reconstruction
-from exporters.base import (
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.meshes import Solids
+from manhattan_mesh.core.scene import Cuboid, Reconstruction
+from manhattan_mesh.exporters.base import (
     CLASS_COLORS,
     OTHER_COLOR,
     ExportItem,

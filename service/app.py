@@ -17,17 +17,18 @@ from typing import Any
 from fastapi import FastAPI, Request, Response
 from fastapi.middleware.cors import CORSMiddleware
 
-from service import errors
-from service.limits import BodyLimit
-from service.observability import Metrics, request_middleware
-from service.openapi import build_openapi
-from service.problems import problem
-from service.routers import meta, reconstructions
-from service.runner import Decoders, Dispatcher, job_limits
-from service.schemas import Problem
-from service.settings import Settings, get_settings
-from service.state import ServiceState
-from service.store import JobStore
+from manhattan_mesh.service import errors
+from manhattan_mesh.service.jobs import EmbeddedExecutor, Jobs, LocalArtifacts
+from manhattan_mesh.service.limits import BodyLimit
+from manhattan_mesh.service.observability import Metrics, request_middleware
+from manhattan_mesh.service.openapi import build_openapi
+from manhattan_mesh.service.problems import problem
+from manhattan_mesh.service.routers import meta, reconstructions
+from manhattan_mesh.service.runner import Decoders, Dispatcher, job_limits
+from manhattan_mesh.service.schemas import Problem
+from manhattan_mesh.service.settings import Settings, get_settings
+from manhattan_mesh.service.state import ServiceState
+from manhattan_mesh.service.store import JobStore
 
 logger = logging.getLogger(__name__)
 
@@ -97,7 +98,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     decoders = Decoders(settings.max_decodes, settings.decode_time_limit,
                         settings.decode_memory_bytes)
-    state = ServiceState(settings, store, dispatcher, metrics, decoders)
+    jobs = Jobs(settings, store, LocalArtifacts(store.jobs_dir),
+                EmbeddedExecutor(dispatcher, decoders))
+    state = ServiceState(settings, store, dispatcher, metrics, decoders, jobs)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

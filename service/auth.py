@@ -12,8 +12,8 @@ import hmac
 
 from fastapi import Request
 
-from service.errors import ApiProblem
-from service.settings import Settings, hash_key
+from manhattan_mesh.service.errors import ApiProblem
+from manhattan_mesh.service.settings import Settings, hash_key
 
 ANONYMOUS = "anonymous"
 

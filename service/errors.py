@@ -15,9 +15,9 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from core.errors import ReconError
-from service.limits import BodyTimeout
-from service.problems import PROBLEM_MEDIA_TYPE, problem, problem_of
+from manhattan_mesh.core.errors import ReconError
+from manhattan_mesh.service.limits import BodyTimeout
+from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE, problem, problem_of
 
 logger = logging.getLogger(__name__)
 

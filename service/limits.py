@@ -16,7 +16,7 @@ import asyncio
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from core.errors import InputTooLarge
+from manhattan_mesh.core.errors import InputTooLarge
 
 #: What a multipart body may hold besides the file: boundaries, part headers and
 #: the form's other fields (a ``params`` JSON, numbers), bytes.

@@ -112,7 +112,7 @@ def configure_logging(level: str = "info") -> None:
     logging.getLogger("uvicorn.access").disabled = True  # our access log replaces it
 
 
-access_logger = logging.getLogger("service.access")
+access_logger = logging.getLogger("manhattan_mesh.service.access")
 
 
 def request_middleware(metrics: Metrics) -> Callable[
@@ -132,7 +132,7 @@ def request_middleware(metrics: Metrics) -> Callable[
         except Exception as exc:  # a bug: still a problem document, with the request's id
             logging.getLogger(__name__).exception(
                 "unexpected error on %s %s", request.method, request.url.path)
-            from service.problems import PROBLEM_MEDIA_TYPE, problem_of
+            from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE, problem_of
 
             body = {**problem_of(exc), "instance": request.url.path}
             response = JSONResponse(body, status_code=500, media_type=PROBLEM_MEDIA_TYPE)

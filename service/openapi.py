@@ -2,7 +2,7 @@
 
 - ``ReconstructionUpload`` is the multipart form of ``POST /v1/reconstructions``:
   the file, the reading options and every core parameter, named as on the
-  command line (``service.cli``) and described from ``core.params``.
+  command line (``manhattan_mesh.cli``) and described from ``core.params``.
 - ``Scene`` is the contract's JSON Schema (``core/schema/scene-v1.schema.json``),
   its ``$defs`` hoisted into components named ``Scene<Name>``, so the
   document has one source of truth for the scene. Each component's ``title``
@@ -31,11 +31,11 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from core.camera import CAMERA_PRESETS
-from core.contract import load_schema
-from core.params import Parameters
-from core.readers import DEPTH_ENCODINGS, list_formats
-from service.routers.common import PROBLEMS
+from manhattan_mesh.core.camera import CAMERA_PRESETS
+from manhattan_mesh.core.contract import load_schema
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.readers import DEPTH_ENCODINGS, list_formats
+from manhattan_mesh.service.routers.common import PROBLEMS
 
 UPLOAD_SCHEMA = "ReconstructionUpload"
 #: The media type of any bytes: first in the content of a binary download.
@@ -205,8 +205,8 @@ def _route_name(operation_id: str, path: str, method: str) -> str:
 
 def export_media_types() -> list[str]:
     """Every media type an export can have: each registered exporter's, for every OBJ variant."""
-    from exporters.base import ExportOptions, media_type
-    from exporters.registry import get_exporter, list_exporters
+    from manhattan_mesh.exporters.base import ExportOptions, media_type
+    from manhattan_mesh.exporters.registry import get_exporter, list_exporters
 
     found = [BINARY_MEDIA_TYPE]
     for info in list_exporters():

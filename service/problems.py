@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from core.errors import (
+from manhattan_mesh.core.errors import (
     InputTooLarge,
     InvalidInput,
     ReconError,

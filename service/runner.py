@@ -31,18 +31,19 @@ from multiprocessing.context import BaseContext
 from multiprocessing.process import BaseProcess
 from typing import Any
 
-from service import worker
-from service.problems import problem, problem_of
-from service.store import JobStore
+from manhattan_mesh.service import worker
+from manhattan_mesh.service.problems import problem, problem_of
+from manhattan_mesh.service.store import JobStore
 
 logger = logging.getLogger(__name__)
 
 #: Modules the forkserver imports once, so every child starts warm.
 PRELOAD = [
-    "numpy", "scipy.spatial", "scipy.ndimage", "core.pipeline", "core.pipeline.warm",
-    "core.readers",
-    "core.solids", "exporters.registry", "exporters.gltf", "exporters.usd", "exporters.obj",
-    "exporters.ply", "exporters.labels", "exporters.json", "service.worker",
+    "numpy", "scipy.spatial", "scipy.ndimage",
+    *(f"manhattan_mesh.core.{m}" for m in ("pipeline", "pipeline.warm", "readers", "solids")),
+    *(f"manhattan_mesh.exporters.{m}"
+      for m in ("registry", "gltf", "usd", "obj", "ply", "labels", "json")),
+    "manhattan_mesh.service.worker",
 ]
 
 _CONTEXT: BaseContext | None = None

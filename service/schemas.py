@@ -15,9 +15,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
-from core.camera import CameraPreset
-from exporters.registry import ExporterInfo
-from service.store import JobRecord
+from manhattan_mesh.core.camera import CameraPreset
+from manhattan_mesh.exporters.registry import ExporterInfo
+from manhattan_mesh.service.store import JobRecord
 
 SCENE_REF = {"$ref": "#/components/schemas/Scene"}
 PROBLEM_REF = {"$ref": "#/components/schemas/Problem"}

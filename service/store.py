@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from service.problems import problem
+from manhattan_mesh.service.problems import problem
 
 Status = Literal["queued", "running", "succeeded", "failed"]
 

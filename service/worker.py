@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from core.contract import scene_from_dict, scene_to_json
-from core.errors import InputTooLarge, ReconError
-from core.readers import ReadLimits, read_input
-from core.scene import Reconstruction
-from service.observability import configure_logging, request_id_var
-from service.problems import problem_of
-from service.store import JobStore
+from manhattan_mesh.core.contract import scene_from_dict, scene_to_json
+from manhattan_mesh.core.errors import InputTooLarge, ReconError
+from manhattan_mesh.core.readers import ReadLimits, read_input
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.service.observability import configure_logging, request_id_var
+from manhattan_mesh.service.problems import problem_of
+from manhattan_mesh.service.store import JobStore
 
 logger = logging.getLogger(__name__)
 
@@ -135,9 +135,9 @@ def check_upload(path: str, request: dict[str, Any], limits: dict[str, int],
     (a 4xx) for a file that cannot be reconstructed: unreadable, too large,
     too few valid samples, no extent, one constant depth.
     """
-    from core.inputs import DepthFrame
-    from core.params import Parameters
-    from core.pipeline.preprocess import check_input
+    from manhattan_mesh.core.inputs import DepthFrame
+    from manhattan_mesh.core.params import Parameters
+    from manhattan_mesh.core.pipeline.preprocess import check_input
 
     configure_child_logging()
     if multiprocessing.parent_process() is not None:
@@ -185,8 +185,8 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
     ``token`` is the job's lease: the result is recorded only while the job is
     still under it. ``lifeline`` is the server's (``service.runner.hold_on``).
     """
-    from core.params import Parameters
-    from core.pipeline import reconstruct
+    from manhattan_mesh.core.params import Parameters
+    from manhattan_mesh.core.pipeline import reconstruct
 
     hold_on(lifeline)
     configure_child_logging()
@@ -230,8 +230,8 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
 
 def run_export(job_dir: str, name: str, options: dict[str, Any], out_path: str) -> int:
     """Write export ``name`` of a finished job to ``out_path``; its size in bytes."""
-    from exporters.base import ExportOptions, render
-    from exporters.registry import get_exporter
+    from manhattan_mesh.exporters.base import ExportOptions, render
+    from manhattan_mesh.exporters.registry import get_exporter
 
     configure_child_logging()
     data = render(get_exporter(name), load_result(Path(job_dir)), ExportOptions(**options))

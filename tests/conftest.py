@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.params import Parameters
-from core.scene import (
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,

@@ -15,10 +15,10 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from core.camera import CAMERA_PRESETS
-from core.contract import scene_from_dict, validate_scene_dict
-from core.params import Parameters
-from service.cli import main
+from manhattan_mesh.cli import main
+from manhattan_mesh.core.camera import CAMERA_PRESETS
+from manhattan_mesh.core.contract import scene_from_dict, validate_scene_dict
+from manhattan_mesh.core.params import Parameters
 
 #: A small pinhole camera for generated depth maps, px.
 WIDTH, HEIGHT = 160, 120
@@ -180,7 +180,7 @@ def test_out_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
 
 
 def test_depth_map_without_intrinsics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _require("core.readers", "read_input")
+    _require("manhattan_mesh.core.readers", "read_input")
     depth = _box_room_depth_png(tmp_path / "depth.png")
     status, _, err = _run(["reconstruct", str(depth), "--out", str(tmp_path / "o")], capsys)
     _assert_one_line_error(status, err)
@@ -188,7 +188,7 @@ def test_depth_map_without_intrinsics(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_unreadable_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _require("core.readers", "read_input")
+    _require("manhattan_mesh.core.readers", "read_input")
     junk = tmp_path / "scan.bin"
     junk.write_bytes(b"\x00\x01 not a scan")
     status, _, err = _run(["reconstruct", str(junk), "--out", str(tmp_path / "o")], capsys)
@@ -203,7 +203,7 @@ def test_no_command(capsys: pytest.CaptureFixture[str]) -> None:
 def test_error_in_a_subprocess(tmp_path: Path) -> None:
     """The real entry point: no traceback, one line, exit 2."""
     done = subprocess.run(
-        [sys.executable, "-m", "service.cli", "reconstruct", str(tmp_path / "x.ply"),
+        [sys.executable, "-m", "manhattan_mesh.cli", "reconstruct", str(tmp_path / "x.ply"),
          "--out", str(tmp_path / "o")],
         capture_output=True, text=True, check=False,
     )
@@ -228,12 +228,14 @@ def test_help(capsys: pytest.CaptureFixture[str]) -> None:
         assert option in out
 
 
-#: Run in a fresh interpreter: main(argv), then the top-level packages it imported.
+#: Run in a fresh interpreter: main(argv), then the packages it imported: top-level
+#: names, and this project's by layer (``manhattan_mesh.exporters`` -> ``exporters``).
 _IMPORTS_PROBE = """
 import sys
-from service.cli import main
+from manhattan_mesh.cli import main
 status = main({argv!r})
-print(status, " ".join(sorted({{name.split(".")[0] for name in sys.modules}})))
+print(status, " ".join(sorted({{(n.split(".") + [""])[1] if n.startswith("manhattan_mesh.")
+                                else n.split(".")[0] for n in sys.modules}})))
 """
 
 
@@ -282,7 +284,7 @@ def test_formats(capsys: pytest.CaptureFixture[str]) -> None:
     assert "scene.json" in out and "labels.npy" in out and "application/json" in out
     assert "Input formats" in out
     try:
-        from core.readers import list_formats
+        from manhattan_mesh.core.readers import list_formats
     except ImportError:
         return
     for info in list_formats():
@@ -300,8 +302,8 @@ def _check_scene(out: Path) -> dict[str, object]:
 
 
 def test_reconstruct_point_cloud(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _require("core.readers", "read_input")
-    _require("core.pipeline", "reconstruct")
+    _require("manhattan_mesh.core.readers", "read_input")
+    _require("manhattan_mesh.core.pipeline", "reconstruct")
     cloud = _box_room_cloud(tmp_path / "room.xyz")
     out = tmp_path / "out"
     argv = ["reconstruct", str(cloud), "--out", str(out), "--format", "labels",
@@ -319,8 +321,8 @@ def test_reconstruct_point_cloud(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 
 def test_reconstruct_depth_map_quietly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _require("core.readers", "read_input")
-    _require("core.pipeline", "reconstruct")
+    _require("manhattan_mesh.core.readers", "read_input")
+    _require("manhattan_mesh.core.pipeline", "reconstruct")
     depth = _box_room_depth_png(tmp_path / "depth.png")
     out = tmp_path / "out"
     argv = ["reconstruct", str(depth), "--out", str(out), "--intrinsics", INTRINSICS,
@@ -338,8 +340,8 @@ def test_reconstruct_depth_map_quietly(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_reconstruct_is_deterministic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _require("core.readers", "read_input")
-    _require("core.pipeline", "reconstruct")
+    _require("manhattan_mesh.core.readers", "read_input")
+    _require("manhattan_mesh.core.pipeline", "reconstruct")
     cloud = _box_room_cloud(tmp_path / "room.xyz", n_per_face=3000)
     outputs = []
     for run in ("a", "b"):
@@ -353,8 +355,8 @@ def test_reconstruct_is_deterministic(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_sample(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _require("core.synthetic", "make_room")
-    _require("core.pipeline", "reconstruct")
+    _require("manhattan_mesh.core.synthetic", "make_room")
+    _require("manhattan_mesh.core.pipeline", "reconstruct")
     out = tmp_path / "sample"
     status, _, err = _run(["sample", "--out", str(out), "--quiet"], capsys)
     assert status == 0, err
@@ -365,7 +367,7 @@ def test_sample(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_every_parameter_can_be_set() -> None:
     """``--param`` goes through Parameters.from_mapping: every field name is accepted."""
-    from service.cli import parse_params
+    from manhattan_mesh.cli import parse_params
 
     defaults = Parameters()
     pairs = [f"{name}={getattr(defaults, name)}" for name in Parameters.names()]
@@ -376,7 +378,7 @@ def test_every_parameter_can_be_set() -> None:
 
 
 def test_formats_lists_every_exporter_with_its_file(capsys: pytest.CaptureFixture[str]) -> None:
-    from exporters.registry import list_exporters
+    from manhattan_mesh.exporters.registry import list_exporters
 
     status, out, _ = _run(["formats"], capsys)
     assert status == 0

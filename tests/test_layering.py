@@ -2,7 +2,9 @@
 
 core imports nothing from the web stack, the service or the exporters;
 exporters import nothing from the service. A subprocess keeps the imports of
-other tests from leaking in.
+other tests from leaking in. A loaded module is named by its layer: the
+part after ``manhattan_mesh.`` (``core``, ``exporters``, ``service``, ``cli``),
+else its top-level name (``numpy``, ``fastapi``).
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ package = importlib.import_module({package!r})
 if {walk!r}:
     for module in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
         importlib.import_module(module.name)
-print(" ".join(sorted({{name.split(".")[0] for name in sys.modules}})))
-"""
+print(" ".join(sorted({{LAYER}})))
+""".replace("{{LAYER}}", "{{(n.split('.') + [''])[1] if n.startswith('manhattan_mesh.') else "
+            "n.split('.')[0] for n in sys.modules}}")
 
 
 def _loaded(package: str, walk: bool) -> set[str]:
@@ -31,28 +34,28 @@ def _loaded(package: str, walk: bool) -> set[str]:
 
 
 def test_core_imports_no_web_or_export_code() -> None:
-    probe = "import core, sys; print(' '.join({m.split('.')[0] for m in sys.modules}))"
-    loaded = set(subprocess.check_output([sys.executable, "-c", probe], text=True).split())
+    loaded = _loaded("manhattan_mesh.core", walk=False)
+    assert "core" in loaded
     assert not loaded & {"fastapi", "starlette", "uvicorn", "service", "exporters"}
 
 
 @pytest.mark.parametrize(
     ("package", "forbidden"),
     [
-        ("core", WEB | {"service", "exporters"}),
-        ("exporters", WEB | {"service"}),
+        ("manhattan_mesh.core", WEB | {"service", "exporters", "cli"}),
+        ("manhattan_mesh.exporters", WEB | {"service", "cli"}),
     ],
 )
 def test_every_module_keeps_the_rule(package: str, forbidden: set[str]) -> None:
     loaded = _loaded(package, walk=True)
-    assert package in loaded
+    assert package.rsplit(".", 1)[-1] in loaded
     assert not loaded & forbidden, f"{package} pulled in {sorted(loaded & forbidden)}"
 
 
 def test_core_names_load_on_first_use() -> None:
-    """``import core`` costs no numpy; every name it exports still resolves (PEP 562)."""
+    """``import manhattan_mesh.core`` costs no numpy; every name it exports resolves (PEP 562)."""
     probe = (
-        "import sys, core; print('numpy' in sys.modules); "
+        "import sys; import manhattan_mesh.core as core; print('numpy' in sys.modules); "
         "print(all(getattr(core, name) is not None for name in core.__all__)); "
         "print(sorted(core.__all__) == sorted(core._LAZY) == sorted(set(dir(core)) & "
         "set(core._LAZY)))"

@@ -20,8 +20,8 @@ README = ROOT / "README.md"
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
-from core.camera import CAMERA_PRESETS  # noqa: E402
-from core.params import Parameters  # noqa: E402
+from manhattan_mesh.core.camera import CAMERA_PRESETS  # noqa: E402
+from manhattan_mesh.core.params import Parameters  # noqa: E402
 
 
 def _docstring_entries() -> dict[str, str]:
@@ -59,7 +59,7 @@ def render_cameras() -> str:
 
 
 def render_settings() -> str:
-    from service.settings import Settings
+    from manhattan_mesh.service.settings import Settings
 
     rows = ["| variable | default | meaning |", "| --- | --- | --- |"]
     for name, field in Settings.model_fields.items():

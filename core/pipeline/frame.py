@@ -12,15 +12,15 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from core.params import Parameters
-from core.pipeline.directions import (
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.directions import (
     closest_rotation,
     direction_modes,
     horizontal_pair,
     kmeans_em_directions,
 )
-from core.pipeline.planes import PlaneHypothesis
-from core.pipeline.up import UpDecision, decide_up
+from manhattan_mesh.core.pipeline.planes import PlaneHypothesis
+from manhattan_mesh.core.pipeline.up import UpDecision, decide_up
 
 __all__ = ["UpDecision", "decide_up"]
 #: Cell of the in-plane grid that splits a hypothesis into connected patches, m.

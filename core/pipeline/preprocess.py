@@ -15,10 +15,10 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from core.camera import backproject
-from core.errors import InvalidInput
-from core.inputs import DepthFrame, PointCloud
-from core.params import Parameters
+from manhattan_mesh.core.camera import backproject
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.params import Parameters
 
 #: Pixel offsets of the 8-neighbourhood.
 _NEIGHBOURS_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))

@@ -17,11 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from core.camera import fit_pinhole
-from core.errors import InvalidInput, ReconstructionFailed
-from core.inputs import DepthFrame, InputData, PointCloud, up_vector
-from core.params import Parameters
-from core.pipeline.frame import (
+from manhattan_mesh.core.camera import fit_pinhole
+from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
+from manhattan_mesh.core.inputs import DepthFrame, InputData, PointCloud, up_vector
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.frame import (
     UpDecision,
     axis_inliers,
     candidate_frames,
@@ -33,10 +33,10 @@ from core.pipeline.frame import (
     validate_frame,
     with_up,
 )
-from core.pipeline.objects import RoomBounds, find_objects
-from core.pipeline.planes import PlaneHypothesis, hypothesis_planes
-from core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
-from core.pipeline.structure import (
+from manhattan_mesh.core.pipeline.objects import RoomBounds, find_objects
+from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, hypothesis_planes
+from manhattan_mesh.core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
+from manhattan_mesh.core.pipeline.structure import (
     WALL_RASTER,
     FloorInference,
     Footprint,
@@ -52,7 +52,7 @@ from core.pipeline.structure import (
     seen_through,
     split_rooms,
 )
-from core.scene import (
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,

@@ -18,9 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from core.errors import ReconstructionFailed
-from core.params import Parameters
-from core.pipeline.planes import PlaneHypothesis, offset_modes, refine_offset
+from manhattan_mesh.core.errors import ReconstructionFailed
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, offset_modes, refine_offset
 
 log = logging.getLogger(__name__)
 

@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from core.pipeline.planes import PlaneHypothesis
+from manhattan_mesh.core.pipeline.planes import PlaneHypothesis
 
 #: Camera "up" in the camera frame (x right, y down, z forward).
 UP_CAM = np.array([0.0, -1.0, 0.0])

@@ -6,6 +6,6 @@ process the caches ready, instead of each job building them again.
 
 from __future__ import annotations
 
-from core.pipeline.directions import search_directions
+from manhattan_mesh.core.pipeline.directions import search_directions
 
 search_directions()

@@ -19,8 +19,8 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
-from core.readers._base import (
+from manhattan_mesh.core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
+from manhattan_mesh.core.readers._base import (
     DEPTH_ENCODINGS,
     Reader,
     ReaderKind,
@@ -29,7 +29,7 @@ from core.readers._base import (
     check_pixels,
     check_points,
 )
-from core.readers._registry import (
+from manhattan_mesh.core.readers._registry import (
     ENTRY_POINT_GROUP,
     SNIFF_BYTES,
     ReaderInfo,
@@ -41,9 +41,9 @@ from core.readers._registry import (
 )
 
 if TYPE_CHECKING:
-    from core.camera import CameraPreset, Intrinsics
-    from core.inputs import DepthFrame, PointCloud
-    from core.readers._depth import depth_frame_from_raw
+    from manhattan_mesh.core.camera import CameraPreset, Intrinsics
+    from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+    from manhattan_mesh.core.readers._depth import depth_frame_from_raw
 
 __all__ = [
     "DEPTH_ENCODINGS",
@@ -67,10 +67,10 @@ def __getattr__(name: str) -> Any:
     # Loaded on first use: importing the package (the CLI's --help lists DEPTH_ENCODINGS)
     # costs no numpy; a reader module is imported when its format is read.
     if name == "depth_frame_from_raw":
-        from core.readers._depth import depth_frame_from_raw
+        from manhattan_mesh.core.readers._depth import depth_frame_from_raw
 
         return depth_frame_from_raw
-    raise AttributeError(f"module 'core.readers' has no attribute {name!r}")
+    raise AttributeError(f"module 'manhattan_mesh.core.readers' has no attribute {name!r}")
 
 
 def _load_source(
@@ -111,7 +111,7 @@ def _check_bytes(label: str, size: int, limits: ReadLimits) -> None:
 def _resolve_camera(
     intrinsics: Intrinsics | str | None, camera: str | None
 ) -> tuple[Intrinsics | None, CameraPreset | None]:
-    from core.camera import Intrinsics, get_camera_preset
+    from manhattan_mesh.core.camera import Intrinsics, get_camera_preset
 
     if isinstance(intrinsics, str):
         intrinsics = Intrinsics.parse(intrinsics)
@@ -177,7 +177,7 @@ def read_input(
     InputTooLarge
         A limit in ``limits`` is exceeded.
     """
-    from core.inputs import DepthFrame, PointCloud
+    from manhattan_mesh.core.inputs import DepthFrame, PointCloud
 
     limits = limits if limits is not None else ReadLimits()
     resolved_intrinsics, preset = _resolve_camera(intrinsics, camera)

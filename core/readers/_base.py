@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import TYPE_CHECKING, ClassVar, Literal, Protocol
 
-from core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
+from manhattan_mesh.core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
 
 if TYPE_CHECKING:  # annotations only: importing the readers' registry costs no numpy
-    from core.camera import CameraPreset, Intrinsics
-    from core.inputs import DepthFrame, PointCloud
+    from manhattan_mesh.core.camera import CameraPreset, Intrinsics
+    from manhattan_mesh.core.inputs import DepthFrame, PointCloud
 
 ReaderKind = Literal["depth", "points"]
 

@@ -27,10 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from core.camera import CAMERA_PRESETS, Intrinsics
-from core.errors import InvalidInput
-from core.inputs import DepthFrame
-from core.readers._base import DEPTH_ENCODINGS, ReadRequest
+from manhattan_mesh.core.camera import CAMERA_PRESETS, Intrinsics
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame
+from manhattan_mesh.core.readers._base import DEPTH_ENCODINGS, ReadRequest
 
 #: Raw units per metre when neither the caller nor a preset says: millimetres.
 DEFAULT_DEPTH_SCALE = 1000.0

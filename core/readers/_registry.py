@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import PurePath
 from typing import Any, cast, get_args
 
-from core.errors import UnsupportedFormat
-from core.readers._base import Reader, ReaderKind
+from manhattan_mesh.core.errors import UnsupportedFormat
+from manhattan_mesh.core.readers._base import Reader, ReaderKind
 
 logger = logging.getLogger(__name__)
 
@@ -31,13 +31,13 @@ ENTRY_POINT_GROUP = "manhattan_mesh.readers"
 #: Built-in readers: registry name -> "module:Class". Sniffing tries them in
 #: this order, before any plugin.
 BUILTIN_READERS: dict[str, str] = {
-    "ply": "core.readers.ply:PlyReader",
-    "pcd": "core.readers.pcd:PcdReader",
-    "npy": "core.readers.npy:NpyReader",
-    "png": "core.readers.png:PngDepthReader",
-    "pgm": "core.readers.pgm:PgmDepthReader",
-    "tiff": "core.readers.tiff:TiffDepthReader",
-    "xyz": "core.readers.xyz:XyzReader",
+    "ply": "manhattan_mesh.core.readers.ply:PlyReader",
+    "pcd": "manhattan_mesh.core.readers.pcd:PcdReader",
+    "npy": "manhattan_mesh.core.readers.npy:NpyReader",
+    "png": "manhattan_mesh.core.readers.png:PngDepthReader",
+    "pgm": "manhattan_mesh.core.readers.pgm:PgmDepthReader",
+    "tiff": "manhattan_mesh.core.readers.tiff:TiffDepthReader",
+    "xyz": "manhattan_mesh.core.readers.xyz:XyzReader",
 }
 
 #: Bytes handed to ``Reader.accept``; every built-in signature fits in 8.

@@ -16,10 +16,16 @@ from typing import ClassVar
 
 import numpy as np
 
-from core.errors import InvalidInput
-from core.inputs import DepthFrame, PointCloud
-from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_pixels, check_points
-from core.readers._depth import depth_frame_from_raw
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.readers._base import (
+    DECODE_ERRORS,
+    ReaderKind,
+    ReadRequest,
+    check_pixels,
+    check_points,
+)
+from manhattan_mesh.core.readers._depth import depth_frame_from_raw
 
 _MAGIC = b"\x93NUMPY"
 #: Narrower arrays are tables, not images (DepthFrame's own minimum size).

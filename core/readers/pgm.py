@@ -19,10 +19,10 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from core.errors import InvalidInput
-from core.inputs import DepthFrame
-from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_pixels
-from core.readers._depth import (
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame
+from manhattan_mesh.core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_pixels
+from manhattan_mesh.core.readers._depth import (
     PLAUSIBLE_DEPTH_RANGE_M,
     DepthDecoding,
     build_depth_frame,

@@ -28,10 +28,16 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from core.errors import InvalidInput
-from core.inputs import PointCloud
-from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_points, require
-from core.readers._rows import xyz_from_rows
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.readers._base import (
+    DECODE_ERRORS,
+    ReaderKind,
+    ReadRequest,
+    check_points,
+    require,
+)
+from manhattan_mesh.core.readers._rows import xyz_from_rows
 
 #: ``format`` keyword -> numpy byte order of the body ("=" for ascii: text has none).
 _FORMATS: dict[str, str] = {

@@ -15,10 +15,16 @@ from typing import ClassVar
 
 import numpy as np
 
-from core.errors import InputTooLarge, InvalidInput
-from core.inputs import DepthFrame
-from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_pixels, require
-from core.readers._depth import depth_frame_from_raw
+from manhattan_mesh.core.errors import InputTooLarge, InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame
+from manhattan_mesh.core.readers._base import (
+    DECODE_ERRORS,
+    ReaderKind,
+    ReadRequest,
+    check_pixels,
+    require,
+)
+from manhattan_mesh.core.readers._depth import depth_frame_from_raw
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: Signature (8) + IHDR length and type (8) + width and height (2 x 4, big-endian).

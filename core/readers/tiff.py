@@ -11,10 +11,16 @@ from __future__ import annotations
 import io
 from typing import ClassVar
 
-from core.errors import InvalidInput
-from core.inputs import DepthFrame
-from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_pixels, require
-from core.readers._depth import depth_frame_from_raw
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame
+from manhattan_mesh.core.readers._base import (
+    DECODE_ERRORS,
+    ReaderKind,
+    ReadRequest,
+    check_pixels,
+    require,
+)
+from manhattan_mesh.core.readers._depth import depth_frame_from_raw
 
 #: Classic and BigTIFF byte-order marks with their magic numbers (42, 43).
 _SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")

@@ -16,9 +16,9 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
-from core.errors import InvalidInput
-from core.inputs import PointCloud
-from core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_points
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_points
 
 #: A line that is neither blank nor a comment.
 _CONTENT_LINE = re.compile(r"^[ \t]*[^\s#].*$", re.MULTILINE)

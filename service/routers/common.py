@@ -7,9 +7,9 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
-from service.auth import caller_of
-from service.problems import PROBLEM_MEDIA_TYPE
-from service.state import get_state
+from manhattan_mesh.service.auth import caller_of
+from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE
+from manhattan_mesh.service.state import get_state
 
 _DESCRIPTIONS = {
     400: "A Host header the service does not answer to (MANHATTAN_MESH_ALLOWED_HOSTS), or a "

@@ -8,13 +8,20 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST
 
-from core.camera import CAMERA_PRESETS
-from core.readers import list_formats
-from exporters.base import file_name
-from exporters.registry import get_exporter, list_exporters
-from service.routers.common import PROBLEMS, Caller
-from service.schemas import CameraInfo, FormatInfo, Formats, Health, InputFormatInfo, Readiness
-from service.state import ServiceState, get_state
+from manhattan_mesh.core.camera import CAMERA_PRESETS
+from manhattan_mesh.core.readers import list_formats
+from manhattan_mesh.exporters.base import file_name
+from manhattan_mesh.exporters.registry import get_exporter, list_exporters
+from manhattan_mesh.service.routers.common import PROBLEMS, Caller
+from manhattan_mesh.service.schemas import (
+    CameraInfo,
+    FormatInfo,
+    Formats,
+    Health,
+    InputFormatInfo,
+    Readiness,
+)
+from manhattan_mesh.service.state import ServiceState, get_state
 
 router = APIRouter()
 State = Annotated[ServiceState, Depends(get_state)]

@@ -1,13 +1,13 @@
-"""``/v1/reconstructions``: upload, status, list, delete, and exports."""
+"""``/v1/reconstructions``: upload, status, list, delete, and exports.
+
+HTTP only: each route reads its request, calls the job layer
+(``service.jobs.Jobs``) and turns its answer, or its error, into a response.
+"""
 
 from __future__ import annotations
 
 import asyncio
-import hashlib
-import json
-import math
 import re
-import shutil
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -18,154 +18,76 @@ from fastapi.responses import FileResponse, JSONResponse
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from core.camera import Intrinsics, get_camera_preset
-from core.errors import InputTooLarge, InvalidInput
-from core.inputs import parse_vector3, up_vector
-from core.params import Parameters
-from core.readers import SNIFF_BYTES, sniff_format
-from exporters.base import ExportOptions, file_name, media_type
-from exporters.registry import available_names, get_exporter
-from service import worker
-from service.errors import ApiProblem
-from service.observability import request_id_var
-from service.openapi import UPLOAD_SCHEMA
-from service.routers.common import PROBLEMS, Caller
-from service.runner import ChildFailed, DecodersBusy, SlotsBusy, job_limits
-from service.schemas import Job, JobList
-from service.state import ServiceState, get_state
-from service.store import IdempotencyConflict, JobRecord
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.service.errors import ApiProblem
+from manhattan_mesh.service.forms import (
+    MAX_FIELD_BYTES,
+    MAX_FIELDS,
+    ExportQuery,
+    parse_upload_form,
+)
+from manhattan_mesh.service.jobs import (
+    Busy,
+    JobNotFound,
+    JobNotReady,
+    KeyReused,
+    Refused,
+    etag_matches,
+)
+from manhattan_mesh.service.observability import request_id_var
+from manhattan_mesh.service.openapi import UPLOAD_SCHEMA
+from manhattan_mesh.service.routers.common import PROBLEMS, Caller
+from manhattan_mesh.service.schemas import Job, JobList
+from manhattan_mesh.service.state import ServiceState, get_state
+from manhattan_mesh.service.store import JobRecord
 
 router = APIRouter(prefix="/v1/reconstructions", tags=["reconstructions"])
 State = Annotated[ServiceState, Depends(get_state)]
 
-#: Form fields that are reading options (the rest of the form is core parameters).
-READ_FIELDS = ("input_format", "intrinsics", "camera", "depth_scale", "depth_encoding")
-#: Largest non-file form part, bytes (a params JSON, a number).
-MAX_FIELD_BYTES = 64 * 1024
-#: Most non-file form parts.
-MAX_FIELDS = 200
-_COPY_CHUNK = 1 << 20
-#: Longest an export waits for a free worker process (exports go ahead of queued jobs), s.
-EXPORT_SLOT_WAIT = 30.0
 #: Largest list cursor: a job's sequence number is a signed 64-bit SQLite integer.
 MAX_CURSOR = 2**63 - 1
 
 
-# --- helpers ------------------------------------------------------------------------
+# --- from the job layer's answers to HTTP -----------------------------------------------
 
 
-def _base(request: Request) -> str:
+def _base(state: ServiceState) -> str:
     """What links start with: the configured public URL, or nothing (relative links).
 
     Never the request's Host header, which the client chooses.
     """
-    return get_state(request).settings.public_url or ""
+    return state.settings.public_url or ""
 
 
-def _job(state: ServiceState, request: Request, record: JobRecord) -> Job:
-    path = state.store.job_dir(record.id) / worker.SCENE_FILE
-    return Job.from_record(record, _base(request), list(available_names()), path)
+def _job(state: ServiceState, record: JobRecord) -> Job:
+    jobs = state.jobs
+    return Job.from_record(record, _base(state), jobs.formats(), jobs.scene_path(record))
 
 
-def _not_found(job_id: str) -> ApiProblem:
-    return ApiProblem(404, "job_not_found", "Job not found",
-                      f"there is no reconstruction {job_id!r} (for this API key)")
-
-
-def _vector3(text: str, what: str) -> list[float]:
-    values = parse_vector3(text, what)  # the command line's parser, the same message
-    up_vector(values, what)  # checked now, as the pipeline would: a 422, not a failed job
-    return list(values)
-
-
-def _text(value: Any) -> str:
-    """A reading option as text; a JSON list (``[fx, fy, cx, cy]``) joined with commas."""
-    if isinstance(value, list):
-        return ",".join(str(v) for v in value)
-    return str(value)
-
-
-def parse_request(fields: dict[str, str]) -> dict[str, Any]:
-    """Form fields (and the ``params`` JSON part) as a validated job request.
-
-    Raises InvalidInput (422) with what was expected and what came.
-    """
-    merged: dict[str, Any] = {}
-    if "params" in fields:
-        try:
-            document = json.loads(fields["params"])
-        except json.JSONDecodeError as exc:
-            raise InvalidInput(f"params must be a JSON object, got invalid JSON: {exc}") from exc
-        except RecursionError:
-            raise InvalidInput(
-                "params must be a JSON object of parameter names and values, got JSON nested "
-                "too deeply to read") from None
-        if not isinstance(document, dict):
-            raise InvalidInput(f"params must be a JSON object, got {type(document).__name__}")
-        merged.update(document)
-    merged.update({k: v for k, v in fields.items() if k != "params"})
-    read: dict[str, Any] = {}
-    for name in READ_FIELDS:
-        if merged.get(name) not in (None, ""):
-            read[name] = merged.pop(name)
-        else:
-            merged.pop(name, None)
-    # A JSON ``params`` part may hold any JSON value: the readers take text.
-    for name in ("input_format", "intrinsics", "camera", "depth_encoding"):
-        if name in read:
-            read[name] = _text(read[name])
-    if "intrinsics" in read:
-        Intrinsics.parse(read["intrinsics"])  # checked now: a 422, not a failed job
-    if "camera" in read:
-        read["camera"] = get_camera_preset(read["camera"]).name
-    if "depth_scale" in read:
-        try:
-            if isinstance(read["depth_scale"], bool):
-                raise TypeError("a boolean is not a depth scale")
-            scale = float(read["depth_scale"])
-        except (TypeError, ValueError) as exc:
-            raise InvalidInput(
-                f"depth_scale must be a positive number, got {read['depth_scale']!r}") from exc
-        if not math.isfinite(scale) or scale <= 0:
-            raise InvalidInput(f"depth_scale must be a positive number, got {scale!r}")
-        read["depth_scale"] = scale
-    gravity = merged.pop("gravity", None)
-    if isinstance(gravity, list):
-        gravity = ",".join(str(v) for v in gravity)
-    request: dict[str, Any] = {"read": read}
-    if gravity not in (None, ""):
-        request["gravity"] = _vector3(str(gravity), "gravity")
-    params = Parameters.from_mapping(merged)
-    request["params"] = {k: v for k, v in params.to_dict().items()
-                         if v != getattr(Parameters(), k) or k in merged}
-    return request
-
-
-def _prefer_wait(prefer: str | None, limit: float) -> float | None:
-    """``Prefer: wait=N`` (RFC 7240), capped at ``limit`` seconds."""
-    if not prefer:
-        return None
-    match = re.search(r"(?:^|[,;\s])wait\s*=\s*\"?(\d+(?:\.\d+)?)", prefer)
-    return min(float(match.group(1)), limit) if match else None
-
-
-def _save_upload(upload: UploadFile, target: Path, max_bytes: int) -> tuple[int, str]:
-    """Copy the upload to ``target``; its size and SHA-256. 413 past ``max_bytes``."""
-    digest = hashlib.sha256()
-    size = 0
-    upload.file.seek(0)
-    with open(target, "wb") as out:
-        while chunk := upload.file.read(_COPY_CHUNK):
-            size += len(chunk)
-            if size > max_bytes:
-                raise InputTooLarge(
-                    f"the uploaded file holds more than {max_bytes} bytes; the limit is "
-                    f"{max_bytes} bytes (MANHATTAN_MESH_MAX_UPLOAD_BYTES)")
-            digest.update(chunk)
-            out.write(chunk)
-    if size == 0:
-        raise InvalidInput("the uploaded file is empty; expected a depth map or a point cloud")
-    return size, digest.hexdigest()
+def _problem(exc: Exception) -> ApiProblem:
+    """The problem of one of the job layer's errors."""
+    if isinstance(exc, JobNotFound):
+        return ApiProblem(404, "job_not_found", "Job not found",
+                          f"there is no reconstruction {exc.job_id!r} (for this API key)")
+    if isinstance(exc, JobNotReady):
+        record = exc.record
+        if record.status == "failed":
+            return ApiProblem(409, "job_failed", "Job failed",
+                              f"reconstruction {record.id} failed, so it has no exports: "
+                              f"{(record.error or {}).get('detail', '')}")
+        return ApiProblem(409, "job_not_ready", "Job not ready",
+                          f"reconstruction {record.id} is {record.status}; exports are ready "
+                          "once it has succeeded", headers={"Retry-After": "1"})
+    if isinstance(exc, Busy):
+        return ApiProblem(503, exc.code, exc.title, exc.detail,
+                          headers={"Retry-After": str(exc.retry_after)})
+    if isinstance(exc, KeyReused):
+        return ApiProblem(422, "idempotency_key_reused", "Idempotency-Key reused",
+                          f"Idempotency-Key {exc.key!r} was used for job {exc.existing} with a "
+                          "different file or parameters; use a new key for a new upload")
+    if isinstance(exc, Refused):
+        return ApiProblem.from_document(exc.document)
+    raise exc
 
 
 def _multipart_problem(message: str) -> ApiProblem:
@@ -183,9 +105,15 @@ def _multipart_problem(message: str) -> ApiProblem:
                       f"{message}")
 
 
-def _suffix(name: str) -> str:
-    suffix = Path(name).suffix.lower()
-    return suffix if re.fullmatch(r"\.[a-z0-9]{1,8}", suffix) else ""
+def _prefer_wait(prefer: str | None, limit: float) -> float | None:
+    """``Prefer: wait=N`` (RFC 7240), capped at ``limit`` seconds."""
+    if not prefer:
+        return None
+    match = re.search(r"(?:^|[,;\s])wait\s*=\s*\"?(\d+(?:\.\d+)?)", prefer)
+    return min(float(match.group(1)), limit) if match else None
+
+
+_LAYER_ERRORS = (JobNotFound, JobNotReady, Busy, KeyReused, Refused)
 
 
 # --- routes -------------------------------------------------------------------------
@@ -226,171 +154,96 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
 
     The format comes from the file's bytes and name, or from `input_format`.
     Reading options and core parameters are form fields named like the
-    command line's options, or one JSON part `params`. The file is read (and
-    so checked) before the job is accepted: a bad file is a 415 or 422 now,
-    never a failed job later.
+    command line's options, or one JSON part `params`. The file is decoded
+    and checked before the job is accepted: a bad file is a 4xx now, never a
+    failed job later.
     """
-    settings = state.settings
+    jobs = state.jobs
     content_type = request.headers.get("content-type", "")
     if not content_type.startswith("multipart/form-data"):
         raise ApiProblem(415, "unsupported_media_type", "Unsupported media type",
                          "expected a multipart/form-data body with a 'file' part, got "
                          f"{content_type or 'no Content-Type'}")
-    counts = await anyio.to_thread.run_sync(state.store.counts)
-    key = request.headers.get("idempotency-key")
-    if counts["queued"] >= settings.queue_size:  # before reading the body
-        replay = None
-        if key:
-            replay = await anyio.to_thread.run_sync(state.store.get_by_key, caller, key)
-        if replay is None:
-            raise _queue_full(counts["queued"], settings.queue_size, settings.workers)
+    idempotency_key = request.headers.get("idempotency-key") or None
     try:
-        form = await request.form(max_files=1, max_fields=MAX_FIELDS,
-                                  max_part_size=MAX_FIELD_BYTES)
-    except StarletteHTTPException as exc:  # Starlette answers every multipart error 400
-        raise _multipart_problem(str(exc.detail)) from None
-    try:
-        upload = form.get("file")
-        if not isinstance(upload, UploadFile):
-            got = "no 'file' part" if upload is None else "a plain field 'file'"
-            raise InvalidInput(f"expected the upload as a file part named 'file', got {got}")
-        fields = {k: v for k, v in form.multi_items() if isinstance(v, str)}
-        job_request = parse_request(fields)
-        name = Path(upload.filename or "upload").name
-        job_request["input_name"] = name
-        idempotency_key = request.headers.get("idempotency-key") or None
-        if idempotency_key is not None and len(idempotency_key) > 255:
-            raise InvalidInput("Idempotency-Key must be at most 255 characters")
-        record, created = await anyio.to_thread.run_sync(
-            _accept, state, caller, upload, name, job_request, idempotency_key)
-    finally:
-        await form.close()
-    if created:
-        state.dispatcher.notify()
-    wait = _prefer_wait(request.headers.get("prefer"), settings.wait_max)
-    headers = {"Location": f"{_base(request)}/v1/reconstructions/{record.id}"}
+        # Before the body is read: a full queue refuses at once.
+        await anyio.to_thread.run_sync(jobs.check_queue, caller, idempotency_key)
+        try:
+            form = await request.form(max_files=1, max_fields=MAX_FIELDS,
+                                      max_part_size=MAX_FIELD_BYTES)
+        except StarletteHTTPException as exc:  # Starlette answers every multipart error 400
+            raise _multipart_problem(str(exc.detail)) from None
+        try:
+            upload = form.get("file")
+            if not isinstance(upload, UploadFile):
+                got = "no 'file' part" if upload is None else "a plain field 'file'"
+                raise InvalidInput(f"expected the upload as a file part named 'file', got {got}")
+            job_request = parse_upload_form(
+                {k: v for k, v in form.multi_items() if isinstance(v, str)})
+            name = Path(upload.filename or "upload").name
+            job_request["input_name"] = name
+            record, created = await anyio.to_thread.run_sync(
+                jobs.submit, caller, upload.file, name, job_request, idempotency_key,
+                request_id_var.get())
+        finally:
+            await form.close()
+    except _LAYER_ERRORS as exc:
+        raise _problem(exc) from None
+    wait = _prefer_wait(request.headers.get("prefer"), state.settings.wait_max)
+    headers = {"Location": f"{_base(state)}/v1/reconstructions/{record.id}"}
     if wait is not None:
         headers["Preference-Applied"] = f"wait={wait:g}"
         deadline = time.monotonic() + wait
         while not record.done and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-            fresh = await anyio.to_thread.run_sync(state.store.get, record.id)
+            fresh = await anyio.to_thread.run_sync(jobs.find, record.id)
             if fresh is None:
                 break
             record = fresh
     if not created:
         # An Idempotency-Key replay: the job an earlier upload made.
         headers["Idempotent-Replayed"] = "true"
-    job = _job(state, request, record)
     status = 201 if record.done else 202
-    return JSONResponse(job.model_dump(mode="json", by_alias=True), status_code=status,
-                        headers=headers)
-
-
-def _queue_full(queued: int, size: int, workers: int) -> ApiProblem:
-    retry = max(1, math.ceil(queued / max(workers, 1)))
-    return ApiProblem(503, "queue_full", "Queue full",
-                      f"{queued} jobs are waiting (the limit is {size}); retry in about "
-                      f"{retry} s", headers={"Retry-After": str(retry)})
-
-
-def _accept(state: ServiceState, caller: str, upload: UploadFile, name: str,
-            job_request: dict[str, Any], idempotency_key: str | None) -> tuple[JobRecord, bool]:
-    """Save, read (to check) and queue the upload; the job, and whether it is new."""
-    settings, store = state.settings, state.store
-    job_id = store.new_id()
-    job_dir = store.job_dir(job_id)
-    job_dir.mkdir(parents=True)
-    try:
-        path = job_dir / f"input{_suffix(name)}"
-        size, digest = _save_upload(upload, path, settings.max_upload_bytes)
-        limits = job_limits(settings.max_upload_bytes, settings.max_points,
-                            settings.max_pixels)
-        # Decoded and checked in a child (time and memory limits): never in this process.
-        try:
-            kind = state.decoders.check(str(path), job_request, limits, name)
-        except ChildFailed as exc:
-            raise ApiProblem.from_document(exc.problem) from None
-        except DecodersBusy as exc:
-            raise ApiProblem(503, "decoders_busy", "Busy decoding",
-                             f"{exc}; retry in about 1 s", headers={"Retry-After": "1"}) from None
-        with open(path, "rb") as head:  # the signature only, not the whole upload again
-            sniffed = sniff_format(head.read(SNIFF_BYTES), name)
-        fmt = job_request["read"].get("input_format") or sniffed or "unknown"
-        request_hash = hashlib.sha256(
-            (digest + json.dumps(job_request, sort_keys=True)).encode()).hexdigest()
-        # The upload's request id goes with the job, so the worker's log lines carry it
-        # (after hashing: a retry has another request id but is the same request).
-        job_request = {**job_request, "request_id": request_id_var.get()}
-        record = JobRecord(
-            id=job_id, owner=caller, status="queued", created_at=time.time(),
-            input_name=name, input_format=str(fmt),
-            input_kind=kind,
-            input_bytes=size, request=job_request, request_hash=request_hash,
-            idempotency_key=idempotency_key,
-        )
-        try:
-            with state.accept_lock:
-                # Checked again here, one upload at a time: the queue's bound is exact.
-                queued = store.counts()["queued"]
-                replay = idempotency_key is not None and store.get_by_key(
-                    caller, idempotency_key) is not None
-                if queued >= settings.queue_size and not replay:
-                    raise _queue_full(queued, settings.queue_size, settings.workers)
-                stored, created = store.create(record)
-        except IdempotencyConflict as exc:
-            raise ApiProblem(
-                422, "idempotency_key_reused", "Idempotency-Key reused",
-                f"Idempotency-Key {idempotency_key!r} was used for job {exc.existing.id} "
-                "with a different file or parameters; use a new key for a new upload",
-            ) from None
-    except BaseException:
-        shutil.rmtree(job_dir, ignore_errors=True)
-        raise
-    if not created:
-        shutil.rmtree(job_dir, ignore_errors=True)
-    return stored, created
+    return JSONResponse(_job(state, record).model_dump(mode="json", by_alias=True),
+                        status_code=status, headers=headers)
 
 
 @router.get("", response_model=JobList, summary="The caller's jobs",
             responses=PROBLEMS((401, 422)))
 def list_reconstructions(
-    request: Request, state: State, caller: Caller,
+    state: State, caller: Caller,
     limit: Annotated[int | None, Query(ge=1, le=1000, description="Jobs per page.")] = None,
     cursor: Annotated[int, Query(ge=0, le=MAX_CURSOR,
                                  description="Opaque: from the `next` link.")] = 0,
 ) -> JobList:
     """A page of the caller's jobs, oldest first; `next` links the following page."""
     size = limit or state.settings.page_size
-    records = state.store.list(caller, size + 1, cursor)
-    more = len(records) > size
-    records = records[:size]
+    page = state.jobs.page(caller, size, cursor)
     next_url = None
-    if more:
-        next_url = f"{_base(request)}/v1/reconstructions?limit={size}&cursor={records[-1].seq}"
-    return JobList(items=[_job(state, request, r) for r in records],
-                   total=state.store.count(caller), next=next_url)
+    if page.next_cursor is not None:
+        next_url = f"{_base(state)}/v1/reconstructions?limit={size}&cursor={page.next_cursor}"
+    return JobList(items=[_job(state, r) for r in page.records], total=page.total,
+                   next=next_url)
 
 
 @router.get("/{job_id}", response_model=Job, summary="A job's status (and scene)",
             responses=PROBLEMS((401, 404)))
-def get_reconstruction(job_id: str, request: Request, state: State, caller: Caller) -> Job:
+def get_reconstruction(job_id: str, state: State, caller: Caller) -> Job:
     """Status, progress and timings; the scene once succeeded, the problem once failed."""
-    record = state.store.get(job_id, caller)
-    if record is None:
-        raise _not_found(job_id)
-    return _job(state, request, record)
+    try:
+        return _job(state, state.jobs.get(caller, job_id))
+    except _LAYER_ERRORS as exc:
+        raise _problem(exc) from None
 
 
 @router.delete("/{job_id}", status_code=204, summary="Delete a job and its files",
                responses=PROBLEMS((401, 404)))
 def delete_reconstruction(job_id: str, state: State, caller: Caller) -> Response:
     """The job, its upload and its exports are gone; a running one is stopped first."""
-    record = state.store.get(job_id, caller)
-    if record is None:
-        raise _not_found(job_id)
-    state.dispatcher.cancel(job_id)
-    state.store.delete(job_id)
+    try:
+        state.jobs.delete(caller, job_id)
+    except _LAYER_ERRORS as exc:
+        raise _problem(exc) from None
     return Response(status_code=204)
 
 
@@ -413,16 +266,8 @@ EXPORT_RESPONSES: dict[int | str, dict[str, Any]] = {
 @router.get("/{job_id}/exports/{format}", summary="Download an export",
             response_class=Response, responses=EXPORT_RESPONSES)
 def get_export(
-    job_id: str, format: str, request: Request, state: State, caller: Caller,
-    frame: Annotated[str, Query(description="input (overlays the upload) or aligned (z up)",
-                                pattern="^(input|aligned)$")] = "input",
-    include: Annotated[str, Query(description="structure, objects or both",
-                                  pattern="^(structure|objects|both)$")] = "both",
-    detail: Annotated[str, Query(description="objects as cuboids or as detail meshes",
-                                 pattern="^(cuboids|mesh)$")] = "cuboids",
-    mtl: Annotated[bool, Query(description="obj: zip the OBJ with its MTL")] = True,
-    wall_thickness: Annotated[float, Query(ge=0.01, le=1.0, allow_inf_nan=False,
-                                           description="m")] = 0.1,
+    job_id: str, format: str, state: State, caller: Caller,
+    query: Annotated[ExportQuery, Query()],
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """The export in `format`, generated once per option set and cached.
@@ -430,63 +275,18 @@ def get_export(
     Options as query parameters: `frame`, `include`, `detail`, `mtl`,
     `wall_thickness` (see the command line's `--frame` etc.).
     """
-    record = state.store.get(job_id, caller)
-    if record is None:
-        raise _not_found(job_id)
-    exporter = get_exporter(format)  # UnknownExporter -> 404 listing the formats
-    if record.status != "succeeded":
-        if record.status == "failed":
-            raise ApiProblem(409, "job_failed", "Job failed",
-                             f"reconstruction {job_id} failed, so it has no exports: "
-                             f"{(record.error or {}).get('detail', '')}")
-        raise ApiProblem(409, "job_not_ready", "Job not ready",
-                         f"reconstruction {job_id} is {record.status}; exports are ready once "
-                         "it has succeeded", headers={"Retry-After": "1"})
-    options = ExportOptions(frame=frame, include=include, detail=detail,  # type: ignore[arg-type]
-                            mtl=mtl, wall_thickness=wall_thickness)
-    key = json.dumps({"frame": frame, "include": include, "detail": detail, "mtl": mtl,
-                      "wall_thickness": wall_thickness}, sort_keys=True)
-    digest = hashlib.sha256(f"{exporter.name}{key}".encode()).hexdigest()[:16]
-    job_dir = state.store.job_dir(job_id)
-    exports = job_dir / worker.EXPORTS_DIR
-    exports.mkdir(exist_ok=True)
-    download = file_name(exporter, options)
-    path = exports / f"{exporter.name}-{digest}{Path(download).suffix}"
-    cache = "hit"
-    with state.export_lock(str(path)):
-        if not path.exists():
-            cache = "miss"
-            try:
-                state.dispatcher.call(
-                    worker.run_export, (str(job_dir), exporter.name, json.loads(key), str(path)),
-                    state.settings.export_time_limit, f"the {exporter.name} export",
-                    wait=EXPORT_SLOT_WAIT)
-            except ChildFailed as exc:
-                raise ApiProblem.from_document(exc.problem) from None
-            except SlotsBusy as exc:
-                raise ApiProblem(503, "workers_busy", "Workers busy",
-                                 f"the export could not start: {exc}; retry in about 5 s",
-                                 headers={"Retry-After": "5"}) from None
-            path.with_suffix(path.suffix + ".etag").unlink(missing_ok=True)
-        tag_file = path.with_suffix(path.suffix + ".etag")
-        if not tag_file.exists():  # a new export, or a tag file lost
-            tag_file.write_text(hashlib.sha256(path.read_bytes()).hexdigest()[:32])
-    etag = '"' + tag_file.read_text().strip() + '"'
-    state.metrics.exports.labels(exporter.name, cache).inc()
+    try:
+        export = state.jobs.export(caller, job_id, format, query.options())
+    except _LAYER_ERRORS as exc:
+        raise _problem(exc) from None
+    state.metrics.exports.labels(format.strip().lower(), export.cache).inc()
     cache_control = "private, max-age=3600"
-    if if_none_match is not None and _etag_matches(etag, if_none_match):
+    if if_none_match is not None and etag_matches(export.etag, if_none_match):
         # RFC 9110 15.4.5: a 304 carries the validators and caching fields of the 200.
-        return Response(status_code=304, headers={"ETag": etag, "Cache-Control": cache_control})
+        return Response(status_code=304,
+                        headers={"ETag": export.etag, "Cache-Control": cache_control})
     return FileResponse(
-        path, media_type=media_type(exporter, options),
-        headers={"ETag": etag, "Cache-Control": cache_control,
-                 "Content-Disposition": f'attachment; filename="{download}"'},
+        export.path, media_type=export.media_type,
+        headers={"ETag": export.etag, "Cache-Control": cache_control,
+                 "Content-Disposition": f'attachment; filename="{export.download_name}"'},
     )
-
-
-def _etag_matches(etag: str, if_none_match: str) -> bool:
-    """RFC 9110 13.1.2: ``*``, or any listed tag equal by the weak comparison."""
-    tags = [t.strip() for t in if_none_match.split(",")]
-    return "*" in tags or etag in [t.removeprefix("W/") for t in tags]
-
-

@@ -9,7 +9,7 @@ import pytest
 
 from bench.accuracy import case_table, main, summary_table
 from bench.metrics import evaluate, summarise, truth_as_reconstruction
-from core.synthetic import benchmark_cases
+from manhattan_mesh.core.synthetic import benchmark_cases
 
 
 def test_tables_show_every_case_and_target() -> None:

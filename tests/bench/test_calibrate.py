@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bench.calibrate import fit
-from core.pipeline.objects.constraints import CALIBRATION, EVIDENCE
+from manhattan_mesh.core.pipeline.objects.constraints import CALIBRATION, EVIDENCE
 
 
 def test_fit_recovers_a_known_logistic_map() -> None:

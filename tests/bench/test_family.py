@@ -28,8 +28,8 @@ from bench.metrics import (
     wall_candidates,
     wilson_interval,
 )
-from core.inputs import DepthFrame
-from core.synthetic import (
+from manhattan_mesh.core.inputs import DepthFrame
+from manhattan_mesh.core.synthetic import (
     CAMERA_FAMILIES,
     FAMILY_POSES,
     MULTI_ROOM_KINDS,

@@ -36,9 +36,16 @@ from bench.metrics import (
     truth_as_reconstruction,
     wall_in_truth_frame,
 )
-from core.inputs import DepthFrame, PointCloud
-from core.scene import LABEL_CLUTTER, LABEL_OBJECT, LABEL_WALL, Cuboid, Reconstruction, Wall
-from core.synthetic import (
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.scene import (
+    LABEL_CLUTTER,
+    LABEL_OBJECT,
+    LABEL_WALL,
+    Cuboid,
+    Reconstruction,
+    Wall,
+)
+from manhattan_mesh.core.synthetic import (
     QUICK_INTRINSICS,
     GroundTruth,
     _walls_from_footprint,

@@ -43,7 +43,7 @@ from bench.real import (
     summarise_sequence,
     up_error_deg,
 )
-from core.scene import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL, Wall
+from manhattan_mesh.core.scene import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL, Wall
 
 CEILING, FLOOR, WALL, COLUMN, WINDOW, TABLE, CHAIR = 0, 1, 2, 4, 5, 7, 8
 

@@ -14,15 +14,15 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from core.contract import (
+from manhattan_mesh.core.contract import (
     load_schema,
     scene_from_dict,
     scene_to_dict,
     scene_to_json,
     validate_scene_dict,
 )
-from core.errors import InvalidInput
-from core.scene import (
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.scene import (
     Ceiling,
     Cuboid,
     Floor,

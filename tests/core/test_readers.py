@@ -19,10 +19,10 @@ import tifffile
 from PIL import Image
 from plyfile import PlyData, PlyElement
 
-from core.camera import Intrinsics
-from core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
-from core.inputs import DepthFrame, PointCloud
-from core.readers import (
+from manhattan_mesh.core.camera import Intrinsics
+from manhattan_mesh.core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.readers import (
     DEPTH_ENCODINGS,
     ENTRY_POINT_GROUP,
     ReadLimits,
@@ -33,7 +33,7 @@ from core.readers import (
     refresh_readers,
     sniff_format,
 )
-from core.readers._registry import BUILTIN_READERS
+from manhattan_mesh.core.readers._registry import BUILTIN_READERS
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 F32_EPS = float(np.finfo(np.float32).eps)

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from core.pipeline import reconstruct
-from core.readers import read_input
-from core.scene import LABEL_CLUTTER, LABEL_OBJECT, Cuboid, Reconstruction
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.readers import read_input
+from manhattan_mesh.core.scene import LABEL_CLUTTER, LABEL_OBJECT, Cuboid, Reconstruction
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 

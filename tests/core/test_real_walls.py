@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.params import Parameters
-from core.pipeline import reconstruct
-from core.readers import read_input
-from core.scene import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL, Reconstruction
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.readers import read_input
+from manhattan_mesh.core.scene import LABEL_CEILING, LABEL_FLOOR, LABEL_WALL, Reconstruction
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 

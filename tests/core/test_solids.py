@@ -8,9 +8,9 @@ import manifold3d as m3
 import numpy as np
 import pytest
 
-from core.errors import SolidFailed
-from core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
-from core.solids import (
+from manhattan_mesh.core.errors import SolidFailed
+from manhattan_mesh.core.scene import LABEL_WALL, Cuboid, ObliqueWall, Reconstruction, Scene, Wall
+from manhattan_mesh.core.solids import (
     Solid,
     TriangleMesh,
     build_solids,
@@ -342,8 +342,8 @@ def test_wall_top_without_a_ceiling_is_measured(room_case: Reconstruction) -> No
 
 @pytest.fixture(scope="module")
 def room_case() -> Reconstruction:
-    from core.pipeline import reconstruct
-    from core.synthetic import make_room, sample_cloud
+    from manhattan_mesh.core.pipeline import reconstruct
+    from manhattan_mesh.core.synthetic import make_room, sample_cloud
 
     cloud, _ = sample_cloud(make_room("rectangular", 4), 4, n_points=40_000)
     return reconstruct(cloud)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.camera import backproject
-from core.inputs import DepthFrame, PointCloud
-from core.scene import (
+from manhattan_mesh.core.camera import backproject
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,
@@ -16,7 +16,7 @@ from core.scene import (
     LABEL_UNUSED,
     LABEL_WALL,
 )
-from core.synthetic import (
+from manhattan_mesh.core.synthetic import (
     KINECT_INTRINSICS,
     QUICK_INTRINSICS,
     Box,
@@ -254,16 +254,18 @@ def test_generator_needs_no_benchmark_dependencies() -> None:
     import subprocess
     import sys
 
-    probe = "import core.synthetic, sys; print(' '.join(m.split('.')[0] for m in sys.modules))"
+    probe = ("import manhattan_mesh.core.synthetic, sys; print(' '.join(m.split('.')[0] for m "
+             "in sys.modules), ' '.join(m for m in sys.modules if m.startswith('manhattan_mesh')))")
     loaded = set(subprocess.check_output([sys.executable, "-c", probe], text=True).split())
-    assert not loaded & {"open3d", "bench", "matplotlib", "service", "exporters"}
+    assert not loaded & {"open3d", "bench", "matplotlib", "manhattan_mesh.service",
+                         "manhattan_mesh.exporters"}
 
 
 # --------------------------------------------------------------------------- the family
 
 import hashlib  # noqa: E402
 
-from core.synthetic import (  # noqa: E402
+from manhattan_mesh.core.synthetic import (  # noqa: E402
     CAMERA_FAMILIES,
     FURNITURE_LEVELS,
     MULTI_ROOM_KINDS,

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from core.pipeline import reconstruct
-from core.scene import Reconstruction
-from core.solids import Solids, TriangleMesh, build_solids
-from core.synthetic import make_room, render_depth, sample_cloud
-from exporters.base import ExportOptions, export_items
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids, TriangleMesh, build_solids
+from manhattan_mesh.core.synthetic import make_room, render_depth, sample_cloud
+from manhattan_mesh.exporters.base import ExportOptions, export_items
 from tests.conftest import (
     make_depth_reconstruction,
     make_inferred_floor_scene,

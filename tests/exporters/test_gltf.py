@@ -31,11 +31,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from core.scene import Ceiling, Cuboid, Floor, ObliqueWall, Reconstruction, Wall
-from core.solids import Solid, Solids, TriangleMesh
-from exporters import registry
-from exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
-from exporters.gltf import build_document, glb_bytes
+from manhattan_mesh.core.scene import Ceiling, Cuboid, Floor, ObliqueWall, Reconstruction, Wall
+from manhattan_mesh.core.solids import Solid, Solids, TriangleMesh
+from manhattan_mesh.exporters import registry
+from manhattan_mesh.exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
+from manhattan_mesh.exporters.gltf import build_document, glb_bytes
 from tests.exporters.conftest import CONTRACT_CASES, check_reread, contract_result
 from tests.exporters.rereaders.gltf import element_geometry, load_scene, reread
 

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.scene import (
+from manhattan_mesh.core.scene import (
     LABEL_FLOOR,
     Ceiling,
     Cuboid,
@@ -29,9 +29,9 @@ from core.scene import (
     Scene,
     Wall,
 )
-from core.solids import TriangleMesh, build_solids, outline_gap
-from exporters.base import ExportOptions, render
-from exporters.registry import get_exporter
+from manhattan_mesh.core.solids import TriangleMesh, build_solids, outline_gap
+from manhattan_mesh.exporters.base import ExportOptions, render
+from manhattan_mesh.exporters.registry import get_exporter
 from tests.exporters.conftest import check_reread
 from tests.exporters.rereaders import rereader
 

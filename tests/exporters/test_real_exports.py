@@ -21,12 +21,12 @@ import pytest
 from PIL import Image
 from plyfile import PlyData
 
-from core.pipeline import reconstruct
-from core.readers import read_input
-from core.scene import LABEL_FLOOR, Reconstruction
-from core.solids import Solids, build_solids
-from exporters.base import ExportOptions, render
-from exporters.registry import get_exporter
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.readers import read_input
+from manhattan_mesh.core.scene import LABEL_FLOOR, Reconstruction
+from manhattan_mesh.core.solids import Solids, build_solids
+from manhattan_mesh.exporters.base import ExportOptions, render
+from manhattan_mesh.exporters.registry import get_exporter
 from tests.exporters.conftest import check_reread
 from tests.exporters.rereaders import rereader
 

@@ -17,12 +17,12 @@ from typing import ClassVar
 
 import pytest
 
-from core.errors import InvalidInput, UnknownExporter
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters import registry
-from exporters.base import ExportOptions, file_name, media_type
-from exporters.registry import ENTRY_POINT_GROUP, ExporterPluginWarning
+from manhattan_mesh.core.errors import InvalidInput, UnknownExporter
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters import registry
+from manhattan_mesh.exporters.base import ExportOptions, file_name, media_type
+from manhattan_mesh.exporters.registry import ENTRY_POINT_GROUP, ExporterPluginWarning
 
 NAMES = registry.available_names()
 
@@ -110,12 +110,12 @@ def test_lookup_ignores_case() -> None:
 
 def test_builtins_are_imported_lazily() -> None:
     probe = (
-        "import sys, exporters.registry as r; r.available_names(); "
-        "print(' '.join(m for m in sys.modules if m.startswith('exporters')))"
+        "import sys, manhattan_mesh.exporters.registry as r; r.available_names(); "
+        "print(' '.join(m for m in sys.modules if m.startswith('manhattan_mesh.exporters')))"
     )
     loaded = set(subprocess.check_output([sys.executable, "-c", probe], text=True).split())
-    assert "exporters.registry" in loaded
-    assert not loaded & {"exporters.json", "exporters.labels"}
+    assert "manhattan_mesh.exporters.registry" in loaded
+    assert not loaded & {"manhattan_mesh.exporters.json", "manhattan_mesh.exporters.labels"}
 
 
 # --- plugins through entry points -----------------------------------------------------
@@ -192,7 +192,7 @@ def test_broken_plugin_is_logged_and_skipped(
     why: str,
 ) -> None:
     plugins((name, value), ("stl", "fake_manhattan_plugin:StlExporter"))
-    with caplog.at_level(logging.WARNING, logger="exporters.registry"):
+    with caplog.at_level(logging.WARNING, logger="manhattan_mesh.exporters.registry"):
         with pytest.warns(ExporterPluginWarning, match=why):
             names = registry.available_names()
     assert name not in names
@@ -242,7 +242,7 @@ def test_installed_plugin_writes_through_the_registry() -> None:
 
     import trimesh
 
-    from exporters.base import render
+    from manhattan_mesh.exporters.base import render
     from tests.conftest import make_point_reconstruction
 
     result = make_point_reconstruction()

@@ -20,11 +20,11 @@ import pytest
 from PIL import Image
 from plyfile import PlyData
 
-from core.errors import InvalidInput
-from core.scene import LABEL_FLOOR, ObliqueWall, Reconstruction
-from core.solids import Solids
-from exporters import registry
-from exporters.base import ExportOptions, export_items, render
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.scene import LABEL_FLOOR, ObliqueWall, Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters import registry
+from manhattan_mesh.exporters.base import ExportOptions, export_items, render
 from tests.exporters.conftest import check_reread, contract_result
 from tests.exporters.rereaders import MODULES, rereader
 

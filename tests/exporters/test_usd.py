@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd, UsdGeom, UsdSemantics, UsdShade, UsdValidation
 
-from core.errors import InvalidInput
-from core.scene import Ceiling, Cuboid, Floor, ObliqueWall, Reconstruction, Wall
-from core.solids import Solids
-from exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
-from exporters.usd import (
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.scene import Ceiling, Cuboid, Floor, ObliqueWall, Reconstruction, Wall
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import CLASS_COLORS, ExportOptions, export_items, scene_metadata
+from manhattan_mesh.exporters.usd import (
     ISAAC_SEMANTIC_DATA,
     ISAAC_SEMANTIC_TYPE,
     UsdaExporter,

@@ -13,9 +13,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions, export_items
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions, export_items
 
 
 class StlExporter:

@@ -32,10 +32,10 @@ from PIL import Image
 from plyfile import PlyData, PlyElement
 from prometheus_client.parser import text_string_to_metric_families
 
-from core.synthetic import QUICK_INTRINSICS, make_room, render_depth, sample_cloud
-from service.app import create_app
-from service.problems import PROBLEM_MEDIA_TYPE, TYPE_PREFIX
-from service.settings import Settings
+from manhattan_mesh.core.synthetic import QUICK_INTRINSICS, make_room, render_depth, sample_cloud
+from manhattan_mesh.service.app import create_app
+from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE, TYPE_PREFIX
+from manhattan_mesh.service.settings import Settings
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 KITCHEN = REAL / "7scenes_redkitchen_frame-000008.depth.png"

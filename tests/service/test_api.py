@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from core.contract import scene_to_json, validate_scene_dict
-from core.params import Parameters
-from service.schemas import Job
-from service.store import JobRecord
+from manhattan_mesh.core.contract import scene_to_json, validate_scene_dict
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.service.schemas import Job
+from manhattan_mesh.service.store import JobRecord
 from tests.conftest import make_inferred_floor_scene
 from tests.service.conftest import (
     Api,

@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from service.settings import Settings, hash_key
+from manhattan_mesh.service.settings import Settings, hash_key
 from tests.service.conftest import KEY_A, KEY_B, KEY_UNKNOWN, Api, Upload, assert_problem
 
 

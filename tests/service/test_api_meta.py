@@ -7,9 +7,9 @@ from typing import Any
 
 import pytest
 
-from core.camera import CAMERA_PRESETS
-from core.readers import list_formats
-from exporters.registry import list_exporters
+from manhattan_mesh.core.camera import CAMERA_PRESETS
+from manhattan_mesh.core.readers import list_formats
+from manhattan_mesh.exporters.registry import list_exporters
 from tests.service.conftest import Api, assert_problem, metric_value
 
 

@@ -18,8 +18,8 @@ from typing import Any
 
 import pytest
 
-from core.camera import get_camera_preset
-from service.runner import ChildFailed, call_in_process
+from manhattan_mesh.core.camera import get_camera_preset
+from manhattan_mesh.service.runner import ChildFailed, call_in_process
 from tests.service.conftest import JOB_TIMEOUT, Upload, metric_value
 
 # --- service.runner.call_in_process -----------------------------------------------------

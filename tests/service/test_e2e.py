@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from core.synthetic import make_room, sample_cloud
+from manhattan_mesh.core.synthetic import make_room, sample_cloud
 from tests.service._live import (
     KITCHEN,
     KITCHEN_FIELDS,
@@ -340,7 +340,7 @@ def test_a_failed_job_says_why_and_the_log_stays_structured(server: LiveServer,
             assert time.monotonic() < deadline, "the failure was not counted"
             time.sleep(0.05)
     # The worker's own lines (its warnings too) are JSON like the server's.
-    line = server.wait_for_log(lambda e: e["logger"] == "service.worker"
+    line = server.wait_for_log(lambda e: e["logger"] == "manhattan_mesh.service.worker"
                                and job["id"] in e["msg"])
     assert line["level"] == "warning"
     assert "planar samples to find the Manhattan frame" in line["msg"]
@@ -367,7 +367,7 @@ def test_log_lines_carry_the_request_id(server: LiveServer) -> None:
             return entry.get("request_id") == rid
 
         line = server.wait_for_log(carries)
-        assert line["logger"] == "service.access"
+        assert line["logger"] == "manhattan_mesh.service.access"
         assert (line["method"], line["path"], line["status"]) == ("GET", path, 200)
         assert line["ms"] >= 0 and line["level"] == "info"
     assert insane.headers["x-request-id"] != "not a sane id"
@@ -379,7 +379,7 @@ def test_log_lines_carry_the_request_id(server: LiveServer) -> None:
 
 def test_without_keys_the_log_says_it_serves_127_0_0_1(server: LiveServer) -> None:
     assert server.host == "127.0.0.1"
-    warning = server.wait_for_log(lambda e: e["logger"] == "service.app"
+    warning = server.wait_for_log(lambda e: e["logger"] == "manhattan_mesh.service.app"
                                   and e["level"] == "warning")
     assert "no API keys configured" in warning["msg"] and "127.0.0.1" in warning["msg"]
 
@@ -397,7 +397,7 @@ def _non_loopback_address() -> str | None:
 
 def test_host_0_0_0_0_without_keys_binds_127_0_0_1(tmp_path: Path) -> None:
     with live_server(tmp_path / "data", workers=1, host="0.0.0.0") as live:
-        warning = live.wait_for_log(lambda e: e["logger"] == "service.cli"
+        warning = live.wait_for_log(lambda e: e["logger"] == "manhattan_mesh.cli"
                                     and e["level"] == "warning")
         assert "binding to 127.0.0.1 instead of 0.0.0.0" in warning["msg"]
         assert live.host == "127.0.0.1"

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.problems import PROBLEM_MEDIA_TYPE
+from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE
 from tests.service import hostile
 from tests.service._live import live_server
 from tests.service.conftest import Upload, assert_problem, ply_bytes

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from service.store import JobRecord, JobStore
+from manhattan_mesh.service.store import JobRecord, JobStore
 
 
 def _store(tmp_path: Path) -> JobStore:

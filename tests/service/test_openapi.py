@@ -29,12 +29,12 @@ from openapi_spec_validator.validation import OpenAPIV31SpecValidator
 from referencing import Registry, Resource
 from referencing.jsonschema import DRAFT202012
 
-from core.contract import load_schema, scene_to_dict
-from core.params import Parameters
-from exporters.base import ExportOptions, media_type
-from exporters.registry import available_names, get_exporter
-from service.cli import build_parser
-from service.routers.reconstructions import READ_FIELDS
+from manhattan_mesh.cli import build_parser
+from manhattan_mesh.core.contract import load_schema, scene_to_dict
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.exporters.base import ExportOptions, media_type
+from manhattan_mesh.exporters.registry import available_names, get_exporter
+from manhattan_mesh.service.forms import READ_FIELDS
 from tests.conftest import (
     make_inferred_floor_scene,
     make_no_walls_scene,

@@ -32,10 +32,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from core.params import Parameters
-from core.pipeline.objects.candidate import RoomBounds
-from core.pipeline.objects.completion import complete, merge_stacked_halves
-from core.pipeline.objects.constraints import (
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.objects.candidate import RoomBounds
+from manhattan_mesh.core.pipeline.objects.completion import complete, merge_stacked_halves
+from manhattan_mesh.core.pipeline.objects.constraints import (
     clip_to_room,
     drop_clutter,
     label_samples,
@@ -44,10 +44,14 @@ from core.pipeline.objects.constraints import (
     stand_on_supports,
     to_cuboids,
 )
-from core.pipeline.objects.faces import fit_candidates
-from core.pipeline.objects.occlusion import carve_into_unseen
-from core.pipeline.objects.segmentation import EDGE_BIN_VOXELS, density_edges, segment
-from core.scene import Cuboid
+from manhattan_mesh.core.pipeline.objects.faces import fit_candidates
+from manhattan_mesh.core.pipeline.objects.occlusion import carve_into_unseen
+from manhattan_mesh.core.pipeline.objects.segmentation import (
+    EDGE_BIN_VOXELS,
+    density_edges,
+    segment,
+)
+from manhattan_mesh.core.scene import Cuboid
 
 
 def find_objects(

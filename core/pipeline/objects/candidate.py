@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from core.scene import Wall
+from manhattan_mesh.core.scene import Wall
 
 #: Least size of a cuboid along any axis, m.
 MIN_SIZE = 0.02

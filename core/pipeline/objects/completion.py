@@ -12,10 +12,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from core.params import Parameters
-from core.pipeline.objects.candidate import FLOOR, SEAT_SIZED, Candidate, Ground, RoomBounds
-from core.pipeline.objects.faces import face_name, wall_behind
-from core.pipeline.objects.occlusion import is_back
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.objects.candidate import (
+    FLOOR,
+    SEAT_SIZED,
+    Candidate,
+    Ground,
+    RoomBounds,
+)
+from manhattan_mesh.core.pipeline.objects.faces import face_name, wall_behind
+from manhattan_mesh.core.pipeline.objects.occlusion import is_back
 
 #: An object's bottom this far above the floor, m, with no support found
 #: under it, looks for a support top within this distance beside it, m.

@@ -16,10 +16,10 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import NDArray
 
-from core.params import Parameters
-from core.pipeline.objects.candidate import MIN_SIZE, Candidate, Ground, RoomBounds
-from core.pipeline.objects.faces import faces_observed
-from core.scene import FACE_NAMES, Cuboid, Vec3
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.objects.candidate import MIN_SIZE, Candidate, Ground, RoomBounds
+from manhattan_mesh.core.pipeline.objects.faces import faces_observed
+from manhattan_mesh.core.scene import FACE_NAMES, Cuboid, Vec3
 
 #: Below this confidence a group of samples is clutter, not an object (a
 #: round one below the second).

@@ -13,10 +13,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from core.params import Parameters
-from core.pipeline.objects.candidate import MIN_SIZE, Candidate, Shape
-from core.pipeline.objects.segmentation import EDGE_BIN_VOXELS, MIN_OBJECT_SAMPLES, density_edges
-from core.scene import Wall
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.objects.candidate import MIN_SIZE, Candidate, Shape
+from manhattan_mesh.core.pipeline.objects.segmentation import (
+    EDGE_BIN_VOXELS,
+    MIN_OBJECT_SAMPLES,
+    density_edges,
+)
+from manhattan_mesh.core.scene import Wall
 
 #: A face is observed when samples cover this fraction of it.
 MIN_FACE_COVERAGE = 0.12

@@ -14,9 +14,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from core.params import Parameters
-from core.pipeline.objects.candidate import Candidate, RoomBounds
-from core.pipeline.objects.faces import face_name, faces_observed
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.objects.candidate import Candidate, RoomBounds
+from manhattan_mesh.core.pipeline.objects.faces import face_name, faces_observed
 
 #: Rays traced for the free space of a depth frame; a slab of a box's growth
 #: that is more than this fraction seen-free stops it.

@@ -22,8 +22,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from core.params import Parameters
-from core.pipeline.objects.candidate import MIN_SIZE, SEAT_SIZED
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.objects.candidate import MIN_SIZE, SEAT_SIZED
 
 #: Bin of the density histograms of eq. 5.1, in voxels.
 EDGE_BIN_VOXELS = 0.4

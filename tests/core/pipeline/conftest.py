@@ -17,10 +17,10 @@ REPO = Path(__file__).resolve().parents[3]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from core.inputs import DepthFrame, PointCloud  # noqa: E402
-from core.pipeline import reconstruct  # noqa: E402
-from core.scene import Reconstruction  # noqa: E402
-from core.synthetic import (  # noqa: E402
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud  # noqa: E402
+from manhattan_mesh.core.pipeline import reconstruct  # noqa: E402
+from manhattan_mesh.core.scene import Reconstruction  # noqa: E402
+from manhattan_mesh.core.synthetic import (  # noqa: E402
     QUICK_INTRINSICS,
     GroundTruth,
     Room,

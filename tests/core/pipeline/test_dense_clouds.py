@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.inputs import PointCloud
-from core.params import Parameters
-from core.pipeline import reconstruct
-from core.scene import LABEL_UNUSED, Reconstruction
-from core.synthetic import make_room, sample_cloud
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.scene import LABEL_UNUSED, Reconstruction
+from manhattan_mesh.core.synthetic import make_room, sample_cloud
 
 Runs = tuple[np.ndarray, Reconstruction, Reconstruction]
 

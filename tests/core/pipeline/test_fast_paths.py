@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from core.pipeline import preprocess
-from core.pipeline.planes import local_maxima
-from core.pipeline.preprocess import cell_grid
-from core.pipeline.structure import Footprint
+from manhattan_mesh.core.pipeline import preprocess
+from manhattan_mesh.core.pipeline.planes import local_maxima
+from manhattan_mesh.core.pipeline.preprocess import cell_grid
+from manhattan_mesh.core.pipeline.structure import Footprint
 
 
 def test_local_maxima_is_find_peaks_with_a_height() -> None:

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bench.metrics import frame_errors
-from core.pipeline.directions import (
+from manhattan_mesh.core.pipeline.directions import (
     azimuth_zenith,
     closest_rotation,
     direction_modes,

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from bench.metrics import Z_QUARTER_TURNS, frame_errors, snap_to_group, worst_axis_deg
-from core.inputs import PointCloud
-from core.pipeline import reconstruct
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.pipeline import reconstruct
 
 if TYPE_CHECKING:
     from tests.core.pipeline.conftest import Runs

@@ -9,9 +9,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from bench.metrics import label_scores
-from core.inputs import PointCloud
-from core.pipeline import reconstruct
-from core.scene import (
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.scene import (
     LABEL_CEILING,
     LABEL_CLUTTER,
     LABEL_FLOOR,
@@ -180,7 +180,7 @@ def test_inferred_walls_claim_no_samples(runs: Runs, kind: str) -> None:
 
 def test_a_low_plate_on_the_floor_is_not_floor() -> None:
     """A chair's base 1.5 cm above a floor scanned to 3 mm is not floor (S3DIS's chairs)."""
-    from core.synthetic import make_room, sample_cloud
+    from manhattan_mesh.core.synthetic import make_room, sample_cloud
 
     room = make_room("rectangular", 5)
     cloud, truth = sample_cloud(room, 5, n_points=60_000, noise=0.003, outliers=False)

@@ -17,17 +17,17 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from core.params import Parameters
-from core.pipeline import reconstruct
-from core.pipeline.objects import (
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.pipeline.objects import (
     EDGE_BIN_VOXELS,
     RoomBounds,
     density_edges,
     find_objects,
 )
-from core.scene import FACE_NAMES, LABEL_OBJECT, Cuboid, Reconstruction, Wall
-from core.solids import complete_object
-from core.synthetic import Case, benchmark_cases
+from manhattan_mesh.core.scene import FACE_NAMES, LABEL_OBJECT, Cuboid, Reconstruction, Wall
+from manhattan_mesh.core.solids import complete_object
+from manhattan_mesh.core.synthetic import Case, benchmark_cases
 
 NOISE_M = 0.003
 #: Samples per square metre of a seen face (about 1.8 cm apart).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.pipeline.planes import hypothesis_planes, offset_modes, refine_offset
+from manhattan_mesh.core.pipeline.planes import hypothesis_planes, offset_modes, refine_offset
 
 #: Area one sample stands for, m^2 (a 5 cm cell).
 CELL_AREA = 0.05 * 0.05

@@ -5,19 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.camera import backproject
-from core.errors import InvalidInput
-from core.inputs import DepthFrame, PointCloud
-from core.params import Parameters
-from core.pipeline import reconstruct
-from core.pipeline.preprocess import (
+from manhattan_mesh.core.camera import backproject
+from manhattan_mesh.core.errors import InvalidInput
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.pipeline.preprocess import (
     cell_grid,
     clean_depth,
     depth_normals,
     knn_normals,
     prepare_cloud,
 )
-from core.synthetic import QUICK_INTRINSICS, make_room, sample_cloud
+from manhattan_mesh.core.synthetic import QUICK_INTRINSICS, make_room, sample_cloud
 
 
 def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

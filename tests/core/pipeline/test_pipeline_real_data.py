@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from core.contract import scene_to_dict, validate_scene_dict
-from core.pipeline import reconstruct
-from core.readers import read_input
-from core.scene import LABEL_FLOOR, Reconstruction
+from manhattan_mesh.core.contract import scene_to_dict, validate_scene_dict
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.readers import read_input
+from manhattan_mesh.core.scene import LABEL_FLOOR, Reconstruction
 
 REAL = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real"
 

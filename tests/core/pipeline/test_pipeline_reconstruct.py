@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from bench.metrics import evaluate
-from core.contract import scene_to_dict, validate_scene_dict
-from core.errors import InvalidInput, ReconstructionFailed
-from core.inputs import DepthFrame, PointCloud
-from core.params import Parameters
-from core.pipeline import reconstruct
-from core.scene import LABEL_WALL, Reconstruction
-from core.synthetic import QUICK_INTRINSICS, Case, benchmark_cases
+from manhattan_mesh.core.contract import scene_to_dict, validate_scene_dict
+from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.scene import LABEL_WALL, Reconstruction
+from manhattan_mesh.core.synthetic import QUICK_INTRINSICS, Case, benchmark_cases
 
 if TYPE_CHECKING:
     from tests.core.pipeline.conftest import Run, Runs

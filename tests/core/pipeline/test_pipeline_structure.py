@@ -16,10 +16,10 @@ from bench.metrics import (
     plain_wall,
     wall_in_truth_frame,
 )
-from core.inputs import PointCloud
-from core.pipeline import reconstruct
-from core.scene import LABEL_OUTLIER, Reconstruction
-from core.synthetic import GroundTruth, Room
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.pipeline import reconstruct
+from manhattan_mesh.core.scene import LABEL_OUTLIER, Reconstruction
+from manhattan_mesh.core.synthetic import GroundTruth, Room
 
 if TYPE_CHECKING:
     from tests.core.pipeline.conftest import Runs

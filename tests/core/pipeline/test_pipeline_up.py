@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from core.inputs import PointCloud
-from core.pipeline import up as up_module
-from core.synthetic import Box, Room, make_room, sample_cloud
+from manhattan_mesh.core.inputs import PointCloud
+from manhattan_mesh.core.pipeline import up as up_module
+from manhattan_mesh.core.synthetic import Box, Room, make_room, sample_cloud
 
 #: Lay the room on its side (-90 degrees about y): up is then the input's -x,
 #: an axis neither of the input-axes priors (+z, +y) favours over +x.
@@ -22,9 +22,9 @@ def decisions(monkeypatch: pytest.MonkeyPatch) -> list[up_module.UpDecision]:
     """Every up decision the pipeline takes while the test runs."""
     import sys
 
-    import core.pipeline.reconstruct  # noqa: F401  (the module, not the function)
+    import manhattan_mesh.core.pipeline.reconstruct  # noqa: F401  (the module, not the function)
 
-    module = sys.modules["core.pipeline.reconstruct"]
+    module = sys.modules["manhattan_mesh.core.pipeline.reconstruct"]
     taken: list[up_module.UpDecision] = []
     original = module.decide_up
 
@@ -44,7 +44,7 @@ def _decide(room: Room, seed: int, decisions: list[up_module.UpDecision],
     Returns the reconstruction, its up decision, the index of the true up among
     the candidates (0+, 0-, 1+, 1-, 2+, 2-) and the true up in the input frame.
     """
-    from core.pipeline import reconstruct
+    from manhattan_mesh.core.pipeline import reconstruct
 
     cloud, _ = sample_cloud(room, np.random.default_rng(seed), n_points=60_000, pose=False,
                             outliers=False)

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,9 @@ import pygltflib
 import trimesh
 from numpy.typing import NDArray
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions
 from tests.exporters.rereaders import Reread
 
 #: The root node every export has, and its rotation: Z-up to glTF's Y-up,

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 
-from core.contract import scene_from_dict, scene_to_json, validate_scene_dict
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions
+from manhattan_mesh.core.contract import scene_from_dict, scene_to_json, validate_scene_dict
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions
 from tests.exporters.rereaders import Reread
 
 

@@ -8,9 +8,9 @@ import json
 import numpy as np
 from PIL import Image
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions
 from tests.exporters.rereaders import Reread
 
 

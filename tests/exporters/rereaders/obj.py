@@ -10,9 +10,9 @@ import zipfile
 import numpy as np
 import trimesh
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions, export_items
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions, export_items
 from tests.exporters.rereaders import Reread
 
 

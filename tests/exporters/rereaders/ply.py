@@ -7,10 +7,10 @@ import io
 import numpy as np
 from plyfile import PlyData
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions
-from exporters.ply import INCLUDED_LABELS
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions
+from manhattan_mesh.exporters.ply import INCLUDED_LABELS
 from tests.exporters.rereaders import Reread
 
 

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from pxr import Gf, Usd, UsdGeom, UsdSemantics
 
-from core.scene import Reconstruction
-from core.solids import Solids
-from exporters.base import ExportOptions
+from manhattan_mesh.core.scene import Reconstruction
+from manhattan_mesh.core.solids import Solids
+from manhattan_mesh.exporters.base import ExportOptions
 from tests.exporters.rereaders import Reread
 
 #: Leading bytes of each flavour, and the file suffix usd-core needs to read it.

@@ -29,16 +29,24 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from core.errors import InvalidInput, ReconError
-from core.params import Parameters
+from manhattan_mesh.core.errors import InvalidInput, ReconError
+from manhattan_mesh.core.options import (
+    DEFAULT_THICKNESS,
+    DETAILS,
+    FRAMES,
+    INCLUDES,
+    MAX_THICKNESS,
+    MIN_THICKNESS,
+)
+from manhattan_mesh.core.params import Parameters
 
 # Everything else is imported by the command that needs it, so that --version and
 # --help start without numpy, and reconstruct loads only the exporters it writes
 # (the registry imports a format's module when it is asked for).
 if TYPE_CHECKING:
-    from core.inputs import DepthFrame, PointCloud
-    from core.scene import Reconstruction
-    from exporters.base import Exporter, ExportOptions
+    from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+    from manhattan_mesh.core.scene import Reconstruction
+    from manhattan_mesh.exporters.base import Exporter, ExportOptions
 
 PROG = "manhattan-mesh"
 
@@ -84,7 +92,7 @@ def _version() -> str:
 
 def _depth_encodings() -> str:
     try:
-        from core.readers import DEPTH_ENCODINGS
+        from manhattan_mesh.core.readers import DEPTH_ENCODINGS
     except ImportError:
         return "see the README"
     return ", ".join(DEPTH_ENCODINGS)
@@ -106,7 +114,7 @@ def parse_params(pairs: Sequence[str]) -> Parameters:
 
 def parse_formats(names: Sequence[str]) -> list[Exporter]:
     """The exporters for ``--format`` values (repeatable, comma-separated), scene first."""
-    from exporters.registry import get_exporter
+    from manhattan_mesh.exporters.registry import get_exporter
 
     wanted = [SCENE_FORMAT]
     for item in names:
@@ -128,14 +136,14 @@ def output_name(exporter: Exporter, options: ExportOptions | None = None) -> str
     The exporter's own file name (:func:`exporters.base.file_name`):
     ``scene.json``, ``scene.glb``, ``scene.obj.zip``, ``labels.npy``, ``points.ply``.
     """
-    from exporters.base import file_name
+    from manhattan_mesh.exporters.base import file_name
 
     return file_name(exporter, options)
 
 
 def export_options(args: argparse.Namespace) -> ExportOptions:
     """``--frame``, ``--include``, ``--detail``, ``--no-mtl`` and ``--wall-thickness``."""
-    from exporters.base import ExportOptions
+    from manhattan_mesh.exporters.base import ExportOptions
 
     return ExportOptions(
         frame=args.frame, include=args.include, detail=args.detail, mtl=not args.no_mtl,
@@ -157,7 +165,7 @@ class _StderrFormatter(logging.Formatter):
 @contextmanager
 def _logging_to_stderr(quiet: bool) -> Iterator[None]:
     """Route log records to stderr for one command; undone afterwards (in-process callers)."""
-    from exporters.registry import ExporterPluginWarning
+    from manhattan_mesh.exporters.registry import ExporterPluginWarning
 
     root = logging.getLogger()
     handler = logging.StreamHandler(sys.stderr)
@@ -204,9 +212,9 @@ def _reconstruct_and_write(
     gravity: tuple[float, float, float] | None,
     options: ExportOptions,
 ) -> Reconstruction:
-    from exporters.base import render, solids_for, uses_solids
+    from manhattan_mesh.exporters.base import render, solids_for, uses_solids
 
-    pipeline = _import_core("core.pipeline")
+    pipeline = _import_core("manhattan_mesh.core.pipeline")
     logger.info("reconstructing %s (%d samples)", data.source, data.n_samples)
     result: Reconstruction = pipeline.reconstruct(
         data, params=params, gravity=gravity, progress=_progress
@@ -237,8 +245,8 @@ def _reconstruct_and_write(
 
 
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
-    from core.camera import Intrinsics, get_camera_preset
-    from core.inputs import parse_vector3
+    from manhattan_mesh.core.camera import Intrinsics, get_camera_preset
+    from manhattan_mesh.core.inputs import parse_vector3
 
     # Everything that can be checked without reading the input is checked first.
     exporters = parse_formats(args.format)
@@ -254,7 +262,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     if path.is_dir():
         raise InvalidInput(f"{path} is a directory; expected a depth map or point cloud file")
 
-    readers = _import_core("core.readers")
+    readers = _import_core("manhattan_mesh.core.readers")
     data = readers.read_input(
         path,
         input_format=args.input_format,
@@ -268,13 +276,13 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
 
 def _cmd_sample(args: argparse.Namespace) -> int:
-    from core.inputs import PointCloud
+    from manhattan_mesh.core.inputs import PointCloud
 
     exporters = parse_formats(args.format)
     options = export_options(args)
     params = parse_params(args.param)
     out = check_out(args.out)
-    synthetic = _import_core("core.synthetic")
+    synthetic = _import_core("manhattan_mesh.core.synthetic")
     logger.info(
         "generating the sample room (%s, %d points, seed %d)",
         SAMPLE_ROOM, SAMPLE_POINTS, SAMPLE_SEED,
@@ -292,8 +300,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from service.observability import configure_logging
-    from service.settings import Settings, get_settings
+    from manhattan_mesh.service.observability import configure_logging
+    from manhattan_mesh.service.settings import Settings, get_settings
 
     overrides = {"host": args.host, "port": args.port, "workers": args.workers,
                  "data_dir": args.data_dir}
@@ -313,8 +321,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         host = "127.0.0.1"
     logger.info("manhattan-mesh %s on http://%s:%d (data in %s)", _version(), host,
                 settings.port, settings.data_dir)
-    uvicorn.run("service.app:create_app", factory=True, host=host, port=settings.port,
-                log_config=None, access_log=False, timeout_graceful_shutdown=10)
+    uvicorn.run("manhattan_mesh.service.app:create_app", factory=True, host=host,
+                port=settings.port, log_config=None, access_log=False,
+                timeout_graceful_shutdown=10)
     return 0
 
 
@@ -330,7 +339,7 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def _cmd_cameras(args: argparse.Namespace) -> int:
-    from core.camera import CAMERA_PRESETS
+    from manhattan_mesh.core.camera import CAMERA_PRESETS
 
     rows = []
     for preset in sorted(CAMERA_PRESETS.values(), key=lambda p: p.name):
@@ -361,7 +370,7 @@ def _cell(value: Any) -> str:
 
 
 def _cmd_formats(args: argparse.Namespace) -> int:
-    from exporters.registry import get_exporter, list_exporters
+    from manhattan_mesh.exporters.registry import get_exporter, list_exporters
 
     infos = list_exporters()
     print("Export formats (--format):")
@@ -373,7 +382,7 @@ def _cmd_formats(args: argparse.Namespace) -> int:
     print()
     print("Input formats (--input-format):")
     try:
-        from core.readers import list_formats
+        from manhattan_mesh.core.readers import list_formats
     except ImportError:
         print("  (the input readers, core.readers, are not available in this installation)")
         return 0
@@ -398,16 +407,16 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         "DIR/labels.npy; 'manhattan-mesh formats' lists them with their file names",
     )
     parser.add_argument(
-        "--frame", choices=("input", "aligned"), default="input",
+        "--frame", choices=FRAMES, default=FRAMES[0],
         help="frame of exported geometry: the input's own (default; overlays the input) "
         "or the Manhattan frame (z up)",
     )
     parser.add_argument(
-        "--include", choices=("structure", "objects", "both"), default="both",
+        "--include", choices=INCLUDES, default="both",
         help="export the room structure, the objects, or both (default)",
     )
     parser.add_argument(
-        "--detail", choices=("cuboids", "mesh"), default="cuboids",
+        "--detail", choices=DETAILS, default=DETAILS[0],
         help="objects as their cuboids (default) or as detail meshes clipped to them",
     )
     parser.add_argument(
@@ -415,8 +424,9 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="obj: write scene.obj alone instead of scene.obj.zip with its MTL",
     )
     parser.add_argument(
-        "--wall-thickness", type=float, default=0.1, metavar="M",
-        help="thickness of wall solids and floor/ceiling slabs, m (default 0.1)",
+        "--wall-thickness", type=float, default=DEFAULT_THICKNESS, metavar="M",
+        help=f"thickness of wall solids and floor/ceiling slabs, m ({MIN_THICKNESS}-"
+        f"{MAX_THICKNESS}, default {DEFAULT_THICKNESS})",
     )
     parser.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE",
