@@ -1,35 +1,23 @@
-"""The exporter registry: built-ins by lazy import path, plugins by entry point.
+"""The exporter registry: ``manhattan_mesh.core.plugins.Registry`` for exporters.
 
-Modelled on xarray's ``backends/plugins.py``:
-
-- Built-ins live in one table of import paths, :data:`BUILTIN_EXPORTERS`; a
-  module is imported only when its exporter is asked for, so a format with a
-  heavy or optional dependency costs nothing until used.
-- Third parties register under the entry-point group
-  ``manhattan_mesh.exporters`` (``name = "package.module:ExporterClass"``,
-  where the class's ``name`` equals the entry point's name).
-- A plugin that fails to load or is not an exporter is logged, warned about
-  (:class:`ExporterPluginWarning`) and skipped; a plugin whose name clashes
-  with a built-in is skipped, so the built-in wins.
-- Discovery is cached; :func:`refresh` clears the cache (tests, or after
-  installing a plugin in a running process).
-
-Nothing is registered as an import side effect: the table and the installed
-entry points are the only sources of truth.
+Built-ins are :data:`BUILTIN_EXPORTERS` (import paths, imported when asked
+for); third parties register under the entry-point group
+``manhattan_mesh.exporters`` (``name = "package.module:ExporterClass"``, the
+class's ``name`` equal to the entry point's). The rules for broken and
+clashing plugins are the registry's, the same as for readers: skipped with a
+:class:`~manhattan_mesh.core.plugins.PluginWarning`, a built-in always wins.
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
-import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
-from functools import lru_cache
 from importlib.metadata import EntryPoint, entry_points
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 from manhattan_mesh.core.errors import UnknownExporter
+from manhattan_mesh.core.plugins import BUILTIN_ORIGIN, PluginWarning, Registry
 
 if TYPE_CHECKING:
     from manhattan_mesh.exporters.base import Exporter
@@ -53,11 +41,8 @@ BUILTIN_EXPORTERS: dict[str, str] = {
     "usdz": "manhattan_mesh.exporters.usd:UsdzExporter",
 }
 
-BUILTIN_ORIGIN = "builtin"
-
-
-class ExporterPluginWarning(RuntimeWarning):
-    """A third-party exporter was skipped (it failed to load, or clashes)."""
+#: The warning of a skipped exporter plugin (the registry's, shared with readers).
+ExporterPluginWarning = PluginWarning
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,102 +58,36 @@ class ExporterInfo:
     origin: str
 
 
-@dataclass(frozen=True, slots=True)
-class _Entry:
-    """A registered exporter: a built-in's import path, or a loaded plugin's instance."""
-
-    origin: str
-    path: str | None = None
-    plugin: Any = None
-
-    def load(self) -> Any:
-        return _import_path(self.path) if self.path is not None else self.plugin
-
-
-def _import_path(path: str) -> Any:
-    """The object named by ``"package.module:attribute"``."""
-    module_name, _, attribute = path.partition(":")
-    return getattr(importlib.import_module(module_name), attribute)
-
-
 def _entry_points() -> Iterable[EntryPoint]:
     """The installed entry points of :data:`ENTRY_POINT_GROUP` (tests replace this)."""
     return entry_points(group=ENTRY_POINT_GROUP)
 
 
-def _origin(entry_point: EntryPoint) -> str:
-    dist = getattr(entry_point, "dist", None)
-    if dist is not None:
-        return f"plugin ({dist.name} {dist.version})"
-    return f"plugin ({entry_point.value})"
-
-
-def _check(name: str, obj: Any) -> None:
-    """Raise ``TypeError`` unless ``obj`` (a class or instance) is an exporter named ``name``."""
+def _check(obj: Any) -> None:
+    """Raise ``TypeError`` unless ``obj`` (a class or instance) is an exporter."""
     for attribute in ("name", "media_type", "suffix"):
         if not isinstance(getattr(obj, attribute, None), str):
             raise TypeError(f"it has no string attribute {attribute!r}")
     if not callable(getattr(obj, "export", None)):
         raise TypeError("it has no export() method")
-    if obj.name != name:
-        raise TypeError(f"its name is {obj.name!r}, not the entry point's name {name!r}")
     if not obj.suffix.startswith("."):
         raise TypeError(f"its suffix {obj.suffix!r} does not start with a dot")
 
 
-def _skip(message: str) -> None:
-    logger.warning(message)
-    warnings.warn(message, ExporterPluginWarning, stacklevel=3)
-
-
-def _load_plugin(entry_point: EntryPoint) -> Any:
-    """The plugin's exporter instance (a class is instantiated once, here)."""
-    obj = entry_point.load()
-    _check(entry_point.name, obj)
-    return obj() if isinstance(obj, type) else obj
-
-
-@lru_cache(maxsize=1)
-def _discover() -> dict[str, _Entry]:
-    """Every exporter by name: built-ins first, then the plugins that load."""
-    found: dict[str, _Entry] = {
-        name: _Entry(BUILTIN_ORIGIN, path=path)
-        for name, path in BUILTIN_EXPORTERS.items()
-    }
-    for entry_point in sorted(_entry_points(), key=lambda ep: (ep.name, ep.value)):
-        name, origin = entry_point.name, _origin(entry_point)
-        if name in BUILTIN_EXPORTERS:
-            _skip(
-                f"exporter plugin {name!r} from {origin} clashes with the built-in "
-                f"exporter of that name; keeping the built-in"
-            )
-            continue
-        if name in found:
-            _skip(
-                f"exporter plugin {name!r} from {origin} clashes with the one from "
-                f"{found[name].origin}; keeping the first"
-            )
-            continue
-        try:
-            obj = _load_plugin(entry_point)
-        except Exception as exc:  # a broken plugin must not break the registry
-            _skip(
-                f"exporter plugin {name!r} ({entry_point.value}) from {origin} is skipped: "
-                f"{type(exc).__name__}: {exc}"
-            )
-            continue
-        found[name] = _Entry(origin, plugin=obj)
-    return found
+REGISTRY: Registry[Exporter] = Registry(
+    "exporter", ENTRY_POINT_GROUP, BUILTIN_EXPORTERS, _check,
+    entry_points=lambda: _entry_points(),
+)
 
 
 def refresh() -> None:
     """Forget the cached discovery; the next look-up scans the entry points again."""
-    _discover.cache_clear()
+    REGISTRY.refresh()
 
 
 def available_names() -> tuple[str, ...]:
     """Registered exporter names, sorted (unavailable built-ins included)."""
-    return tuple(sorted(_discover()))
+    return tuple(sorted(REGISTRY.names()))
 
 
 def _unknown(name: str) -> UnknownExporter:
@@ -177,16 +96,14 @@ def _unknown(name: str) -> UnknownExporter:
     )
 
 
-def _load(name: str, entry: _Entry) -> Exporter:
+def _load(name: str) -> Exporter:
     try:
-        obj = entry.load()
+        return REGISTRY.load(name)
     except ImportError as exc:  # a built-in whose optional dependency is missing
         raise UnknownExporter(
             f"export format {name!r} is not available here: {exc} "
             "(install the package it needs)"
         ) from exc
-    exporter = obj() if isinstance(obj, type) else obj
-    return cast("Exporter", exporter)
 
 
 def get_exporter(name: str) -> Exporter:
@@ -199,18 +116,17 @@ def get_exporter(name: str) -> Exporter:
         ones), or a built-in's optional dependency is missing.
     """
     key = name.strip().lower()
-    entry = _discover().get(key)
-    if entry is None:
+    if REGISTRY.get(key) is None:
         raise _unknown(name)
-    return _load(key, entry)
+    return _load(key)
 
 
 def list_exporters() -> tuple[ExporterInfo, ...]:
     """Every usable exporter, sorted by name; unavailable built-ins are logged and left out."""
     infos = []
-    for name, entry in sorted(_discover().items()):
+    for name, entry in sorted(REGISTRY.entries().items()):
         try:
-            exporter = _load(name, entry)
+            exporter = _load(name)
         except UnknownExporter as exc:
             logger.warning("%s", exc)
             continue
@@ -220,7 +136,9 @@ def list_exporters() -> tuple[ExporterInfo, ...]:
 
 __all__ = [
     "BUILTIN_EXPORTERS",
+    "BUILTIN_ORIGIN",
     "ENTRY_POINT_GROUP",
+    "REGISTRY",
     "ExporterInfo",
     "ExporterPluginWarning",
     "available_names",

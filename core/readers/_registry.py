@@ -1,27 +1,25 @@
-"""The reader registry: built-ins by lazy import path, plugins by entry point.
+"""The reader registry: ``manhattan_mesh.core.plugins.Registry`` for readers.
 
 Built-ins live in one table, :data:`BUILTIN_READERS`; adding a format is one
 module plus one line here. Third-party readers register under the
-``manhattan_mesh.readers`` entry-point group (as xarray's backends do): a
-plugin that fails to load is skipped with a ``RuntimeWarning``, and a plugin
-whose name clashes with a built-in is ignored, so installing a package can
-never change how a built-in format is read. Discovery runs once and is
-cached; :func:`refresh_readers` forgets it (tests, or after installing a
-plugin at run time).
+``manhattan_mesh.readers`` entry-point group (as xarray's backends do). The
+rules for broken and clashing plugins are the registry's, the same as for
+exporters: skipped with a :class:`~manhattan_mesh.core.plugins.PluginWarning`,
+and a built-in always wins, so installing a package can never change how a
+built-in format is read. Discovery runs once and is cached;
+:func:`refresh_readers` forgets it (tests, or after installing a plugin at
+run time).
 """
 
 from __future__ import annotations
 
-import functools
-import importlib
-import importlib.metadata
 import logging
-import warnings
 from dataclasses import dataclass
 from pathlib import PurePath
-from typing import Any, cast, get_args
+from typing import Any, get_args
 
 from manhattan_mesh.core.errors import UnsupportedFormat
+from manhattan_mesh.core.plugins import Registry
 from manhattan_mesh.core.readers._base import Reader, ReaderKind
 
 logger = logging.getLogger(__name__)
@@ -58,7 +56,7 @@ class ReaderInfo:
         File suffixes, lower case, with the dot.
     description : str
     origin : str
-        ``"builtin"``, or the distribution that provides the plugin.
+        ``"builtin"``, or ``"plugin (<distribution> <version>)"``.
     """
 
     name: str
@@ -74,14 +72,8 @@ class _Entry:
     origin: str
 
 
-def _load_object(path: str) -> Any:
-    module_name, _, attr = path.partition(":")
-    return getattr(importlib.import_module(module_name), attr)
-
-
-def _as_reader(obj: Any) -> Reader:
-    """Instantiate (when given a class) and check a reader; TypeError when it is not one."""
-    reader = obj() if isinstance(obj, type) else obj
+def _check(reader: Any) -> None:
+    """Raise TypeError unless ``reader`` (a class or an instance) is a reader."""
     name = getattr(reader, "name", None)
     if not isinstance(name, str) or not name or name != name.lower():
         raise TypeError(f"a reader needs a lower-case str 'name', got {name!r}")
@@ -101,67 +93,29 @@ def _as_reader(obj: Any) -> Reader:
     for method in ("accept", "read"):
         if not callable(getattr(reader, method, None)):
             raise TypeError(f"reader {name!r} has no callable {method!r}")
-    return cast(Reader, reader)
 
 
-def _entry_points() -> list[importlib.metadata.EntryPoint]:
-    """The installed ``manhattan_mesh.readers`` entry points (a seam for tests)."""
-    return list(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+REGISTRY: Registry[Reader] = Registry("reader", ENTRY_POINT_GROUP, BUILTIN_READERS, _check)
+_READERS: dict[str, _Entry] | None = None
 
 
-def _origin(entry_point: importlib.metadata.EntryPoint) -> str:
-    dist = getattr(entry_point, "dist", None)
-    name = getattr(dist, "name", None) if dist is not None else None
-    return str(name) if name else entry_point.value.partition(":")[0]
-
-
-@functools.lru_cache(maxsize=1)
 def available_readers() -> dict[str, _Entry]:
-    """Every usable reader by name: built-ins first, then plugins (cached)."""
-    readers: dict[str, _Entry] = {}
-    for name, path in BUILTIN_READERS.items():
-        reader = _as_reader(_load_object(path))
-        if reader.name != name:  # a programming error in this package, not a user's
-            raise RuntimeError(
-                f"{path} is registered as {name!r} but names itself {reader.name!r}"
-            )
-        readers[name] = _Entry(reader, "builtin")
+    """Every usable reader by name: built-ins first, then plugins (cached).
 
-    seen_values: set[str] = set()
-    for entry_point in _entry_points():
-        if entry_point.value in seen_values:  # the same plugin found twice on sys.path
-            continue
-        seen_values.add(entry_point.value)
-        origin = _origin(entry_point)
-        try:
-            reader = _as_reader(entry_point.load())
-        except Exception as exc:  # any failure in third-party code: skip the plugin
-            logger.debug("reader plugin %r failed to load", entry_point.value, exc_info=True)
-            warnings.warn(
-                f"skipping reader plugin {entry_point.name!r} ({entry_point.value}, from "
-                f"{origin}): it failed to load: {type(exc).__name__}: {exc}",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            continue
-        existing = readers.get(reader.name)
-        if existing is not None:
-            warnings.warn(
-                f"ignoring reader plugin {entry_point.value} from {origin}: the name "
-                f"{reader.name!r} is already taken by the {existing.origin} reader, "
-                "which is kept",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            continue
-        readers[reader.name] = _Entry(reader, origin)
-        logger.debug("registered reader plugin %r from %s", reader.name, origin)
-    return readers
+    Sniffing tries every reader, so all are loaded here.
+    """
+    global _READERS
+    if _READERS is None:
+        _READERS = {name: _Entry(REGISTRY.load(name), entry.origin)
+                    for name, entry in REGISTRY.entries().items()}
+    return _READERS
 
 
 def refresh_readers() -> None:
     """Forget the discovered readers; the next use discovers them again."""
-    available_readers.cache_clear()
+    global _READERS
+    REGISTRY.refresh()
+    _READERS = None
 
 
 def list_formats() -> list[ReaderInfo]:

@@ -22,6 +22,7 @@ from plyfile import PlyData, PlyElement
 from manhattan_mesh.core.camera import Intrinsics
 from manhattan_mesh.core.errors import InputTooLarge, InvalidInput, UnsupportedFormat
 from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+from manhattan_mesh.core.plugins import PluginWarning
 from manhattan_mesh.core.readers import (
     DEPTH_ENCODINGS,
     ENTRY_POINT_GROUP,
@@ -1065,7 +1066,7 @@ def install_plugins(monkeypatch):
 def test_plugin_registers_a_new_format(install_plugins):
     install_plugins(_FakeEntryPoint("foo", "foo_pkg:FooReader", _FooReader, _Dist("foo-pkg")))
     info = {i.name: i for i in list_formats()}["foo"]
-    assert (info.origin, info.suffixes, info.kind) == ("foo-pkg", (".foo",), "points")
+    assert (info.origin, info.suffixes, info.kind) == ("plugin (foo-pkg)", (".foo",), "points")
     points = _points(4)
     data = b"FOO\n" + points.astype("<f8").tobytes()
     np.testing.assert_array_equal(read_input(data, name="x.bin").points_input, points)
@@ -1093,7 +1094,7 @@ def test_broken_plugins_are_skipped_with_a_warning(install_plugins):
 
 def test_plugin_name_clash_keeps_the_builtin(install_plugins):
     install_plugins(_FakeEntryPoint("ply", "evil:Ply", _ClashingPly, _Dist("evil")))
-    with pytest.warns(RuntimeWarning, match="already taken by the builtin"):
+    with pytest.warns(PluginWarning, match="keeping the built-in"):
         infos = {i.name: i for i in list_formats()}
     assert infos["ply"].origin == "builtin"
     points = _points(10)
