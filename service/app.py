@@ -28,7 +28,7 @@ from manhattan_mesh.service.runner import Decoders, Dispatcher, job_limits
 from manhattan_mesh.service.schemas import Problem
 from manhattan_mesh.service.settings import Settings, get_settings
 from manhattan_mesh.service.state import ServiceState
-from manhattan_mesh.service.store import JobStore
+from manhattan_mesh.service.store import open_store
 
 logger = logging.getLogger(__name__)
 
@@ -88,7 +88,7 @@ def host_check(allowed: list[str]) -> Callable[
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service as an ASGI app; ``settings`` default to the environment's."""
     settings = settings if settings is not None else get_settings()
-    store = JobStore(settings.database_path, settings.data_dir)
+    store = open_store(settings.database_url or settings.database_path, settings.data_dir)
     metrics = Metrics()
     dispatcher = Dispatcher(
         store, settings.workers, settings.job_time_limit,

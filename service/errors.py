@@ -18,6 +18,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from manhattan_mesh.core.errors import ReconError
 from manhattan_mesh.service.limits import BodyTimeout
 from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE, problem, problem_of
+from manhattan_mesh.service.store import StoreUnavailable
 
 logger = logging.getLogger(__name__)
 
@@ -117,6 +118,14 @@ def install(app: FastAPI) -> None:
                       f"{', '.join(allowed)}")
         return problem_response(problem(exc.status_code, code, title, detail), request,
                                 headers or None)
+
+    @app.exception_handler(StoreUnavailable)
+    async def _store_unavailable(request: Request, exc: StoreUnavailable) -> JSONResponse:
+        logger.warning("%s", exc)
+        return problem_response(
+            problem(503, "database_unavailable", "Database unavailable",
+                    "the job database does not answer; retry in about 5 s"), request,
+            {"Retry-After": "5"})
 
     @app.exception_handler(BodyTimeout)
     async def _body_timeout(request: Request, exc: BodyTimeout) -> JSONResponse:

@@ -244,9 +244,10 @@ def build_openapi(app: FastAPI, auth_required: bool = False) -> dict[str, Any]:
             if "operationId" in operation:
                 operation["operationId"] = _route_name(operation["operationId"], path, method)
             responses = operation.setdefault("responses", {})
-            # What any request can get: a Host not allowed (400), a bug (500); and a
-            # body that stops arriving (408) where there is a body.
-            everywhere = (400, 408, 500) if method in ("post", "put", "patch") else (400, 500)
+            # What any request can get: a Host not allowed (400), a bug (500), the job
+            # database down (503); and a body that stops arriving (408) where there is one.
+            everywhere = ((400, 408, 500, 503) if method in ("post", "put", "patch")
+                          else (400, 500, 503))
             for status, entry in PROBLEMS(everywhere).items():
                 responses.setdefault(str(status), entry)
             if "422" in responses:

@@ -33,7 +33,7 @@ from typing import Any
 
 from manhattan_mesh.service import worker
 from manhattan_mesh.service.problems import problem, problem_of
-from manhattan_mesh.service.store import JobStore
+from manhattan_mesh.service.store import SqlJobStore, StoreUnavailable
 
 logger = logging.getLogger(__name__)
 
@@ -221,6 +221,12 @@ class Decoders:
             self._slots.release()
 
 
+#: How often the dispatcher looks at its children and the queue, s.
+TICK_S = 0.05
+#: How long it waits after a tick that failed (the database away, say), s.
+UNAVAILABLE_PAUSE_S = 1.0
+
+
 class SlotsBusy(Exception):
     """No process slot came free in time for an export (503 with Retry-After)."""
 
@@ -242,7 +248,7 @@ class Dispatcher:
     a service that died) are queued again, up to ``max_attempts`` starts.
     """
 
-    def __init__(self, store: JobStore, workers: int, time_limit: float,
+    def __init__(self, store: SqlJobStore, workers: int, time_limit: float,
                  limits: dict[str, int],
                  on_finish: Callable[[str, str, float], None] | None = None,
                  lease: float = 30.0, max_attempts: int = 3) -> None:
@@ -337,15 +343,20 @@ class Dispatcher:
 
     def _loop(self) -> None:
         while not self._stop.is_set():
+            pause = TICK_S
             try:
                 self._reap()
                 self._renew()
                 if time.monotonic() >= self._next_sweep:
                     self._sweep()
                 self._fill()
+            except StoreUnavailable as exc:  # the database is away: wait, then try again
+                logger.warning("dispatcher waits for the job database: %s", exc)
+                pause = UNAVAILABLE_PAUSE_S
             except Exception:  # the dispatcher must outlive any one failure
                 logger.exception("dispatcher tick failed")
-            self._wake.wait(0.05)
+                pause = UNAVAILABLE_PAUSE_S
+            self._wake.wait(pause)
             self._wake.clear()
 
     def _sweep(self) -> None:
@@ -382,24 +393,32 @@ class Dispatcher:
                     return  # a waiting export takes the next free slot
             if not self._slots.acquire(blocking=False):
                 return
-            record = self.store.claim_next(self.lease)
+            try:
+                record = self.store.claim_next(self.lease)
+            except BaseException:  # the database is away: the slot stays free
+                self._slots.release()
+                raise
             if record is None:
                 self._slots.release()
                 return
             assert record.lease_token is not None
             process = context().Process(  # type: ignore[attr-defined]
                 target=worker.run_job,
-                args=(str(self.store.database), str(self.store.data_dir), record.id,
+                args=(self.store.locator, str(self.store.data_dir), record.id,
                       self.limits, record.lease_token, lifeline()),
                 name=f"job-{record.id[:8]}", daemon=True,
             )
-            process.start()  # the first start waits for the forkserver's imports
-            self.store.renew(record.id, record.lease_token, self.lease)
-            logger.info("job %s started (attempt %d)", record.id, record.attempts)
+            try:
+                process.start()  # the first start waits for the forkserver's imports
+            except BaseException:
+                self._slots.release()  # the job's lease runs out and it is run again
+                raise
             now = time.monotonic()
             with self._lock:
                 self._running[record.id] = _Running(record.id, process, now,
-                                                    record.lease_token, now)
+                                                    record.lease_token, 0.0)
+            logger.info("job %s started (attempt %d)", record.id, record.attempts)
+            self._renew()  # at once: the start may have taken a while
 
     def _reap(self) -> None:
         now = time.monotonic()

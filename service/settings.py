@@ -45,6 +45,11 @@ class Settings(BaseSettings):
     database: Path | None = Field(
         None, description="The SQLite file of the jobs; default DATA_DIR/jobs.sqlite3."
     )
+    database_url: str | None = Field(
+        None, description="A PostgreSQL URL (postgresql://user@host:5432/db) for the jobs "
+        "instead of SQLite: every API process given the same URL and a DATA_DIR on storage "
+        "they all share serves and runs the same jobs.",
+    )
     workers: int = Field(2, ge=1, le=64, description="Reconstructions run at once (processes).")
     queue_size: int = Field(
         32, ge=1, description="Most jobs waiting to run; one more is refused with 503."
@@ -130,6 +135,15 @@ class Settings(BaseSettings):
                     raise ValueError("an API key must be at least 16 characters")
                 hashed.append(hash_key(key))
         return hashed
+
+    @field_validator("database_url")
+    @classmethod
+    def _postgres_url(cls, url: str | None) -> str | None:
+        if url is None or not url.strip():
+            return None
+        if not url.startswith(("postgresql://", "postgres://")):
+            raise ValueError("database_url must be a postgresql:// URL")
+        return url.strip()
 
     @field_validator("public_url")
     @classmethod

@@ -10,13 +10,13 @@ from manhattan_mesh.service.jobs import Jobs
 from manhattan_mesh.service.observability import Metrics
 from manhattan_mesh.service.runner import Decoders, Dispatcher
 from manhattan_mesh.service.settings import Settings
-from manhattan_mesh.service.store import JobStore
+from manhattan_mesh.service.store import SqlJobStore
 
 
 @dataclass
 class ServiceState:
     settings: Settings
-    store: JobStore
+    store: SqlJobStore
     dispatcher: Dispatcher
     metrics: Metrics
     decoders: Decoders

@@ -18,12 +18,13 @@ reported failed, and never runs twice at once.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sqlite3
 import time
 import uuid
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -104,7 +105,7 @@ class JobRecord:
         return self.status in ("succeeded", "failed")
 
 
-def _record(row: sqlite3.Row) -> JobRecord:
+def _record(row: Any) -> JobRecord:
     return JobRecord(
         id=row["id"], owner=row["owner"], status=row["status"], created_at=row["created_at"],
         input_name=row["input_name"], input_format=row["input_format"],
@@ -128,6 +129,10 @@ def _retries_exhausted(max_attempts: int) -> dict[str, Any]:
     )
 
 
+class StoreUnavailable(Exception):
+    """The job database does not answer (503 with Retry-After; readiness fails)."""
+
+
 class IdempotencyConflict(Exception):
     """An ``Idempotency-Key`` was used before with a different upload or parameters."""
 
@@ -136,37 +141,40 @@ class IdempotencyConflict(Exception):
         self.existing = existing
 
 
-class JobStore:
-    """Jobs in SQLite at ``database``, their files under ``data_dir/jobs``."""
+class SqlJobStore:
+    """Jobs in an SQL database, their files under ``data_dir/jobs``.
 
-    def __init__(self, database: Path, data_dir: Path) -> None:
-        self.database = Path(database)
+    The statements are written once, with ``?`` placeholders; a subclass
+    gives the connection and the few words its dialect spells differently.
+    ``locator`` is what a worker process opens the same store with
+    (:func:`open_store`).
+    """
+
+    #: Starts a transaction that takes the write lock at once.
+    BEGIN = "BEGIN"
+    #: The larger of two values.
+    GREATEST = "GREATEST"
+    #: Appended to the claim's sub-select: other claimers skip the row it locks.
+    CLAIM_LOCK = ""
+    #: Errors a unique index raises.
+    INTEGRITY_ERRORS: tuple[type[BaseException], ...] = ()
+
+    def __init__(self, locator: str, data_dir: Path) -> None:
+        self.locator = locator
         self.data_dir = Path(data_dir)
         self.jobs_dir = self.data_dir / "jobs"
 
-    # --- connections -----------------------------------------------------------------
+    def _connect(self) -> AbstractContextManager[Any]:
+        raise NotImplementedError
 
-    @contextmanager
-    def _connect(self) -> Iterator[sqlite3.Connection]:
-        connection = sqlite3.connect(self.database, timeout=30.0, isolation_level=None)
-        connection.row_factory = sqlite3.Row
-        try:
-            connection.execute("PRAGMA busy_timeout = 30000")
-            yield connection
-        finally:
-            connection.close()
+    def _create_schema(self, db: Any) -> None:
+        raise NotImplementedError
 
     def initialise(self) -> None:
-        """Create the folders, the table and WAL mode (idempotent)."""
+        """Create the folders and the table (idempotent)."""
         self.jobs_dir.mkdir(parents=True, exist_ok=True)
-        self.database.parent.mkdir(parents=True, exist_ok=True)
         with self._connect() as db:
-            db.execute("PRAGMA journal_mode = WAL")
-            db.executescript(SCHEMA)
-            present = {row["name"] for row in db.execute("PRAGMA table_info(jobs)")}
-            for name, sql_type in ADDED_COLUMNS:
-                if name not in present:  # a data folder from an earlier version
-                    db.execute(f"ALTER TABLE jobs ADD COLUMN {name} {sql_type}")
+            self._create_schema(db)
 
     def ping_database(self) -> None:
         """Raise unless the database answers."""
@@ -214,7 +222,7 @@ class JobStore:
                     f"VALUES ({', '.join(':' + c for c in COLUMNS)})",
                     values,
                 )
-            except sqlite3.IntegrityError:
+            except self.INTEGRITY_ERRORS:
                 if record.idempotency_key is None:
                     raise
                 existing = self.get_by_key(record.owner, record.idempotency_key)
@@ -234,7 +242,8 @@ class JobStore:
                 "UPDATE jobs SET status = 'running', started_at = ?, progress = 0, "
                 "stage = 'starting', attempts = attempts + 1, lease_token = ?, "
                 "lease_expires = ? "
-                "WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) "
+                f"WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1"
+                f"{self.CLAIM_LOCK}) "
                 "AND status = 'queued' RETURNING *",
                 (now, uuid.uuid4().hex, now + lease),
             ).fetchone()
@@ -264,7 +273,8 @@ class JobStore:
             cursor = db.execute(
                 "UPDATE jobs SET status = 'succeeded', finished_at = ?, progress = 1, "
                 "stage = 'done', timings_json = ?, lease_token = NULL, lease_expires = NULL "
-                "WHERE id = ? AND status = 'running' AND (? IS NULL OR lease_token = ?)",
+                "WHERE id = ? AND status = 'running' "
+                "AND (CAST(? AS TEXT) IS NULL OR lease_token = ?)",
                 (time.time(), json.dumps(timings, sort_keys=True), job_id, token, token),
             )
             return cursor.rowcount == 1
@@ -281,7 +291,7 @@ class JobStore:
                 "UPDATE jobs SET status = 'failed', finished_at = ?, "
                 "error_json = ?, timings_json = ?, lease_token = NULL, lease_expires = NULL "
                 "WHERE id = ? AND status IN ('queued', 'running') "
-                "AND (? IS NULL OR lease_token = ?)",
+                "AND (CAST(? AS TEXT) IS NULL OR lease_token = ?)",
                 (time.time(), json.dumps(problem, sort_keys=True),
                  json.dumps(timings or {}, sort_keys=True), job_id, token, token),
             )
@@ -297,9 +307,10 @@ class JobStore:
         """
         now = time.time() if now is None else now
         with self._connect() as db:
-            db.execute("BEGIN IMMEDIATE")
+            db.execute(self.BEGIN)
             for job_id in keep:  # renewed first, so what follows leaves them alone
-                db.execute("UPDATE jobs SET lease_expires = MAX(COALESCE(lease_expires, 0), ?) "
+                db.execute(f"UPDATE jobs SET lease_expires = {self.GREATEST}("
+                           "COALESCE(lease_expires, 0), ?) "
                            "WHERE id = ? AND status = 'running'", (now + 1.0, job_id))
             exhausted = db.execute(
                 "UPDATE jobs SET status = 'failed', finished_at = ?, error_json = ?, "
@@ -368,8 +379,8 @@ class JobStore:
 
     def count(self, owner: str) -> int:
         with self._connect() as db:
-            return int(db.execute("SELECT COUNT(*) FROM jobs WHERE owner = ?", (owner,))
-                       .fetchone()[0])
+            return int(db.execute("SELECT COUNT(*) AS n FROM jobs WHERE owner = ?", (owner,))
+                       .fetchone()["n"])
 
     def counts(self) -> dict[str, int]:
         """Jobs per status."""
@@ -377,3 +388,110 @@ class JobStore:
             rows = db.execute("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status").fetchall()
         found = {row["status"]: int(row["n"]) for row in rows}
         return {s: found.get(s, 0) for s in ("queued", "running", "succeeded", "failed")}
+
+
+class JobStore(SqlJobStore):
+    """Jobs in SQLite at ``database`` (WAL journal: workers write while the server reads)."""
+
+    BEGIN = "BEGIN IMMEDIATE"
+    GREATEST = "MAX"
+    INTEGRITY_ERRORS = (sqlite3.IntegrityError,)
+
+    def __init__(self, database: Path, data_dir: Path) -> None:
+        super().__init__(str(database), data_dir)
+        self.database = Path(database)
+
+    @contextmanager
+    def _connect(self) -> Iterator[sqlite3.Connection]:
+        connection = sqlite3.connect(self.database, timeout=30.0, isolation_level=None)
+        connection.row_factory = sqlite3.Row
+        try:
+            connection.execute("PRAGMA busy_timeout = 30000")
+            yield connection
+        finally:
+            connection.close()
+
+    def _create_schema(self, db: Any) -> None:
+        self.database.parent.mkdir(parents=True, exist_ok=True)
+        db.execute("PRAGMA journal_mode = WAL")
+        db.executescript(SCHEMA)
+        present = {row["name"] for row in db.execute("PRAGMA table_info(jobs)")}
+        for name, sql_type in ADDED_COLUMNS:
+            if name not in present:  # a data folder from an earlier version
+                db.execute(f"ALTER TABLE jobs ADD COLUMN {name} {sql_type}")
+
+
+#: The jobs table in PostgreSQL: SCHEMA's columns, with PostgreSQL's types.
+POSTGRES_SCHEMA = (
+    SCHEMA.replace("seq INTEGER PRIMARY KEY AUTOINCREMENT",
+                   "seq BIGINT GENERATED ALWAYS AS IDENTITY PRIMARY KEY")
+    .replace(" REAL", " DOUBLE PRECISION").replace(" INTEGER", " BIGINT")
+)
+
+
+class _Postgres:
+    """A psycopg connection that takes the statements' ``?`` placeholders."""
+
+    def __init__(self, connection: Any) -> None:
+        self.connection = connection
+
+    def execute(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> Any:
+        if isinstance(params, dict):
+            sql = re.sub(r":(\w+)", r"%(\1)s", sql)
+        else:
+            sql = sql.replace("?", "%s")
+        return self.connection.execute(sql, params)
+
+
+class PostgresJobStore(SqlJobStore):
+    """Jobs in PostgreSQL at ``url`` (``postgresql://user@host:port/db``), psycopg 3.
+
+    Every API process and worker of a distributed service opens the same
+    database; claims lock the row they take and skip rows others lock, so no
+    two processes claim one job.
+    """
+
+    CLAIM_LOCK = " FOR UPDATE SKIP LOCKED"
+
+    def __init__(self, url: str, data_dir: Path, connect_timeout: float = 5.0) -> None:
+        import psycopg
+
+        super().__init__(url, data_dir)
+        self.url = url
+        self.connect_timeout = connect_timeout
+        self.INTEGRITY_ERRORS = (psycopg.IntegrityError,)
+
+    @contextmanager
+    def _connect(self) -> Iterator[_Postgres]:
+        import psycopg
+        from psycopg.rows import dict_row
+
+        try:
+            connection = psycopg.connect(self.url, autocommit=True, row_factory=dict_row,
+                                         connect_timeout=max(1, round(self.connect_timeout)))
+        except psycopg.OperationalError as exc:
+            raise StoreUnavailable(f"the job database does not answer: {exc}") from exc
+        try:
+            yield _Postgres(connection)
+        except psycopg.OperationalError as exc:  # the connection was lost meanwhile
+            raise StoreUnavailable(f"the job database stopped answering: {exc}") from exc
+        finally:
+            connection.close()
+
+    def _create_schema(self, db: Any) -> None:
+        # One process creates the table at a time (API processes may start together).
+        db.execute("SELECT pg_advisory_lock(7263001)")
+        try:
+            for statement in POSTGRES_SCHEMA.split(";"):
+                if statement.strip():
+                    db.execute(statement)
+        finally:
+            db.execute("SELECT pg_advisory_unlock(7263001)")
+
+
+def open_store(locator: str | Path, data_dir: Path) -> SqlJobStore:
+    """The job store at ``locator``: a ``postgresql://`` URL, or an SQLite file's path."""
+    text = str(locator)
+    if text.startswith(("postgresql://", "postgres://")):
+        return PostgresJobStore(text, data_dir)
+    return JobStore(Path(text), data_dir)

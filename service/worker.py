@@ -33,7 +33,7 @@ from manhattan_mesh.core.readers import ReadLimits, read_input
 from manhattan_mesh.core.scene import Reconstruction
 from manhattan_mesh.service.observability import configure_logging, request_id_var
 from manhattan_mesh.service.problems import problem_of
-from manhattan_mesh.service.store import JobStore
+from manhattan_mesh.service.store import open_store
 
 logger = logging.getLogger(__name__)
 
@@ -190,7 +190,7 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
 
     hold_on(lifeline)
     configure_child_logging()
-    store = JobStore(Path(database), Path(data_dir))
+    store = open_store(database, Path(data_dir))
     record = store.get(job_id)
     if record is None:  # deleted meanwhile
         return

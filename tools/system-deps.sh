@@ -2,6 +2,8 @@
 # The Debian packages the project needs beyond Python, installed when missing.
 #   libgl1  pymeshlab (the detail meshes of core.solids) loads libGL.so.1
 #   curl    with --test: tests/examples runs examples/curl_session.sh
+#   postgresql  with --test: the distributed suite starts its own server
+#               (initdb and pg_ctl on 127.0.0.1; the package's own cluster is not used)
 # Node.js and npm (the glTF validator of the tests) come with the machine;
 # the tests install the validator itself (tools/gltf-validator, npm ci).
 set -eu
@@ -12,6 +14,9 @@ if ! { /sbin/ldconfig -p 2>/dev/null || ldconfig -p 2>/dev/null; } | grep -q 'li
 fi
 if [ "${1:-}" = "--test" ] && ! command -v curl >/dev/null 2>&1; then
     missing="$missing curl"
+fi
+if [ "${1:-}" = "--test" ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+    missing="$missing postgresql"
 fi
 [ -z "$missing" ] && exit 0
 

@@ -22,7 +22,8 @@ _DESCRIPTIONS = {
     415: "The upload is in no format the readers know, or not multipart/form-data.",
     422: "Invalid parameters or data.",
     500: "An unexpected error (a bug in the service), as a problem document.",
-    503: "The queue is full, or every decoder is busy; retry after the Retry-After "
+    503: "The queue is full, every decoder or worker is busy, or the job database does not "
+         "answer; retry after the Retry-After "
          "header's seconds.",
     504: "The export took longer than its time limit.",
 }

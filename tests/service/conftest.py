@@ -36,6 +36,7 @@ from manhattan_mesh.core.synthetic import QUICK_INTRINSICS, make_room, render_de
 from manhattan_mesh.service.app import create_app
 from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE, TYPE_PREFIX
 from manhattan_mesh.service.settings import Settings
+from tests.service._postgres import PostgresServer, postgres_server
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 KITCHEN = REAL / "7scenes_redkitchen_frame-000008.depth.png"
@@ -252,19 +253,51 @@ def _no_settings_from_the_environment() -> Iterator[None]:
         yield
 
 
+#: The job stores the API suite runs on: SQLite (the default run), and PostgreSQL
+#: (marked ``distributed``: the second run of the test command).
+STORES = ["sqlite", pytest.param("postgres", marks=pytest.mark.distributed)]
+
+
 @pytest.fixture(scope="session")
-def open_app(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Any]:
+def postgres() -> Iterator[PostgresServer]:
+    """A PostgreSQL server for the session (127.0.0.1, a free port)."""
+    try:
+        with postgres_server() as server:
+            yield server
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session", params=STORES)
+def store_kind(request: pytest.FixtureRequest) -> str:
+    """Which job store the apps of a test use."""
+    kind: str = request.param
+    return kind
+
+
+@pytest.fixture(scope="session")
+def open_app(tmp_path_factory: pytest.TempPathFactory, store_kind: str,
+             request: pytest.FixtureRequest) -> Callable[..., Any]:
     """``open_app(data_dir=None, **settings)``: a context manager giving an :class:`Api`.
 
-    Defaults: one worker, a fresh data folder. ``dispatch=False`` stops the
-    dispatcher once the app has started, so every accepted job stays queued.
+    Defaults: one worker, a fresh data folder, and the session's job store:
+    SQLite in the folder, or a PostgreSQL database of its own (the same one
+    each time the same folder is opened again, as a restarted service would).
+    ``dispatch=False`` stops the dispatcher once the app has started, so
+    every accepted job stays queued.
     """
     counter = itertools.count()
+    databases: dict[Path, str] = {}
 
     @contextlib.contextmanager
     def open_(data_dir: Path | None = None, dispatch: bool = True,
               key: str | None = None, **overrides: Any) -> Iterator[Api]:
         folder = data_dir or tmp_path_factory.mktemp(f"service{next(counter)}")
+        if store_kind == "postgres" and "database_url" not in overrides:
+            server: PostgresServer = request.getfixturevalue("postgres")
+            if folder not in databases:
+                databases[folder] = server.database()
+            overrides["database_url"] = databases[folder]
         settings = Settings(**{"data_dir": folder, "workers": 1, **overrides})
         app = create_app(settings)
         with TestClient(app) as client:

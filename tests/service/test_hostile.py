@@ -289,3 +289,13 @@ def test_a_slow_but_steady_body_is_not_cut_off(tmp_path: Path) -> None:
             while chunk := sock.recv(65536):
                 answer += chunk
         assert answer.startswith(b"HTTP/1.1 202"), answer[:300]
+
+
+def test_the_openapi_upload_example_is_accepted(idle_api: Any) -> None:
+    document = idle_api.get("/openapi.json").json()
+    (example,) = document["components"]["schemas"]["ReconstructionUpload"]["examples"]
+    fields = {k: str(v) for k, v in example.items() if k != "file"}
+    response = idle_api.post("/v1/reconstructions", data=fields, files={
+        "file": ("file", example["file"].encode(), "application/octet-stream")})
+    assert response.status_code == 202, response.text
+    assert response.json()["input"]["format"] == "xyz"

@@ -1,27 +1,39 @@
 """Leases on running jobs: who may finish a job, when it runs again, when it stops trying.
 
 The store alone (no app, no processes), so each rule is checked on its own
-with a clock the test sets.
+with a clock the test sets; on SQLite, and on PostgreSQL (``distributed``).
 """
 
 from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from manhattan_mesh.service.store import JobRecord, JobStore
+from manhattan_mesh.service.store import JobRecord, JobStore, PostgresJobStore, SqlJobStore
 
 
-def _store(tmp_path: Path) -> JobStore:
-    store = JobStore(tmp_path / "jobs.sqlite3", tmp_path)
-    store.initialise()
-    return store
+@pytest.fixture
+def make_store(store_kind: str, request: pytest.FixtureRequest
+               ) -> Callable[[Path], SqlJobStore]:
+    def make(tmp_path: Path) -> SqlJobStore:
+        store: SqlJobStore
+        if store_kind == "postgres":
+            server = request.getfixturevalue("postgres")
+            store = PostgresJobStore(server.database(), tmp_path)
+        else:
+            store = JobStore(tmp_path / "jobs.sqlite3", tmp_path)
+        store.initialise()
+        return store
+
+    return make
 
 
-def _queue(store: JobStore, n: int = 1) -> list[str]:
+def _queue(store: SqlJobStore, n: int = 1) -> list[str]:
     ids = []
     for i in range(n):
         record = JobRecord(
@@ -33,8 +45,9 @@ def _queue(store: JobStore, n: int = 1) -> list[str]:
     return ids
 
 
-def test_only_the_lease_holder_finishes_a_job(tmp_path: Path) -> None:
-    store = _store(tmp_path)
+def test_only_the_lease_holder_finishes_a_job(
+        tmp_path: Path, make_store: Any) -> None:
+    store = make_store(tmp_path)
     (job_id,) = _queue(store)
     first = store.claim_next(lease=10.0)
     assert first is not None and first.lease_token is not None
@@ -49,8 +62,9 @@ def test_only_the_lease_holder_finishes_a_job(tmp_path: Path) -> None:
     assert done is not None and done.status == "succeeded" and done.lease_token is None
 
 
-def test_a_live_lease_is_left_alone_and_an_expired_one_runs_again(tmp_path: Path) -> None:
-    store = _store(tmp_path)
+def test_a_live_lease_is_left_alone_and_an_expired_one_runs_again(
+        tmp_path: Path, make_store: Any) -> None:
+    store = make_store(tmp_path)
     (job_id,) = _queue(store)
     first = store.claim_next(lease=30.0)
     assert first is not None and first.lease_token is not None
@@ -66,8 +80,9 @@ def test_a_live_lease_is_left_alone_and_an_expired_one_runs_again(tmp_path: Path
     assert store.succeed(job_id, {}, token=again.lease_token)
 
 
-def test_a_job_whose_worker_keeps_dying_fails_with_retries_exhausted(tmp_path: Path) -> None:
-    store = _store(tmp_path)
+def test_a_job_whose_worker_keeps_dying_fails_with_retries_exhausted(
+        tmp_path: Path, make_store: Any) -> None:
+    store = make_store(tmp_path)
     (job_id,) = _queue(store)
     later = time.time()
     for attempt in (1, 2, 3):
@@ -84,8 +99,9 @@ def test_a_job_whose_worker_keeps_dying_fails_with_retries_exhausted(tmp_path: P
     assert store.claim_next(lease=5.0) is None
 
 
-def test_release_queues_only_running_jobs(tmp_path: Path) -> None:
-    store = _store(tmp_path)
+def test_release_queues_only_running_jobs(
+        tmp_path: Path, make_store: Any) -> None:
+    store = make_store(tmp_path)
     running, done = _queue(store, 2)
     for _ in range(2):
         assert store.claim_next(lease=5.0) is not None
@@ -117,9 +133,10 @@ def test_a_data_folder_from_before_leases_is_upgraded(tmp_path: Path) -> None:
     assert store.get("old").status == "queued"  # type: ignore[union-attr]
 
 
-def test_a_sweep_keeps_the_jobs_its_caller_runs(tmp_path: Path) -> None:
+def test_a_sweep_keeps_the_jobs_its_caller_runs(
+        tmp_path: Path, make_store: Any) -> None:
     """A dispatcher's own job is never requeued under it, however late its renewal."""
-    store = _store(tmp_path)
+    store = make_store(tmp_path)
     mine, lost = _queue(store, 2)
     for _ in range(2):
         assert store.claim_next(lease=1.0) is not None
