@@ -23,7 +23,7 @@ COPY core ./core
 COPY exporters ./exporters
 COPY service ./service
 COPY manhattan_mesh ./manhattan_mesh
-RUN pip install . && rm -rf /src/build
+RUN pip install ".[distributed]" && rm -rf /src/build
 
 USER manhattan
 WORKDIR /home/manhattan

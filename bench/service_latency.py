@@ -13,10 +13,17 @@ per second and the p50/p95/p99 of the end-to-end latency. ``--soak N`` then
 posts N more and prints the resident memory of the server and its worker
 processes (the whole process tree, from ``/proc``) before and after.
 
+With ``--distributed`` it runs the distributed mode (one API process, a
+PostgreSQL and a Redis of its own, started as the tests start them) with one
+Celery worker process and then with two, ``--clients`` (the largest given,
+default 4) posting ``--requests`` frames each time: requests per second, the
+p95, and the ratio of two workers to one.
+
 Usage::
 
     python bench/service_latency.py --repeat 5
     python bench/service_latency.py --clients 1 4 8 --requests 40 --soak 1000
+    python bench/service_latency.py --distributed --clients 4 --requests 24
 """
 
 from __future__ import annotations
@@ -58,13 +65,14 @@ def _median(values: list[float]) -> str:
     return f"{statistics.median(values):8.1f}" if values else "       -"
 
 
-def _start(workers: int) -> tuple[subprocess.Popen[bytes], str, Path]:
-    data_dir = Path(tempfile.mkdtemp(prefix="mm-latency-"))
+def _start(workers: int, env: dict[str, str] | None = None,
+           data_dir: Path | None = None) -> tuple[subprocess.Popen[bytes], str, Path]:
+    data_dir = data_dir or Path(tempfile.mkdtemp(prefix="mm-latency-"))
     port = _free_port()
     server = subprocess.Popen(
         [str(Path(sys.executable).parent / "manhattan-mesh"), "serve", "--port", str(port),
          "--data-dir", str(data_dir), "--workers", str(workers)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, **(env or {})},
     )
     base = f"http://127.0.0.1:{port}"
     with httpx.Client(base_url=base, timeout=10) as client:
@@ -198,6 +206,50 @@ def run(repeat: int) -> list[str]:
     return lines
 
 
+def _rate(base: str, clients: int, requests: int) -> tuple[float, float]:
+    """Requests per second and p95 latency of ``requests`` frames from ``clients`` threads."""
+    started = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(clients) as pool:
+        latencies = list(pool.map(lambda _: _post_frame(base), range(requests)))
+    return requests / (time.perf_counter() - started), _percentile(latencies, 95)
+
+
+def distributed(clients: int, requests: int) -> list[str]:
+    """Throughput of the distributed mode with one Celery worker, then two."""
+    sys.path.insert(0, str(REPO))
+    from tests.service._postgres import postgres_server
+    from tests.service._redis import redis_server
+
+    lines = [f"Distributed mode: the kitchen depth frame, {clients} clients, {requests} "
+             "requests per row, one API process, Redis and PostgreSQL on this host", "",
+             "| Celery workers | requests/s | p95 s |", "| --- | --- | --- |"]
+    rates = []
+    with postgres_server() as postgres, redis_server() as redis:
+        for n_workers in (1, 2):
+            data_dir = Path(tempfile.mkdtemp(prefix="mm-distributed-"))
+            env = {"MANHATTAN_MESH_DATABASE_URL": postgres.database(),
+                   "MANHATTAN_MESH_BROKER_URL": redis.url,
+                   "MANHATTAN_MESH_DATA_DIR": str(data_dir)}
+            server, base, _ = _start(1, env, data_dir)
+            workers = [subprocess.Popen(
+                [str(Path(sys.executable).parent / "manhattan-mesh"), "worker",
+                 "--concurrency", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                env={**os.environ, **env}, start_new_session=True) for _ in range(n_workers)]
+            try:
+                for _ in range(n_workers):  # warm every worker once
+                    _post_frame(base)
+                rate, p95 = _rate(base, clients, requests)
+                rates.append(rate)
+                lines.append(f"| {n_workers} | {rate:.2f} | {p95:.2f} |")
+            finally:
+                for worker in workers:
+                    os.killpg(worker.pid, signal.SIGTERM)
+                    worker.wait(timeout=30)
+                _stop(server, data_dir)
+    lines += ["", f"Two workers / one: {rates[1] / rates[0]:.2f}x"]
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
@@ -207,8 +259,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="server workers (2)")
     parser.add_argument("--soak", type=int, default=0, metavar="N",
                         help="then N more requests, and the memory before and after")
+    parser.add_argument("--distributed", action="store_true",
+                        help="the distributed mode with 1 and then 2 Celery workers")
     args = parser.parse_args(argv)
-    if args.clients:
+    if args.distributed:
+        print("\n".join(distributed(max(args.clients or [4]), args.requests)))
+    elif args.clients:
         print("\n".join(concurrency(args.clients, args.requests, args.workers, args.soak)))
     else:
         print("\n".join(run(args.repeat)))

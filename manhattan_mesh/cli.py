@@ -296,23 +296,12 @@ def _cmd_sample(args: argparse.Namespace) -> int:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    import os
-
     import uvicorn
 
     from manhattan_mesh.service.observability import configure_logging
-    from manhattan_mesh.service.settings import Settings, get_settings
 
-    overrides = {"host": args.host, "port": args.port, "workers": args.workers,
-                 "data_dir": args.data_dir}
-    for name, value in overrides.items():
-        if value is not None:
-            os.environ[f"MANHATTAN_MESH_{name.upper()}"] = str(value)
-    get_settings.cache_clear()
-    try:
-        settings = Settings()
-    except Exception as exc:  # pydantic's ValidationError: a bad setting
-        raise InvalidInput(f"invalid service settings: {exc}") from exc
+    settings = _service_settings({"host": args.host, "port": args.port,
+                                  "workers": args.workers, "data_dir": args.data_dir})
     configure_logging(args.log_level)
     host = settings.host
     if not settings.auth_required and host not in ("127.0.0.1", "localhost", "::1"):
@@ -324,6 +313,44 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     uvicorn.run("manhattan_mesh.service.app:create_app", factory=True, host=host,
                 port=settings.port, log_config=None, access_log=False,
                 timeout_graceful_shutdown=10)
+    return 0
+
+
+def _service_settings(overrides: Mapping[str, Any]) -> Any:
+    """The service's settings, the command's options winning over the environment."""
+    import os
+
+    from manhattan_mesh.service.settings import Settings, get_settings
+
+    for name, value in overrides.items():
+        if value is not None:
+            os.environ[f"MANHATTAN_MESH_{name.upper()}"] = str(value)
+    get_settings.cache_clear()
+    try:
+        return Settings()
+    except Exception as exc:  # pydantic's ValidationError: a bad setting
+        raise InvalidInput(f"invalid service settings: {exc}") from exc
+
+
+def _cmd_worker(args: argparse.Namespace) -> int:
+    from manhattan_mesh.service.distributed import QUEUE, make_celery
+    from manhattan_mesh.service.observability import configure_logging
+
+    settings = _service_settings({"data_dir": args.data_dir})
+    if settings.broker_url is None:
+        raise InvalidInput("manhattan-mesh worker needs MANHATTAN_MESH_BROKER_URL (redis://...) "
+                           "and MANHATTAN_MESH_DATABASE_URL (postgresql://...)")
+    if args.concurrency is not None and args.concurrency < 1:
+        raise InvalidInput(f"--concurrency must be at least 1, got {args.concurrency}")
+    configure_logging(args.log_level)
+    concurrency = args.concurrency or settings.workers
+    logger.info("manhattan-mesh %s worker: %d process(es), broker %s, data in %s", _version(),
+                concurrency, settings.broker_url.split("@")[-1], settings.data_dir)
+    make_celery(settings).worker_main([
+        "worker", "--pool", "prefork", "--concurrency", str(concurrency), "--queues", QUEUE,
+        "--loglevel", args.log_level.upper(), "--without-gossip", "--without-mingle",
+        "--without-heartbeat",
+    ])
     return 0
 
 
@@ -513,6 +540,20 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--log-level", default="info",
                        choices=("debug", "info", "warning", "error"))
     serve.set_defaults(handler=_cmd_serve)
+
+    worker = commands.add_parser(
+        "worker", help="run a Celery worker of the distributed service",
+        description="Run a Celery worker (prefork, late acks, prefetch 1, time limits) that "
+        "takes jobs from MANHATTAN_MESH_BROKER_URL and keeps them in "
+        "MANHATTAN_MESH_DATABASE_URL; MANHATTAN_MESH_DATA_DIR must be storage the API "
+        "processes share.",
+    )
+    worker.add_argument("--concurrency", type=int, default=None, metavar="N",
+                        help="jobs at once (worker processes; default: MANHATTAN_MESH_WORKERS)")
+    worker.add_argument("--data-dir", type=Path, help="the shared data folder")
+    worker.add_argument("--log-level", default="info",
+                        choices=("debug", "info", "warning", "error"))
+    worker.set_defaults(handler=_cmd_worker)
     return parser
 
 

@@ -18,7 +18,7 @@ from fastapi import FastAPI, Request, Response
 from fastapi.middleware.cors import CORSMiddleware
 
 from manhattan_mesh.service import errors
-from manhattan_mesh.service.jobs import EmbeddedExecutor, Jobs, LocalArtifacts
+from manhattan_mesh.service.jobs import EmbeddedExecutor, Executor, Jobs, LocalArtifacts
 from manhattan_mesh.service.limits import BodyLimit
 from manhattan_mesh.service.observability import Metrics, request_middleware
 from manhattan_mesh.service.openapi import build_openapi
@@ -98,14 +98,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     decoders = Decoders(settings.max_decodes, settings.decode_time_limit,
                         settings.decode_memory_bytes)
-    jobs = Jobs(settings, store, LocalArtifacts(store.jobs_dir),
-                EmbeddedExecutor(dispatcher, decoders))
+    executor: Executor
+    if settings.broker_url is not None:
+        from manhattan_mesh.service.distributed import CeleryExecutor
+
+        executor = CeleryExecutor(settings, store, decoders, on_finish=metrics.job_finished)
+    else:
+        executor = EmbeddedExecutor(dispatcher, decoders)
+    jobs = Jobs(settings, store, LocalArtifacts(store.jobs_dir), executor)
     state = ServiceState(settings, store, dispatcher, metrics, decoders, jobs)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store.initialise()
-        dispatcher.start()
+        executor.start()
         logger.info("serving jobs from %s (%d workers, queue %d)", settings.data_dir,
                     settings.workers, settings.queue_size)
         if not settings.auth_required:
@@ -114,7 +120,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
-            dispatcher.stop()
+            executor.stop()
 
     app = FastAPI(
         title="manhattan-mesh", version=_version(), description=DESCRIPTION,

@@ -122,11 +122,14 @@ class ArtifactStore(Protocol):
 class Executor(Protocol):
     """Where uploads are decoded and jobs and exports run."""
 
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
     @property
     def alive(self) -> bool: ...
+    def checks(self) -> dict[str, str]: ...
     def decode(self, path: Path, request: dict[str, Any], limits: dict[str, int],
                name: str) -> str: ...
-    def queued(self) -> None: ...
+    def queued(self, job_id: str) -> None: ...
     def cancel(self, job_id: str) -> None: ...
     def export(self, job_dir: Path, exporter: str, options: dict[str, Any], out: Path,
                time_limit: float) -> None: ...
@@ -196,9 +199,19 @@ class EmbeddedExecutor:
         self.dispatcher = dispatcher
         self.decoders = decoders
 
+    def start(self) -> None:
+        self.dispatcher.start()
+
+    def stop(self) -> None:
+        self.dispatcher.stop()
+
     @property
     def alive(self) -> bool:
         return self.dispatcher.alive
+
+    def checks(self) -> dict[str, str]:
+        """Readiness: the dispatcher runs."""
+        return {"dispatcher": "ok" if self.alive else "not running"}
 
     def decode(self, path: Path, request: dict[str, Any], limits: dict[str, int],
                name: str) -> str:
@@ -210,7 +223,7 @@ class EmbeddedExecutor:
             raise Busy("decoders_busy", "Busy decoding", f"{exc}; retry in about 1 s",
                        1) from None
 
-    def queued(self) -> None:
+    def queued(self, job_id: str) -> None:
         self.dispatcher.notify()
 
     def cancel(self, job_id: str) -> None:
@@ -331,7 +344,7 @@ class Jobs:
             self.artifacts.remove(job_id)
             raise
         if created:
-            self.executor.queued()
+            self.executor.queued(stored.id)
         else:
             self.artifacts.remove(job_id)
         return stored, created

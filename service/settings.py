@@ -11,7 +11,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 #: Prefix of a key given already hashed: ``sha256:<64 hex digits>``.
@@ -49,6 +49,18 @@ class Settings(BaseSettings):
         None, description="A PostgreSQL URL (postgresql://user@host:5432/db) for the jobs "
         "instead of SQLite: every API process given the same URL and a DATA_DIR on storage "
         "they all share serves and runs the same jobs.",
+    )
+    broker_url: str | None = Field(
+        None, description="A Redis URL (redis://host:6379/0): jobs go to Celery workers "
+        "(`manhattan-mesh worker`) through this broker instead of this process's own; needs "
+        "DATABASE_URL and a DATA_DIR every host shares.",
+    )
+    worker_max_jobs: int = Field(
+        50, ge=1, description="Jobs a Celery worker process runs before it is replaced.",
+    )
+    reannounce_after: float = Field(
+        30.0, gt=0, description="Distributed mode: a job queued this long (s) is sent to the "
+        "broker again (a message lost with a broker restart; duplicates are harmless).",
     )
     workers: int = Field(2, ge=1, le=64, description="Reconstructions run at once (processes).")
     queue_size: int = Field(
@@ -144,6 +156,22 @@ class Settings(BaseSettings):
         if not url.startswith(("postgresql://", "postgres://")):
             raise ValueError("database_url must be a postgresql:// URL")
         return url.strip()
+
+    @field_validator("broker_url")
+    @classmethod
+    def _redis_url(cls, url: str | None) -> str | None:
+        if url is None or not url.strip():
+            return None
+        if not url.startswith(("redis://", "rediss://")):
+            raise ValueError("broker_url must be a redis:// URL")
+        return url.strip()
+
+    @model_validator(mode="after")
+    def _broker_needs_database(self) -> Settings:
+        if self.broker_url is not None and self.database_url is None:
+            raise ValueError("broker_url needs database_url: the workers keep the jobs in "
+                             "PostgreSQL")
+        return self
 
     @field_validator("public_url")
     @classmethod

@@ -249,6 +249,28 @@ class SqlJobStore:
             ).fetchone()
         return _record(row) if row is not None else None
 
+    def claim(self, job_id: str, lease: float) -> JobRecord | None:
+        """Job ``job_id`` if it is queued, now running under a new lease; else None
+        (taken by another worker, done, or deleted)."""
+        now = time.time()
+        with self._connect() as db:
+            row = db.execute(
+                "UPDATE jobs SET status = 'running', started_at = ?, progress = 0, "
+                "stage = 'starting', attempts = attempts + 1, lease_token = ?, "
+                "lease_expires = ? WHERE id = ? AND status = 'queued' RETURNING *",
+                (now, uuid.uuid4().hex, now + lease, job_id),
+            ).fetchone()
+        return _record(row) if row is not None else None
+
+    def queued_before(self, created_before: float, limit: int = 1000) -> list[str]:
+        """Ids of queued jobs created before ``created_before`` (time.time()), oldest first."""
+        with self._connect() as db:
+            rows = db.execute(
+                "SELECT id FROM jobs WHERE status = 'queued' AND created_at < ? "
+                "ORDER BY seq LIMIT ?", (created_before, limit),
+            ).fetchall()
+        return [row["id"] for row in rows]
+
     def renew(self, job_id: str, token: str, lease: float) -> bool:
         """Extend the lease ``token`` holds by ``lease`` s from now; False if it holds none."""
         with self._connect() as db:

@@ -32,7 +32,7 @@ from manhattan_mesh.core.errors import InputTooLarge, ReconError
 from manhattan_mesh.core.readers import ReadLimits, read_input
 from manhattan_mesh.core.scene import Reconstruction
 from manhattan_mesh.service.observability import configure_logging, request_id_var
-from manhattan_mesh.service.problems import problem_of
+from manhattan_mesh.service.problems import problem, problem_of
 from manhattan_mesh.service.store import open_store
 
 logger = logging.getLogger(__name__)
@@ -225,7 +225,12 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
         else:
             logger.exception("job %s failed", job_id)
         timings["total_ms"] = round(1000 * (time.perf_counter() - started), 2)
-        store.fail(job_id, problem_of(exc), timings, token)
+        document = problem_of(exc)
+        if type(exc).__name__ == "SoftTimeLimitExceeded":  # a Celery worker's time limit
+            document = problem(504, "time_limit", "Time limit exceeded",
+                               f"the reconstruction took longer than its time limit and was "
+                               f"stopped after {timings['total_ms'] / 1000:.0f} s")
+        store.fail(job_id, document, timings, token)
 
 
 def run_export(job_dir: str, name: str, options: dict[str, Any], out_path: str) -> int:

@@ -2,8 +2,9 @@
 # The Debian packages the project needs beyond Python, installed when missing.
 #   libgl1  pymeshlab (the detail meshes of core.solids) loads libGL.so.1
 #   curl    with --test: tests/examples runs examples/curl_session.sh
-#   postgresql  with --test: the distributed suite starts its own server
-#               (initdb and pg_ctl on 127.0.0.1; the package's own cluster is not used)
+#   postgresql    with --test: the distributed suites start their own server
+#                 (initdb and pg_ctl on 127.0.0.1; the package's own cluster is not used)
+#   redis-server  with --test: the Celery suite starts its own broker (127.0.0.1)
 # Node.js and npm (the glTF validator of the tests) come with the machine;
 # the tests install the validator itself (tools/gltf-validator, npm ci).
 set -eu
@@ -17,6 +18,9 @@ if [ "${1:-}" = "--test" ] && ! command -v curl >/dev/null 2>&1; then
 fi
 if [ "${1:-}" = "--test" ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
     missing="$missing postgresql"
+fi
+if [ "${1:-}" = "--test" ] && ! command -v redis-server >/dev/null 2>&1; then
+    missing="$missing redis-server"
 fi
 [ -z "$missing" ] && exit 0
 

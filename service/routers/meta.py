@@ -55,7 +55,8 @@ def healthz() -> Health:
             responses={503: {"model": Readiness, "description": "Not ready"}},
             summary="Readiness")
 def readyz(state: State) -> JSONResponse:
-    """The database answers, the data folder is writable and the dispatcher runs."""
+    """The database answers, the data folder is writable and jobs can run (the dispatcher;
+    in the distributed mode the sweeper and the broker)."""
     checks: dict[str, str] = {}
     counts = {"queued": 0, "running": 0}
     for name, probe in (("database", state.store.ping_database),
@@ -67,7 +68,7 @@ def readyz(state: State) -> JSONResponse:
             checks[name] = f"{type(exc).__name__}: {exc}"
     if checks["database"] == "ok":
         counts = state.store.counts()
-    checks["dispatcher"] = "ok" if state.dispatcher.alive else "not running"
+    checks.update(state.jobs.executor.checks())
     ready = all(v == "ok" for v in checks.values())
     body = Readiness(status="ready" if ready else "not ready", checks=checks,
                      queued=counts["queued"], running=counts["running"])

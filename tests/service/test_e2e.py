@@ -240,8 +240,11 @@ def test_a_crashed_service_runs_its_unfinished_jobs_again(tmp_path: Path) -> Non
             before = {i: client.get(f"/v1/reconstructions/{i}").json()["status"] for i in ids}
             children = first.descendants()  # the forkserver and the running job's worker
         assert len(children) >= 2, children
-        assert first.kill() == -signal.SIGKILL
-        # The server's processes die with it: no orphan goes on writing to the job.
+        # The server's process alone, as the kernel's OOM killer would: its children
+        # are left to die by themselves (a parent-death signal and the lifeline).
+        first.process.kill()
+        assert first.process.wait(10) == -signal.SIGKILL
+        # No orphan goes on writing to the job.
         deadline = time.monotonic() + 10
         while alive := [pid for pid in children if _running(pid)]:
             assert time.monotonic() < deadline, f"orphans still alive: {alive}"

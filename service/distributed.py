@@ -1,0 +1,213 @@
+"""The distributed mode: jobs run by Celery workers from a Redis broker, state in PostgreSQL.
+
+With ``MANHATTAN_MESH_BROKER_URL`` (``redis://...``) and
+``MANHATTAN_MESH_DATABASE_URL`` (``postgresql://...``) set, and a data folder
+every host shares:
+
+- ``manhattan-mesh serve`` takes uploads, decodes and checks them in its own
+  children (as embedded), stores the job in PostgreSQL and sends its id to
+  the broker (:class:`CeleryExecutor`). Exports run in the API host's
+  children, bounded by its ``workers`` slots.
+- ``manhattan-mesh worker`` runs a Celery worker (prefork, late acks,
+  prefetch 1, soft and hard time limits, recycled after a number of jobs).
+  Its task (:func:`run_job_task`) claims the job by id under a lease, renews
+  the lease while it runs, and records the result only while it holds it.
+- The broker carries only "job X is queued"; PostgreSQL is the truth. Each
+  API process's sweeper queues again jobs whose lease ran out (their worker
+  died), fails those started too often, and announces again jobs queued
+  longer than ``reannounce_after`` (a message lost with a broker restart):
+  a duplicate message is harmless, as only one claim of a queued job wins.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from manhattan_mesh.service import worker
+from manhattan_mesh.service.jobs import Busy, Refused
+from manhattan_mesh.service.runner import (
+    ChildFailed,
+    Decoders,
+    DecodersBusy,
+    Dispatcher,
+    SlotsBusy,
+    job_limits,
+)
+from manhattan_mesh.service.settings import Settings, get_settings
+from manhattan_mesh.service.store import SqlJobStore, StoreUnavailable, open_store
+
+logger = logging.getLogger(__name__)
+
+#: The task's name and the queue it goes on.
+TASK = "manhattan_mesh.run_job"
+QUEUE = "manhattan_mesh"
+#: Longest an export waits for a free slot on the API host, s.
+EXPORT_SLOT_WAIT = 30.0
+
+
+def make_celery(settings: Settings) -> Any:
+    """The Celery app of ``settings`` (its broker, limits and task)."""
+    from celery import Celery
+
+    app = Celery("manhattan_mesh", broker=settings.broker_url, set_as_current=False)
+    app.conf.update(
+        task_acks_late=True,  # a message is acknowledged once its job is done
+        task_reject_on_worker_lost=True,  # a worker that dies leaves its message queued
+        worker_prefetch_multiplier=1,
+        task_soft_time_limit=settings.job_time_limit,
+        task_time_limit=settings.job_time_limit + 30,
+        worker_max_tasks_per_child=settings.worker_max_jobs,
+        task_default_queue=QUEUE,
+        task_ignore_result=True,
+        broker_connection_retry_on_startup=True,
+        broker_transport_options={"visibility_timeout": max(3600, 4 * settings.job_time_limit)},
+        worker_hijack_root_logger=False,
+    )
+    app.task(name=TASK)(run_job_task)
+    return app
+
+
+def run_job_task(job_id: str) -> None:
+    """Run job ``job_id`` in this worker, if it is still queued (Celery task)."""
+    settings = get_settings()
+    assert settings.database_url is not None
+    store = open_store(settings.database_url, settings.data_dir)
+    record = store.claim(job_id, settings.job_lease)
+    if record is None:  # taken by another worker, done, or deleted: nothing to do
+        return
+    assert record.lease_token is not None
+    token = record.lease_token
+    stop = threading.Event()
+
+    def renew() -> None:
+        while not stop.wait(settings.job_lease / 3):
+            try:
+                if not store.renew(job_id, token, settings.job_lease):
+                    logger.warning("job %s lost its lease; its result will be dropped", job_id)
+                    return
+            except StoreUnavailable as exc:
+                logger.warning("could not renew the lease of job %s: %s", job_id, exc)
+
+    renewer = threading.Thread(target=renew, name=f"lease-{job_id[:8]}", daemon=True)
+    renewer.start()
+    logger.info("job %s started (attempt %d)", job_id, record.attempts)
+    try:
+        worker.run_job(settings.database_url, str(settings.data_dir), job_id,
+                       job_limits(settings.max_upload_bytes, settings.max_points,
+                                  settings.max_pixels), token)
+    finally:
+        stop.set()
+        renewer.join(timeout=5)
+
+
+class CeleryExecutor:
+    """Jobs to the broker; uploads decoded and exports made on this host."""
+
+    def __init__(self, settings: Settings, store: SqlJobStore, decoders: Decoders,
+                 on_finish: Any = None) -> None:
+        self.settings = settings
+        self.store = store
+        self.decoders = decoders
+        self.celery = make_celery(settings)
+        #: Process slots for exports only (its loop never runs: jobs go to the broker).
+        self.exports = Dispatcher(store, settings.workers, settings.job_time_limit, {})
+        self.on_finish = on_finish
+        self._announced: dict[str, float] = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # --- life cycle ------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._loop, name="sweeper", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def checks(self) -> dict[str, str]:
+        checks = {"sweeper": "ok" if self.alive else "not running"}
+        try:
+            with self.celery.connection_for_write() as connection:
+                connection.ensure_connection(max_retries=1, timeout=2)
+            checks["broker"] = "ok"
+        except Exception as exc:  # any broker error: not ready
+            checks["broker"] = f"{type(exc).__name__}: {exc}"
+        return checks
+
+    # --- the executor ----------------------------------------------------------------
+
+    def decode(self, path: Path, request: dict[str, Any], limits: dict[str, int],
+               name: str) -> str:
+        try:
+            return self.decoders.check(str(path), request, limits, name)
+        except ChildFailed as exc:
+            raise Refused(exc.problem) from None
+        except DecodersBusy as exc:
+            raise Busy("decoders_busy", "Busy decoding", f"{exc}; retry in about 1 s",
+                       1) from None
+
+    def queued(self, job_id: str) -> None:
+        try:
+            self.celery.send_task(TASK, (job_id,), queue=QUEUE)
+            self._announced[job_id] = time.monotonic()
+        except Exception as exc:  # the broker is away: the sweeper announces it later
+            logger.warning("could not send job %s to the broker: %s", job_id, exc)
+
+    def cancel(self, job_id: str) -> None:
+        """Nothing runs here; the worker finds its lease gone and drops its result."""
+        self._announced.pop(job_id, None)
+
+    def export(self, job_dir: Path, exporter: str, options: dict[str, Any], out: Path,
+               time_limit: float) -> None:
+        try:
+            self.exports.call(worker.run_export, (str(job_dir), exporter, options, str(out)),
+                              time_limit, f"the {exporter} export", wait=EXPORT_SLOT_WAIT)
+        except ChildFailed as exc:
+            raise Refused(exc.problem) from None
+        except SlotsBusy as exc:
+            raise Busy("workers_busy", "Workers busy",
+                       f"the export could not start: {exc}; retry in about 5 s", 5) from None
+
+    # --- the sweeper -----------------------------------------------------------------
+
+    def _loop(self) -> None:
+        interval = min(self.settings.job_lease / 3, 5.0)
+        while not self._stop.wait(interval):
+            try:
+                self.sweep()
+            except StoreUnavailable as exc:
+                logger.warning("sweeper waits for the job database: %s", exc)
+            except Exception:  # the sweeper must outlive any one failure
+                logger.exception("sweep failed")
+
+    def sweep(self) -> None:
+        """Queue again what lost its worker; announce again what waited too long."""
+        requeued, exhausted = self.store.requeue_expired(self.settings.max_attempts)
+        if requeued:
+            logger.info("requeued %d job(s) whose worker stopped: %s", len(requeued),
+                        ", ".join(requeued))
+        for job_id in exhausted:
+            logger.warning("job %s failed (retries_exhausted)", job_id)
+            if self.on_finish is not None:
+                self.on_finish("failed", "retries_exhausted", 0.0)
+        for job_id in requeued:
+            self.queued(job_id)
+        now = time.monotonic()
+        waited = self.settings.reannounce_after
+        for job_id in self.store.queued_before(time.time() - waited):
+            if now - self._announced.get(job_id, -waited) >= waited:
+                self.queued(job_id)
+        alive = set(self.store.queued_before(time.time() + 1.0, limit=100_000))
+        for job_id in [j for j in self._announced if j not in alive]:
+            del self._announced[job_id]

@@ -1,0 +1,225 @@
+"""The distributed mode: two API processes, two Celery workers, Redis and PostgreSQL.
+
+Real processes throughout (``manhattan-mesh serve`` and ``manhattan-mesh
+worker``), a real Redis without persistence and a real PostgreSQL, the real
+kitchen frame. What is checked is what an operator relies on: any API
+process answers for any job, a worker killed mid-job costs nothing but time,
+and a broker that loses its messages loses no job.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from tests.service._live import (
+    KITCHEN,
+    KITCHEN_FIELDS,
+    SERVE,
+    LiveServer,
+    _environment,
+    start_server,
+    upload,
+    wait_for_job,
+)
+from tests.service._postgres import PostgresServer
+from tests.service._redis import RedisServer, redis_server
+
+pytestmark = pytest.mark.distributed
+
+#: A short lease and re-announcement, so recoveries take seconds.
+LEASE_S = 2
+REANNOUNCE_S = 2
+
+
+@dataclass
+class Worker:
+    process: subprocess.Popen[bytes]
+    log_path: Path
+
+    def log(self) -> str:
+        return self.log_path.read_text("utf-8", errors="replace")
+
+    def kill(self) -> None:
+        """SIGKILL the worker's whole process group (its pool children with it)."""
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.process.pid, signal.SIGKILL)
+        self.process.wait(10)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(20)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+def start_worker(env: dict[str, str], log_path: Path) -> Worker:
+    with open(log_path, "wb") as log:
+        process = subprocess.Popen([str(SERVE), "worker", "--concurrency", "1"],
+                                   stdin=subprocess.DEVNULL, stdout=log,
+                                   stderr=subprocess.STDOUT, env=_environment(env),
+                                   cwd=log_path.parent, start_new_session=True)
+    worker = Worker(process, log_path)
+    deadline = time.monotonic() + 60
+    while " ready" not in worker.log():
+        if process.poll() is not None:
+            raise RuntimeError(f"the worker exited:\n{worker.log()[-3000:]}")
+        if time.monotonic() > deadline:
+            worker.stop()
+            raise TimeoutError(f"the worker did not start:\n{worker.log()[-3000:]}")
+        time.sleep(0.1)
+    return worker
+
+
+@dataclass
+class Cluster:
+    apis: list[LiveServer]
+    workers: list[Worker]
+    redis: RedisServer
+
+
+@pytest.fixture
+def cluster(postgres: PostgresServer, tmp_path: Path) -> Iterator[Cluster]:
+    if not KITCHEN.is_file():
+        pytest.skip(f"no real data at {KITCHEN}")
+    try:
+        redis_context = redis_server()
+        redis = redis_context.__enter__()
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+    data = tmp_path / "shared-data"
+    env = {"MANHATTAN_MESH_DATABASE_URL": postgres.database(),
+           "MANHATTAN_MESH_BROKER_URL": redis.url,
+           "MANHATTAN_MESH_JOB_LEASE": str(LEASE_S),
+           "MANHATTAN_MESH_REANNOUNCE_AFTER": str(REANNOUNCE_S),
+           "MANHATTAN_MESH_DATA_DIR": str(data)}
+    apis: list[LiveServer] = []
+    workers: list[Worker] = []
+    try:
+        for _ in range(2):
+            apis.append(start_server(data, workers=1, env=env))
+        for n in range(2):
+            workers.append(start_worker(env, tmp_path / f"worker-{n}.log"))
+        yield Cluster(apis, workers, redis)
+    finally:
+        for worker in workers:
+            worker.stop()
+        for api in apis:
+            api.stop()
+        redis_context.__exit__(None, None, None)
+
+
+def _started(worker: Worker) -> list[str]:
+    """Ids of the jobs a worker started (its log lines)."""
+    ids = []
+    for line in worker.log().splitlines():
+        with contextlib.suppress(ValueError, KeyError, TypeError):
+            message = json.loads(line)["msg"]
+            if message.startswith("job ") and " started (attempt " in message:
+                ids.append(message.split()[1])
+    return ids
+
+
+def test_jobs_run_on_the_workers_and_any_api_answers(cluster: Cluster) -> None:
+    a, b = cluster.apis
+    with a.client() as client_a, b.client() as client_b:
+        ids = [upload(client_a, KITCHEN, KITCHEN_FIELDS).json()["id"] for _ in range(3)]
+        for job_id in ids:
+            job = wait_for_job(client_b, job_id)
+            assert job["status"] == "succeeded", job["error"]
+            assert job["attempts"] == 1 and job["scene"]["walls"]
+        glb = client_b.get(f"/v1/reconstructions/{ids[0]}/exports/glb")
+        assert glb.status_code == 200 and glb.content[:4] == b"glTF"
+        assert client_a.get("/readyz").json()["checks"]["broker"] == "ok"
+    ran = [_started(w) for w in cluster.workers]
+    assert sorted(ran[0] + ran[1]) == sorted(ids)  # each job once, on the workers
+    assert not any("started" in e["msg"] for api in cluster.apis for e in api.logs()
+                   if e["msg"].startswith("job "))  # and never on an API process
+
+
+def test_a_worker_killed_mid_job_leaves_it_to_the_other(cluster: Cluster) -> None:
+    a, _ = cluster.apis
+    first, second = cluster.workers
+    with a.client() as client:
+        ids = [upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"] for _ in range(2)]
+        deadline = time.monotonic() + 60
+        while not _started(first) and not _started(second):
+            assert time.monotonic() < deadline, "no worker started a job"
+            time.sleep(0.05)
+        victim, survivor = (first, second) if _started(first) else (second, first)
+        (taken,) = _started(victim)[:1]
+        victim.kill()
+        jobs = {job_id: wait_for_job(client, job_id, timeout=180) for job_id in ids}
+    assert all(job["status"] == "succeeded" for job in jobs.values()), jobs
+    assert jobs[taken]["attempts"] == 2  # run again, once, after its lease ran out
+    assert taken in _started(survivor)
+
+
+def test_a_broker_that_loses_its_messages_loses_no_job(cluster: Cluster) -> None:
+    a, b = cluster.apis
+    for worker in cluster.workers:  # nothing takes the messages while the broker goes
+        worker.stop()
+    with a.client() as client:
+        ids = [upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"] for _ in range(2)]
+        cluster.redis.stop()  # no persistence: the queued messages are gone
+        cluster.redis.start()
+    restarted = [start_worker(_cluster_env(a), a.log_path.with_name(f"again-{n}.log"))
+                 for n in range(2)]
+    try:
+        with b.client() as client:
+            jobs = [wait_for_job(client, job_id, timeout=180) for job_id in ids]
+        assert [job["status"] for job in jobs] == ["succeeded", "succeeded"]
+    finally:
+        for worker in restarted:
+            worker.stop()
+
+
+def _cluster_env(api: LiveServer) -> dict[str, str]:
+    """The MANHATTAN_MESH_* settings an API process of the cluster was started with."""
+    environ = Path(f"/proc/{api.process.pid}/environ").read_bytes().split(b"\0")
+    pairs = (item.decode().split("=", 1) for item in environ if b"=" in item)
+    return {k: v for k, v in pairs if k.startswith("MANHATTAN_MESH_")}
+
+
+def test_a_killed_api_process_leaves_the_other_serving(cluster: Cluster) -> None:
+    a, b = cluster.apis
+    with a.client() as client_a:
+        ids = [upload(client_a, KITCHEN, KITCHEN_FIELDS).json()["id"] for _ in range(2)]
+    assert a.kill() == -signal.SIGKILL
+    with b.client() as client_b:
+        for job_id in ids:
+            job = wait_for_job(client_b, job_id, timeout=180)
+            assert job["status"] == "succeeded", job["error"]
+        new = upload(client_b, KITCHEN, KITCHEN_FIELDS)
+        assert new.status_code == 202
+        assert wait_for_job(client_b, new.json()["id"])["status"] == "succeeded"
+        assert client_b.get("/readyz").json()["status"] == "ready"
+
+
+def test_a_database_restart_makes_the_service_unready_then_recover(
+        cluster: Cluster, postgres: PostgresServer) -> None:
+    _, b = cluster.apis
+    with b.client() as client:
+        postgres.stop()
+        try:
+            ready = client.get("/readyz")
+            assert ready.status_code == 503 and ready.json()["checks"]["database"] != "ok"
+        finally:
+            postgres.start()
+        deadline = time.monotonic() + 30
+        while client.get("/readyz").status_code != 200:
+            assert time.monotonic() < deadline, "the service did not recover"
+            time.sleep(0.2)
+        job = wait_for_job(client, upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"])
+        assert job["status"] == "succeeded", job["error"]
