@@ -333,6 +333,9 @@ def _service_settings(overrides: Mapping[str, Any]) -> Any:
 
 
 def _cmd_worker(args: argparse.Namespace) -> int:
+    from manhattan_mesh.service.threads import limit_threads
+
+    limit_threads()  # before numpy is imported: one job per process and core
     from manhattan_mesh.service.distributed import QUEUE, make_celery
     from manhattan_mesh.service.observability import configure_logging
 

@@ -85,6 +85,14 @@ def host_check(allowed: list[str]) -> Callable[
     return middleware
 
 
+def _both(first: Callable[..., None], second: Callable[..., None]) -> Callable[..., None]:
+    def call(*args: Any) -> None:
+        first(*args)
+        second(*args)
+
+    return call
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service as an ASGI app; ``settings`` default to the environment's."""
     settings = settings if settings is not None else get_settings()
@@ -106,6 +114,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     else:
         executor = EmbeddedExecutor(dispatcher, decoders)
     jobs = Jobs(settings, store, LocalArtifacts(store.jobs_dir), executor)
+    # A job finished here: its metrics, and the requests waiting for it look at once.
+    dispatcher.on_finish = _both(metrics.job_finished, jobs.finish)
     state = ServiceState(settings, store, dispatcher, metrics, decoders, jobs)
 
     @asynccontextmanager

@@ -14,6 +14,8 @@ three small interfaces, so another deployment can swap any of them:
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import hashlib
 import json
 import math
@@ -25,6 +27,8 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO, Protocol
+
+import anyio
 
 from manhattan_mesh.core.errors import InputTooLarge, InvalidInput
 from manhattan_mesh.core.readers import SNIFF_BYTES, sniff_format
@@ -42,6 +46,9 @@ from manhattan_mesh.service.runner import (
 from manhattan_mesh.service.settings import Settings
 from manhattan_mesh.service.store import IdempotencyConflict, JobRecord
 
+#: How often a request waiting for its job (``Prefer: wait``) looks at it, s, when no
+#: finish of this process wakes it first.
+WAIT_POLL_S = 0.5
 #: Longest an export waits for a free worker process (exports go ahead of queued jobs), s.
 EXPORT_SLOT_WAIT = 30.0
 _COPY_CHUNK = 1 << 20
@@ -275,6 +282,8 @@ class Jobs:
         self.executor = executor
         #: Uploads are queued one at a time, so the queue's bound holds exactly.
         self._accept_lock = threading.Lock()
+        #: Requests waiting for a job to finish (``Prefer: wait``): woken by finish().
+        self._waiters: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
         self._export_locks: defaultdict[str, threading.Lock] = defaultdict(threading.Lock)
         self._locks_guard = threading.Lock()
 
@@ -360,6 +369,42 @@ class Jobs:
     def find(self, job_id: str) -> JobRecord | None:
         """The job whoever owns it (the upload's own wait loop)."""
         return self.store.get(job_id)
+
+    async def wait(self, record: JobRecord, seconds: float) -> JobRecord:
+        """The job once done, or as it stands after ``seconds``.
+
+        Woken when a job of this process finishes (:meth:`finish`), and looks
+        every :data:`WAIT_POLL_S` s for jobs that finish elsewhere (another
+        API process's worker, a Celery worker), instead of asking the
+        database many times a second for every waiting request.
+        """
+        loop = asyncio.get_running_loop()
+        woken = asyncio.Event()
+        entry = (loop, woken)
+        deadline = time.monotonic() + seconds
+        with self._locks_guard:
+            self._waiters.add(entry)
+        try:
+            while not record.done and (left := deadline - time.monotonic()) > 0:
+                woken.clear()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(woken.wait(), min(WAIT_POLL_S, left))
+                fresh = await anyio.to_thread.run_sync(self.find, record.id)
+                if fresh is None:  # deleted meanwhile
+                    break
+                record = fresh
+            return record
+        finally:
+            with self._locks_guard:
+                self._waiters.discard(entry)
+
+    def finish(self, *_: Any) -> None:
+        """A job of this process finished: the waiting requests look again."""
+        with self._locks_guard:
+            waiters = list(self._waiters)
+        for loop, woken in waiters:
+            with contextlib.suppress(RuntimeError):  # a loop closed meanwhile
+                loop.call_soon_threadsafe(woken.set)
 
     def page(self, caller: str, limit: int, cursor: int) -> Page:
         records = self.store.list(caller, limit + 1, cursor)

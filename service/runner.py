@@ -34,6 +34,7 @@ from typing import Any
 from manhattan_mesh.service import worker
 from manhattan_mesh.service.problems import problem, problem_of
 from manhattan_mesh.service.store import SqlJobStore, StoreUnavailable
+from manhattan_mesh.service.threads import limit_threads
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +56,7 @@ def context() -> BaseContext:
     global _CONTEXT
     with _CONTEXT_LOCK:
         if _CONTEXT is None:
+            limit_threads()  # before the forkserver (and its numpy) starts
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(PRELOAD)
             _CONTEXT = ctx

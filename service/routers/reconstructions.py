@@ -6,9 +6,7 @@ HTTP only: each route reads its request, calls the job layer
 
 from __future__ import annotations
 
-import asyncio
 import re
-import time
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -193,13 +191,7 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
     headers = {"Location": f"{_base(state)}/v1/reconstructions/{record.id}"}
     if wait is not None:
         headers["Preference-Applied"] = f"wait={wait:g}"
-        deadline = time.monotonic() + wait
-        while not record.done and time.monotonic() < deadline:
-            await asyncio.sleep(0.05)
-            fresh = await anyio.to_thread.run_sync(jobs.find, record.id)
-            if fresh is None:
-                break
-            record = fresh
+        record = await jobs.wait(record, wait)
     if not created:
         # An Idempotency-Key replay: the job an earlier upload made.
         headers["Idempotent-Replayed"] = "true"

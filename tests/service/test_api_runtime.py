@@ -20,6 +20,7 @@ import pytest
 
 from manhattan_mesh.core.camera import get_camera_preset
 from manhattan_mesh.service.runner import ChildFailed, call_in_process
+from manhattan_mesh.service.threads import THREAD_LIMITS
 from tests.service.conftest import JOB_TIMEOUT, Upload, metric_value
 
 # --- service.runner.call_in_process -----------------------------------------------------
@@ -144,3 +145,15 @@ def test_prefer_wait_gives_up_in_time(open_app: Any, tiny_upload: Upload) -> Non
         assert response.headers["Preference-Applied"] == "wait=0.3"
         assert response.json()["status"] == "queued"
 
+
+
+def test_worker_processes_run_one_numeric_thread_each() -> None:
+    """Two BLAS threads per process on two cores made parallel jobs 30 % slower each."""
+    preset = {name: os.environ.get(name) for name in THREAD_LIMITS}
+    limits = call_in_process(_thread_settings, (), 60, "reading the thread limits")
+    for name in THREAD_LIMITS:
+        assert limits[name] == (preset[name] or "1"), (name, limits)
+
+
+def _thread_settings() -> dict[str, str | None]:
+    return {name: os.environ.get(name) for name in THREAD_LIMITS}
