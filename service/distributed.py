@@ -24,17 +24,13 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 from manhattan_mesh.service import worker
-from manhattan_mesh.service.jobs import Busy, Refused
+from manhattan_mesh.service.jobs import LocalWork
 from manhattan_mesh.service.runner import (
-    ChildFailed,
     Decoders,
-    DecodersBusy,
     Dispatcher,
-    SlotsBusy,
     job_limits,
 )
 from manhattan_mesh.service.settings import Settings, get_settings
@@ -45,8 +41,6 @@ logger = logging.getLogger(__name__)
 #: The task's name and the queue it goes on.
 TASK = "manhattan_mesh.run_job"
 QUEUE = "manhattan_mesh"
-#: Longest an export waits for a free slot on the API host, s.
-EXPORT_SLOT_WAIT = 30.0
 
 
 def make_celery(settings: Settings) -> Any:
@@ -104,17 +98,18 @@ def run_job_task(job_id: str) -> None:
         renewer.join(timeout=5)
 
 
-class CeleryExecutor:
+class CeleryExecutor(LocalWork):
     """Jobs to the broker; uploads decoded and exports made on this host."""
 
     def __init__(self, settings: Settings, store: SqlJobStore, decoders: Decoders,
                  on_finish: Any = None) -> None:
+        # Process slots for exports only: this dispatcher's loop never runs (jobs go to
+        # the broker).
+        super().__init__(decoders, Dispatcher(store, settings.workers,
+                                              settings.job_time_limit, {}))
         self.settings = settings
         self.store = store
-        self.decoders = decoders
         self.celery = make_celery(settings)
-        #: Process slots for exports only (its loop never runs: jobs go to the broker).
-        self.exports = Dispatcher(store, settings.workers, settings.job_time_limit, {})
         self.on_finish = on_finish
         self._announced: dict[str, float] = {}
         self._stop = threading.Event()
@@ -147,16 +142,6 @@ class CeleryExecutor:
 
     # --- the executor ----------------------------------------------------------------
 
-    def decode(self, path: Path, request: dict[str, Any], limits: dict[str, int],
-               name: str) -> str:
-        try:
-            return self.decoders.check(str(path), request, limits, name)
-        except ChildFailed as exc:
-            raise Refused(exc.problem) from None
-        except DecodersBusy as exc:
-            raise Busy("decoders_busy", "Busy decoding", f"{exc}; retry in about 1 s",
-                       1) from None
-
     def queued(self, job_id: str) -> None:
         try:
             self.celery.send_task(TASK, (job_id,), queue=QUEUE)
@@ -167,17 +152,6 @@ class CeleryExecutor:
     def cancel(self, job_id: str) -> None:
         """Nothing runs here; the worker finds its lease gone and drops its result."""
         self._announced.pop(job_id, None)
-
-    def export(self, job_dir: Path, exporter: str, options: dict[str, Any], out: Path,
-               time_limit: float) -> None:
-        try:
-            self.exports.call(worker.run_export, (str(job_dir), exporter, options, str(out)),
-                              time_limit, f"the {exporter} export", wait=EXPORT_SLOT_WAIT)
-        except ChildFailed as exc:
-            raise Refused(exc.problem) from None
-        except SlotsBusy as exc:
-            raise Busy("workers_busy", "Workers busy",
-                       f"the export could not start: {exc}; retry in about 5 s", 5) from None
 
     # --- the sweeper -----------------------------------------------------------------
 
@@ -203,11 +177,12 @@ class CeleryExecutor:
                 self.on_finish("failed", "retries_exhausted", 0.0)
         for job_id in requeued:
             self.queued(job_id)
-        now = time.monotonic()
         waited = self.settings.reannounce_after
-        for job_id in self.store.queued_before(time.time() - waited):
-            if now - self._announced.get(job_id, -waited) >= waited:
+        queued = self.store.queued_jobs()
+        now, wall = time.monotonic(), time.time()
+        for job_id, created_at in queued:
+            if (wall - created_at >= waited
+                    and now - self._announced.get(job_id, -waited) >= waited):
                 self.queued(job_id)
-        alive = set(self.store.queued_before(time.time() + 1.0, limit=100_000))
-        for job_id in [j for j in self._announced if j not in alive]:
-            del self._announced[job_id]
+        still = {job_id for job_id, _ in queued}  # forget what is no longer queued
+        self._announced = {j: t for j, t in self._announced.items() if j in still}

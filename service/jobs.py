@@ -199,12 +199,45 @@ class LocalArtifacts:
         return folder / f"{stem}{suffix}"
 
 
-class EmbeddedExecutor:
-    """This server's worker processes: the dispatcher's slots and the decoders."""
+class LocalWork:
+    """What every executor does on its own host: decode uploads, make exports.
+
+    ``decoders`` bound the decoding children; ``slots`` (a dispatcher) the
+    export children, which go ahead of its queued jobs.
+    """
+
+    def __init__(self, decoders: Decoders, slots: Dispatcher) -> None:
+        self.decoders = decoders
+        self.slots = slots
+
+    def decode(self, path: Path, request: dict[str, Any], limits: dict[str, int],
+               name: str) -> str:
+        try:
+            return self.decoders.check(str(path), request, limits, name)
+        except ChildFailed as exc:
+            raise Refused(exc.problem) from None
+        except DecodersBusy as exc:
+            raise Busy("decoders_busy", "Busy decoding", f"{exc}; retry in about 1 s",
+                       1) from None
+
+    def export(self, job_dir: Path, exporter: str, options: dict[str, Any], out: Path,
+               time_limit: float) -> None:
+        try:
+            self.slots.call(worker.run_export, (str(job_dir), exporter, options, str(out)),
+                            time_limit, f"the {exporter} export", wait=EXPORT_SLOT_WAIT)
+        except ChildFailed as exc:
+            raise Refused(exc.problem) from None
+        except SlotsBusy as exc:
+            raise Busy("workers_busy", "Workers busy",
+                       f"the export could not start: {exc}; retry in about 5 s", 5) from None
+
+
+class EmbeddedExecutor(LocalWork):
+    """This server's worker processes: the dispatcher runs jobs and exports in its slots."""
 
     def __init__(self, dispatcher: Dispatcher, decoders: Decoders) -> None:
+        super().__init__(decoders, dispatcher)
         self.dispatcher = dispatcher
-        self.decoders = decoders
 
     def start(self) -> None:
         self.dispatcher.start()
@@ -220,32 +253,11 @@ class EmbeddedExecutor:
         """Readiness: the dispatcher runs."""
         return {"dispatcher": "ok" if self.alive else "not running"}
 
-    def decode(self, path: Path, request: dict[str, Any], limits: dict[str, int],
-               name: str) -> str:
-        try:
-            return self.decoders.check(str(path), request, limits, name)
-        except ChildFailed as exc:
-            raise Refused(exc.problem) from None
-        except DecodersBusy as exc:
-            raise Busy("decoders_busy", "Busy decoding", f"{exc}; retry in about 1 s",
-                       1) from None
-
     def queued(self, job_id: str) -> None:
         self.dispatcher.notify()
 
     def cancel(self, job_id: str) -> None:
         self.dispatcher.cancel(job_id)
-
-    def export(self, job_dir: Path, exporter: str, options: dict[str, Any], out: Path,
-               time_limit: float) -> None:
-        try:
-            self.dispatcher.call(worker.run_export, (str(job_dir), exporter, options, str(out)),
-                                 time_limit, f"the {exporter} export", wait=EXPORT_SLOT_WAIT)
-        except ChildFailed as exc:
-            raise Refused(exc.problem) from None
-        except SlotsBusy as exc:
-            raise Busy("workers_busy", "Workers busy",
-                       f"the export could not start: {exc}; retry in about 5 s", 5) from None
 
 
 # --- the layer -------------------------------------------------------------------------------

@@ -11,8 +11,15 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+#: URL settings: the schemes each accepts, and what its error says is expected.
+URL_SCHEMES: dict[str, tuple[tuple[str, ...], str]] = {
+    "database_url": (("postgresql://", "postgres://"), "a postgresql:// URL"),
+    "broker_url": (("redis://", "rediss://"), "a redis:// URL"),
+    "public_url": (("http://", "https://"), "an http:// or https:// URL without a query"),
+}
 
 #: Prefix of a key given already hashed: ``sha256:<64 hex digits>``.
 HASHED_PREFIX = "sha256:"
@@ -148,23 +155,21 @@ class Settings(BaseSettings):
                 hashed.append(hash_key(key))
         return hashed
 
-    @field_validator("database_url")
+    @field_validator("database_url", "broker_url", "public_url")
     @classmethod
-    def _postgres_url(cls, url: str | None) -> str | None:
+    def _url(cls, url: str | None, info: ValidationInfo) -> str | None:
+        """Unset when empty; else a URL of the field's schemes (see :data:`URL_SCHEMES`)."""
         if url is None or not url.strip():
             return None
-        if not url.startswith(("postgresql://", "postgres://")):
-            raise ValueError("database_url must be a postgresql:// URL")
-        return url.strip()
-
-    @field_validator("broker_url")
-    @classmethod
-    def _redis_url(cls, url: str | None) -> str | None:
-        if url is None or not url.strip():
-            return None
-        if not url.startswith(("redis://", "rediss://")):
-            raise ValueError("broker_url must be a redis:// URL")
-        return url.strip()
+        url = url.strip()
+        schemes, expected = URL_SCHEMES[str(info.field_name)]
+        if not url.startswith(schemes):
+            raise ValueError(f"{info.field_name} must be {expected}")
+        if info.field_name == "public_url":
+            if "?" in url or "#" in url:
+                raise ValueError(f"public_url must be {expected}")
+            url = url.rstrip("/")
+        return url
 
     @model_validator(mode="after")
     def _broker_needs_database(self) -> Settings:
@@ -172,16 +177,6 @@ class Settings(BaseSettings):
             raise ValueError("broker_url needs database_url: the workers keep the jobs in "
                              "PostgreSQL")
         return self
-
-    @field_validator("public_url")
-    @classmethod
-    def _base_url(cls, url: str | None) -> str | None:
-        if url is None or not url.strip():
-            return None
-        url = url.strip().rstrip("/")
-        if not url.startswith(("http://", "https://")) or "?" in url or "#" in url:
-            raise ValueError("public_url must be an http:// or https:// URL without a query")
-        return url
 
     @property
     def database_path(self) -> Path:

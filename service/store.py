@@ -262,14 +262,14 @@ class SqlJobStore:
             ).fetchone()
         return _record(row) if row is not None else None
 
-    def queued_before(self, created_before: float, limit: int = 1000) -> list[str]:
-        """Ids of queued jobs created before ``created_before`` (time.time()), oldest first."""
+    def queued_jobs(self, limit: int = 100_000) -> list[tuple[str, float]]:
+        """(id, created_at) of the queued jobs, oldest first."""
         with self._connect() as db:
             rows = db.execute(
-                "SELECT id FROM jobs WHERE status = 'queued' AND created_at < ? "
-                "ORDER BY seq LIMIT ?", (created_before, limit),
+                "SELECT id, created_at FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT ?",
+                (limit,),
             ).fetchall()
-        return [row["id"] for row in rows]
+        return [(row["id"], row["created_at"]) for row in rows]
 
     def renew(self, job_id: str, token: str, lease: float) -> bool:
         """Extend the lease ``token`` holds by ``lease`` s from now; False if it holds none."""

@@ -96,26 +96,20 @@ def _check(reader: Any) -> None:
 
 
 REGISTRY: Registry[Reader] = Registry("reader", ENTRY_POINT_GROUP, BUILTIN_READERS, _check)
-_READERS: dict[str, _Entry] | None = None
 
 
 def available_readers() -> dict[str, _Entry]:
-    """Every usable reader by name: built-ins first, then plugins (cached).
+    """Every usable reader by name: built-ins first, then plugins.
 
-    Sniffing tries every reader, so all are loaded here.
+    Sniffing tries every reader, so all are loaded (once: the registry keeps them).
     """
-    global _READERS
-    if _READERS is None:
-        _READERS = {name: _Entry(REGISTRY.load(name), entry.origin)
-                    for name, entry in REGISTRY.entries().items()}
-    return _READERS
+    return {name: _Entry(REGISTRY.load(name), entry.origin)
+            for name, entry in REGISTRY.entries().items()}
 
 
 def refresh_readers() -> None:
     """Forget the discovered readers; the next use discovers them again."""
-    global _READERS
     REGISTRY.refresh()
-    _READERS = None
 
 
 def list_formats() -> list[ReaderInfo]:

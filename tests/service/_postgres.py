@@ -14,13 +14,16 @@ import contextlib
 import glob
 import os
 import shutil
-import socket
 import subprocess
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from itertools import count
 from pathlib import Path
+from typing import Any
+
+from tests.service._live import free_port
 
 USER = "manhattan"
 
@@ -32,12 +35,6 @@ def postgres_bindir() -> Path | None:
             return Path(candidate)
     found = shutil.which("initdb")
     return Path(found).parent if found else None
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @dataclass
@@ -65,6 +62,27 @@ class PostgresServer:
     def stop(self) -> None:
         self._run("pg_ctl", "-D", str(self.root / "data"), "-m", "fast", "-w", "stop")
 
+    def restart_under(self, client: Any, while_down: Callable[[], None] | None = None) -> None:
+        """Stop the server and start it again under a live service (``client``).
+
+        While it is down the service must be unready, its database check failing
+        (and ``while_down`` runs); once it is back the service must be ready again
+        within 30 s, by itself.
+        """
+        self.stop()
+        try:
+            ready = client.get("/readyz")
+            assert ready.status_code == 503, ready.text
+            assert ready.json()["checks"]["database"] != "ok"
+            if while_down is not None:
+                while_down()
+        finally:
+            self.start()
+        deadline = time.monotonic() + 30
+        while client.get("/readyz").status_code != 200:
+            assert time.monotonic() < deadline, "the service did not recover"
+            time.sleep(0.2)
+
     def database(self) -> str:
         """A new, empty database: its URL."""
         import psycopg
@@ -86,7 +104,7 @@ def postgres_server() -> Iterator[PostgresServer]:
     root = Path(tempfile.mkdtemp(prefix="mm-postgres-"))
     if os.geteuid() == 0:
         shutil.chown(root, "postgres")
-    server = PostgresServer(bindir, root, _free_port())
+    server = PostgresServer(bindir, root, free_port())
     try:
         server._run("initdb", "-D", str(root / "data"), "-U", USER, "--auth=trust", "-E", "UTF8")
         server.start()

@@ -16,11 +16,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from tests.service._live import free_port
 
 
 @dataclass
@@ -65,7 +61,7 @@ def redis_server() -> Iterator[RedisServer]:
         raise FileNotFoundError("redis-server is not installed (Debian package redis-server; "
                                 "tools/system-deps.sh --test)")
     root = Path(tempfile.mkdtemp(prefix="mm-redis-"))
-    server = RedisServer(binary, root, _free_port())
+    server = RedisServer(binary, root, free_port())
     try:
         server.start()
         yield server

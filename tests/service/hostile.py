@@ -108,6 +108,8 @@ def cases() -> list[Case]:
     """The corpus, in a stable order."""
     room = _room()
     good_xyz = _xyz(room)
+    flat_png = _png(np.full((240, 320), 1500, dtype=np.uint16))  # one depth everywhere
+    ramp_png = _png((np.arange(240 * 320) % 3000 + 500).astype(np.uint16).reshape(240, 320))
     ten = _room(10)
     c: list[Case] = []
     add = c.append
@@ -220,7 +222,7 @@ def cases() -> list[Case]:
 
     # --- depth images -----------------------------------------------------------------
     add(Case("png of one constant depth", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)), dict(K)))
+             flat_png, dict(K)))
     add(Case("png of zeros (no valid pixel)", 422, "invalid_input", "a.png",
              _png(np.zeros((240, 320), dtype=np.uint16)), dict(K)))
     add(Case("png 16-bit zip bomb of zeros", 422, "invalid_input", "a.png",
@@ -228,13 +230,11 @@ def cases() -> list[Case]:
     add(Case("png declaring 100000 x 100000 pixels", 413, "input_too_large", "a.png",
              _png_declaring(100_000, 100_000), dict(K)))
     add(Case("png truncated after its header", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16))[:80], dict(K)))
+             flat_png[:80], dict(K)))
     add(Case("png depth without intrinsics", 422, "invalid_input", "a.png",
-             _png((np.arange(240 * 320) % 3000 + 500).astype(np.uint16).reshape(240, 320)),
-             {"depth_scale": "1000"}))
+             ramp_png, {"depth_scale": "1000"}))
     add(Case("png depth with a depth scale of 1e-9 (all beyond range)", 422, "invalid_input",
-             "a.png", _png((np.arange(240 * 320) % 3000 + 500).astype(np.uint16)
-                           .reshape(240, 320)), {**K, "depth_scale": "1e-9"}))
+             "a.png", ramp_png, {**K, "depth_scale": "1e-9"}))
 
     # --- text and other bytes ---------------------------------------------------------
     add(Case("xyz with letters", 422, "invalid_input", "a.xyz", b"a b c\n" * 300))
@@ -248,7 +248,7 @@ def cases() -> list[Case]:
     add(Case("a zip archive", 415, "unsupported_format", "a.zip",
              b"PK\x03\x04" + b"\0" * 200))
     add(Case("png bytes named and forced as npy", 422, "invalid_input", "a.npy",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)), {**K, "input_format": "npy"}))
+             flat_png, {**K, "input_format": "npy"}))
 
     # --- parameters -------------------------------------------------------------------
     add(Case("params of 5000 nested brackets", 422, "invalid_input", "a.xyz", good_xyz,
@@ -276,23 +276,23 @@ def cases() -> list[Case]:
     add(Case("gravity overflowing to infinity", 422, "invalid_input", "a.xyz", good_xyz,
              {"gravity": "1e309,0,0"}))
     add(Case("intrinsics of three numbers", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)),
+             flat_png,
              {"intrinsics": "525,525,160"}))
     add(Case("intrinsics with a negative focal length", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)),
+             flat_png,
              {"intrinsics": "-525,525,160,120"}))
     add(Case("an unknown camera preset", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)), {"camera": "hubble"}))
+             flat_png, {"camera": "hubble"}))
     add(Case("a depth scale of zero", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)),
+             flat_png,
              {**K, "depth_scale": "0"}))
     add(Case("a depth scale of NaN", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)),
+             flat_png,
              {**K, "depth_scale": "nan"}))
     add(Case("an unknown input format", 415, "unsupported_format", "a.xyz", good_xyz,
              {"input_format": "las"}))
     add(Case("an unknown depth encoding", 422, "invalid_input", "a.png",
-             _png(np.full((240, 320), 1500, dtype=np.uint16)),
+             flat_png,
              {**K, "depth_encoding": "float128"}))
 
     # --- queries ----------------------------------------------------------------------

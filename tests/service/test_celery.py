@@ -87,6 +87,7 @@ class Cluster:
     apis: list[LiveServer]
     workers: list[Worker]
     redis: RedisServer
+    env: dict[str, str]  # the MANHATTAN_MESH_* settings of every process
 
 
 @pytest.fixture
@@ -111,7 +112,7 @@ def cluster(postgres: PostgresServer, tmp_path: Path) -> Iterator[Cluster]:
             apis.append(start_server(data, workers=1, env=env))
         for n in range(2):
             workers.append(start_worker(env, tmp_path / f"worker-{n}.log"))
-        yield Cluster(apis, workers, redis)
+        yield Cluster(apis, workers, redis, env)
     finally:
         for worker in workers:
             worker.stop()
@@ -174,7 +175,7 @@ def test_a_broker_that_loses_its_messages_loses_no_job(cluster: Cluster) -> None
         ids = [upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"] for _ in range(2)]
         cluster.redis.stop()  # no persistence: the queued messages are gone
         cluster.redis.start()
-    restarted = [start_worker(_cluster_env(a), a.log_path.with_name(f"again-{n}.log"))
+    restarted = [start_worker(cluster.env, a.log_path.with_name(f"again-{n}.log"))
                  for n in range(2)]
     try:
         with b.client() as client:
@@ -183,13 +184,6 @@ def test_a_broker_that_loses_its_messages_loses_no_job(cluster: Cluster) -> None
     finally:
         for worker in restarted:
             worker.stop()
-
-
-def _cluster_env(api: LiveServer) -> dict[str, str]:
-    """The MANHATTAN_MESH_* settings an API process of the cluster was started with."""
-    environ = Path(f"/proc/{api.process.pid}/environ").read_bytes().split(b"\0")
-    pairs = (item.decode().split("=", 1) for item in environ if b"=" in item)
-    return {k: v for k, v in pairs if k.startswith("MANHATTAN_MESH_")}
 
 
 def test_a_killed_api_process_leaves_the_other_serving(cluster: Cluster) -> None:
@@ -211,15 +205,6 @@ def test_a_database_restart_makes_the_service_unready_then_recover(
         cluster: Cluster, postgres: PostgresServer) -> None:
     _, b = cluster.apis
     with b.client() as client:
-        postgres.stop()
-        try:
-            ready = client.get("/readyz")
-            assert ready.status_code == 503 and ready.json()["checks"]["database"] != "ok"
-        finally:
-            postgres.start()
-        deadline = time.monotonic() + 30
-        while client.get("/readyz").status_code != 200:
-            assert time.monotonic() < deadline, "the service did not recover"
-            time.sleep(0.2)
+        postgres.restart_under(client)
         job = wait_for_job(client, upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"])
         assert job["status"] == "succeeded", job["error"]

@@ -5,11 +5,9 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pytest
+import yaml
 
 from manhattan_mesh.service.settings import Settings
-
-yaml = pytest.importorskip("yaml")
 
 COMPOSE = Path(__file__).resolve().parents[2] / "compose.yaml"
 

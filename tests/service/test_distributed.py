@@ -104,21 +104,14 @@ def test_a_database_restart_is_survived(pair: tuple[LiveServer, LiveServer],
     a, b = pair
     with b.client() as client:
         assert client.get("/readyz").status_code == 200
-        postgres.stop()
-        try:
-            ready = client.get("/readyz")
-            assert ready.status_code == 503
-            assert ready.json()["checks"]["database"] != "ok"
-            refused = upload(client, KITCHEN, KITCHEN_FIELDS)
-            assert refused.status_code == 503, refused.text
-            assert refused.json()["type"].endswith(":database_unavailable")
-            assert "Retry-After" in refused.headers
-        finally:
-            postgres.start()
-        deadline = time.monotonic() + 30
-        while client.get("/readyz").status_code != 200:
-            assert time.monotonic() < deadline, "the service did not recover"
-            time.sleep(0.2)
+
+        def refused() -> None:
+            response = upload(client, KITCHEN, KITCHEN_FIELDS)
+            assert response.status_code == 503, response.text
+            assert response.json()["type"].endswith(":database_unavailable")
+            assert "Retry-After" in response.headers
+
+        postgres.restart_under(client, refused)
         job = wait_for_job(client, upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"])
         assert job["status"] == "succeeded", job["error"]
     with a.client() as client_a:
