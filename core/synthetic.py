@@ -54,6 +54,11 @@ attributes vary widely so that rare failures show:
   ``no_floor``, ``floor_only``, ``tilted`` and ``through_door``, a radial and
   scale depth bias, and the same frame as an organised cloud
   (:func:`organised_cloud`).
+
+A room also gives a posed depth *sequence* (:func:`posed_sequence`): a camera
+turning 360 degrees on the spot or walking along the walls, each frame a
+:func:`render_depth` with its camera-to-world pose, perturbed by pose noise
+and given in a random world frame, with a :class:`SequenceTruth`.
 """
 
 from __future__ import annotations
@@ -80,6 +85,7 @@ from manhattan_mesh.core.scene import (
     LABEL_UNUSED,
     LABEL_WALL,
 )
+from manhattan_mesh.core.sequence import DepthSequence, PosedFrame
 
 __all__ = [
     "CAMERA_FAMILIES",
@@ -91,6 +97,8 @@ __all__ = [
     "MULTI_ROOM_KINDS",
     "QUICK_INTRINSICS",
     "ROOM_KINDS",
+    "SEQUENCE_PATHS",
+    "SEQUENCE_POSE_NOISE",
     "Blob",
     "Box",
     "CameraPose",
@@ -103,6 +111,7 @@ __all__ = [
     "Partition",
     "PartitionOpening",
     "Room",
+    "SequenceTruth",
     "WallTruth",
     "axial_noise_sigma",
     "benchmark_cases",
@@ -112,6 +121,7 @@ __all__ = [
     "family_values",
     "make_room",
     "organised_cloud",
+    "posed_sequence",
     "render_depth",
     "sample_cloud",
 ]
@@ -3213,6 +3223,367 @@ def organised_cloud(frame: DepthFrame) -> PointCloud:
     points = backproject(frame.depth_m, frame.intrinsics).reshape(-1, 3)
     return PointCloud(points, source=frame.source.replace("depth", "organised cloud"),
                       organised_shape=frame.shape)
+
+
+# --------------------------------------------------------------------------- posed sequences
+
+#: Camera paths of :func:`posed_sequence`.
+SEQUENCE_PATHS = ("turn", "walk")
+#: Camera height of a sequence, m (at most 0.3 m under the ceiling).
+SEQUENCE_HEIGHT_RANGE_M = (1.0, 1.6)
+#: Pitch of a sequence's camera, degrees (negative looks down).
+SEQUENCE_PITCH_RANGE_DEG = (-25.0, -10.0)
+#: A walk keeps this far from the walls, m.
+WALK_DISTANCE_RANGE_M = (0.8, 1.2)
+#: A walk looks along the inward normals of the walls within this arc length, m,
+#: so that it turns smoothly at corners.
+WALK_LOOK_WINDOW_M = 0.6
+#: A turn stands this far from the walls and from furniture, m.
+TURN_WALL_MARGIN_M = 0.6
+TURN_OBJECT_GAP_M = 0.4
+#: A camera keeps this far (horizontally) from anything that reaches up to
+#: ``SEQUENCE_CLEARANCE_BELOW_M`` under it, m: it is carried through the room,
+#: not through the furniture.
+SEQUENCE_OBJECT_GAP_M = 0.25
+SEQUENCE_CLEARANCE_BELOW_M = 0.5
+#: Default pose noise per frame: (translation sigma m, rotation sigma deg), the issue's
+#: "1-2 cm and 1 degree per frame".
+SEQUENCE_POSE_NOISE = (0.015, 1.0)
+#: The random world frame of the poses moves the room this far at most per axis, m.
+SEQUENCE_WORLD_SHIFT_M = 5.0
+#: Spots a turn chooses among, and how many tries it makes to find them.
+_TURN_CANDIDATES = 24
+_TURN_TRIES = 600
+_WALK_TRIES = 12
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class SequenceTruth:
+    """What a perfect map of a posed sequence would say, and how the sequence was made.
+
+    Attributes
+    ----------
+    truth : GroundTruth
+        The room in its own aligned frame (the generator's axes: z up, floor at
+        z = 0; ``aligned_from_input`` the identity). ``labels`` and
+        ``element_index`` are every frame's pixels, flattened and joined in
+        frame order (n_frames * H * W,); ``visible_walls`` the walls some
+        frame sees.
+    world_from_room : (4, 4) float64
+        The rigid transform from the room's frame to the world frame of the
+        poses (any rotation, so the world's up is not +z, and a shift).
+    world_from_camera : (n_frames, 4, 4) float64
+        The true camera-to-world poses, world frame; the sequence's poses are
+        these perturbed by the pose noise.
+    frames : tuple of GroundTruth
+        Each frame's own truth (:func:`render_depth`'s, camera input frame,
+        labels (H, W)): what that frame alone could see.
+    names : tuple of str
+        The frames' names, ``frame-000000`` ...
+    path : "turn" or "walk"
+    """
+
+    truth: GroundTruth
+    world_from_room: FloatArray
+    world_from_camera: FloatArray
+    frames: tuple[GroundTruth, ...]
+    names: tuple[str, ...]
+    path: str
+
+    def __post_init__(self) -> None:
+        for name in ("world_from_room", "world_from_camera"):
+            array = np.array(getattr(self, name), dtype=np.float64, copy=True)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+    @property
+    def frame_labels(self) -> tuple[NDArray[np.uint8], ...]:
+        """Each frame's per-pixel truth labels, (H, W) uint8, 0 for invalid pixels."""
+        return tuple(f.labels for f in self.frames)
+
+    def in_world(self) -> GroundTruth:
+        """The room's truth for a reconstruction whose input frame is the world (a fused map).
+
+        Its aligned frame is the contract's for a world input: ``p_aligned =
+        room_from_world @ p_world`` with no translation, i.e. the room's
+        axes, shifted by ``R.T @ t`` (``world_from_room = [R | t]``).
+        """
+        r = self.world_from_room[:3, :3]
+        shift = r.T @ self.world_from_room[:3, 3]
+        return _shifted_truth(self.truth, r.T, shift)
+
+
+def _shifted_truth(truth: GroundTruth, aligned_from_input: FloatArray,
+                   shift: FloatArray) -> GroundTruth:
+    """``truth`` (aligned frame = the room's) with every position moved by ``shift`` (3,), m."""
+    sx, sy, sz = (float(v) for v in shift)
+    walls = tuple(
+        WallTruth(w.axis, w.offset + float(shift[w.axis_index]), w.inward,
+                  w.start + float(shift[1 - w.axis_index]), w.end + float(shift[1 - w.axis_index]))
+        for w in truth.walls
+    )
+
+    def move(polygon: tuple[Vec2, ...]) -> tuple[Vec2, ...]:
+        return tuple((x + sx, y + sy) for x, y in polygon)
+
+    return GroundTruth(
+        aligned_from_input=aligned_from_input,
+        floor_height=truth.floor_height + sz,
+        ceiling_height=truth.ceiling_height + sz,
+        walls=walls,
+        footprint=move(truth.footprint),
+        objects=tuple(ObjectTruth(_vec3(np.asarray(o.center) + shift), o.size, o.kind)
+                      for o in truth.objects),
+        labels=truth.labels,
+        element_index=truth.element_index,
+        visible_walls=truth.visible_walls,
+        rooms=tuple(move(r) for r in truth.rooms),
+        oblique_walls=tuple(ObliqueWallTruth((w.p0[0] + sx, w.p0[1] + sy),
+                                             (w.p1[0] + sx, w.p1[1] + sy), w.normal)
+                            for w in truth.oblique_walls),
+        ceiling_observed_fraction=truth.ceiling_observed_fraction,
+        floor_visible=truth.floor_visible,
+        missing_walls=truth.missing_walls,
+    )
+
+
+def _pose_matrix(rotation: FloatArray, position: FloatArray) -> FloatArray:
+    out = np.eye(4)
+    out[:3, :3] = rotation
+    out[:3, 3] = position
+    return out
+
+
+def _camera_clear(geom: _Geometry, position: FloatArray) -> bool:
+    """Whether a carried camera may stand at ``position`` (3,): in free space, and
+    ``SEQUENCE_OBJECT_GAP_M`` from anything that reaches within
+    ``SEQUENCE_CLEARANCE_BELOW_M`` under it (or above it)."""
+    if not geom.free(position[None])[0]:
+        return False
+    xy, z = position[:2], float(position[2])
+    tall = [(np.asarray(o.center[:2]) - np.asarray(o.size[:2]) / 2,
+             np.asarray(o.center[:2]) + np.asarray(o.size[:2]) / 2)
+            for o in geom.room.objects
+            if o.center[2] + o.size[2] / 2 > z - SEQUENCE_CLEARANCE_BELOW_M]
+    return not _overlaps(xy, xy, tall + geom.strips(), SEQUENCE_OBJECT_GAP_M)
+
+
+def _turn_poses(geom: _Geometry, intrinsics: Intrinsics, n_frames: int,
+                gen: np.random.Generator) -> list[CameraPose]:
+    """A camera turning 360 degrees on the spot, from the free spot that sees most walls."""
+    lo, hi = geom.poly.min(axis=0), geom.poly.max(axis=0)
+    keepouts = _keepouts(geom)
+    z = float(gen.uniform(SEQUENCE_HEIGHT_RANGE_M[0],
+                          min(SEQUENCE_HEIGHT_RANGE_M[1], geom.height - 0.3)))
+    pitch = float(gen.uniform(*SEQUENCE_PITCH_RANGE_DEG))
+    yaw0 = float(gen.uniform(0.0, 360.0))
+    spots: list[FloatArray] = []
+    for _ in range(_TURN_TRIES):
+        xy = gen.uniform(lo, hi)
+        if _free_spot(geom, xy, keepouts, TURN_WALL_MARGIN_M, TURN_OBJECT_GAP_M) and \
+                _camera_clear(geom, np.array([xy[0], xy[1], z])):
+            spots.append(xy)
+            if len(spots) == _TURN_CANDIDATES:
+                break
+    if not spots:
+        raise InvalidInput(f"no free spot for a turning camera in this {geom.room.kind} room")
+    # Score each spot by a coarse ring of views: the walls it sees, then how much it sees.
+    backdrops: list[_Backdrop] = []
+    h, w = _image_size(intrinsics)
+    rays = _pixel_rays(intrinsics, h, w, stride=max(h // 20, 1)).reshape(-1, 3)
+    best: tuple[float, FloatArray] | None = None
+    for xy in spots:
+        origin = np.array([xy[0], xy[1], z])
+        hits = np.zeros(geom.n_walls)
+        valid = 0.0
+        for k in range(12):
+            pose = CameraPose(_vec3(origin), yaw0 + 30.0 * k, pitch)
+            t, _, element = _raycast(geom, backdrops, origin, rays @ pose.world_from_cam().T)
+            ok = _valid(t)
+            valid += float(ok.mean()) / 12
+            wall = element[ok] - 2
+            wall = wall[(wall >= 0) & (wall < geom.n_walls)]
+            hits += np.bincount(wall, minlength=geom.n_walls)
+        score = float(np.count_nonzero(hits >= 3)) + valid
+        if best is None or score > best[0]:
+            best = (score, xy)
+    assert best is not None
+    xy = best[1]
+    return [CameraPose((float(xy[0]), float(xy[1]), z), yaw0 + 360.0 * k / n_frames, pitch)
+            for k in range(n_frames)]
+
+
+def _inset_loop(poly: FloatArray, distance: float) -> FloatArray | None:
+    """The rectilinear footprint moved inwards by ``distance``, m, or None where it collapses.
+
+    Each corner moves along the sum of its two edges' inward normals (the
+    polygon is counter-clockwise, so inward is the left); the loop is valid
+    when every edge keeps its direction and the result is simple.
+    """
+    p = _clean_polygon(poly)
+    n = len(p)
+    edges = np.roll(p, -1, axis=0) - p
+    if np.any(np.abs(edges).min(axis=1) > 1e-9):
+        return None  # an oblique edge: no walk along it
+    unit = edges / np.linalg.norm(edges, axis=1, keepdims=True)
+    inward = np.stack([-unit[:, 1], unit[:, 0]], axis=1)
+    moved = p + distance * (inward + np.roll(inward, 1, axis=0))
+    new_edges = np.roll(moved, -1, axis=0) - moved
+    if np.any(np.sum(new_edges * unit, axis=1) <= 0.05) or not _is_simple(moved):
+        return None
+    if _signed_area(moved) <= 0 or n < 4:
+        return None
+    return moved
+
+
+def _walk_poses(geom: _Geometry, n_frames: int,
+                gen: np.random.Generator) -> list[CameraPose]:
+    """A camera walking the loop ``WALK_DISTANCE_RANGE_M`` from the walls, looking into the room."""
+    for _ in range(_WALK_TRIES):
+        distance = float(gen.uniform(*WALK_DISTANCE_RANGE_M))
+        z = float(gen.uniform(SEQUENCE_HEIGHT_RANGE_M[0],
+                              min(SEQUENCE_HEIGHT_RANGE_M[1], geom.height - 0.3)))
+        pitch = float(gen.uniform(*SEQUENCE_PITCH_RANGE_DEG))
+        start = float(gen.uniform())
+        loop = _inset_loop(geom.poly, distance)
+        if loop is None:
+            continue
+        edges = np.roll(loop, -1, axis=0) - loop
+        lengths = np.linalg.norm(edges, axis=1)
+        total = float(lengths.sum())
+        begin = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+        unit = edges / lengths[:, None]
+        inward = np.stack([-unit[:, 1], unit[:, 0]], axis=1)
+        poses = []
+        for k in range(n_frames):
+            s = (start + k / n_frames) * total % total
+            e = int(np.searchsorted(begin, s, side="right") - 1)
+            xy = loop[e] + (s - begin[e]) * unit[e]
+            # Look along the inward normals of the edges within the window (wrapping).
+            look = np.zeros(2)
+            for shift in (-total, 0.0, total):
+                a, b = begin + shift, begin + lengths + shift
+                overlap = np.clip(np.minimum(b, s + WALK_LOOK_WINDOW_M)
+                                  - np.maximum(a, s - WALK_LOOK_WINDOW_M), 0.0, None)
+                look += overlap @ inward
+            position = np.array([xy[0], xy[1], z])
+            if not _camera_clear(geom, position):
+                break
+            poses.append(CameraPose(_vec3(position),
+                                    float(np.degrees(np.arctan2(look[1], look[0]))), pitch))
+        if len(poses) == n_frames:
+            return poses
+    raise InvalidInput(f"no free walk {WALK_DISTANCE_RANGE_M[0]:g}-{WALK_DISTANCE_RANGE_M[1]:g} m "
+                       f"from the walls of this {geom.room.kind} room (a part narrower than "
+                       "twice that, or furniture in the way)")
+
+
+def _random_rigid(gen: np.random.Generator) -> FloatArray:
+    """A random rigid transform: a uniform rotation (a tilt too) and a shift, (4, 4)."""
+    rotation = Rotation.random(rng=gen).as_matrix()
+    return _pose_matrix(rotation, gen.uniform(-SEQUENCE_WORLD_SHIFT_M, SEQUENCE_WORLD_SHIFT_M, 3))
+
+
+def _pose_noise(gen: np.random.Generator, sigma_t: float, sigma_r_deg: float) -> FloatArray:
+    """A rigid perturbation about the camera centre: rotation about a random axis by
+    N(0, sigma_r) degrees, translation N(0, sigma_t) per axis; (4, 4)."""
+    axis = gen.standard_normal(3)
+    axis /= max(float(np.linalg.norm(axis)), _TINY)
+    angle = math.radians(float(gen.normal(0.0, sigma_r_deg)))
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(angle * axis).as_matrix()
+    out[:3, 3] = gen.normal(0.0, sigma_t, 3)
+    return out
+
+
+def posed_sequence(
+    room: Room,
+    path: Literal["turn", "walk"],
+    n_frames: int,
+    *,
+    rng: RngLike,
+    pose_noise: tuple[float, float] = SEQUENCE_POSE_NOISE,
+    intrinsics: Intrinsics | None = None,
+    noise: bool = True,
+) -> tuple[DepthSequence, SequenceTruth]:
+    """A posed depth sequence through a room, as a SLAM system would deliver it.
+
+    Parameters
+    ----------
+    room : Room
+    path : "turn" or "walk"
+        "turn": the camera stands at a free spot (``TURN_WALL_MARGIN_M`` from
+        the walls, ``TURN_OBJECT_GAP_M`` from furniture; of a few such spots
+        the one that sees most walls) at 1.0-1.6 m, pitched down 10-25
+        degrees, and turns 360 degrees about the vertical in ``n_frames``
+        equal steps. "walk": it walks the whole loop 0.8-1.2 m from the walls
+        (the footprint moved inwards), ``n_frames`` equal steps, looking into
+        the room (along the walls' inward normals, smoothed over
+        ``WALK_LOOK_WINDOW_M`` at corners), at one height and pitch as above.
+    n_frames : int
+    rng : numpy Generator, int or None
+        Every random choice (path, world frame, pose noise, sensor noise) comes
+        from it, each from its own child stream: ``noise=False`` or another
+        ``pose_noise`` leaves the path and the world frame as they were.
+    pose_noise : (translation sigma m, rotation sigma deg)
+        The poses given are the true ones perturbed, independently per frame,
+        about the camera centre: a translation N(0, sigma_t) per axis and a
+        rotation about a uniformly random axis by N(0, sigma_r) degrees.
+    intrinsics : Intrinsics, optional
+        Defaults to ``KINECT_INTRINSICS``.
+    noise : bool
+        The sensor model of :func:`render_depth`.
+
+    Returns
+    -------
+    sequence : DepthSequence
+        Frames ``frame-000000`` ...: each ``render_depth(room, camera=...)``
+        with its (perturbed) camera-to-world pose. The world frame is not the
+        room's: one random rigid transform ``world_from_room`` (any rotation,
+        so the world's up is not +z, and a shift up to
+        ``SEQUENCE_WORLD_SHIFT_M`` per axis) is applied to every pose.
+    truth : SequenceTruth
+
+    Raises
+    ------
+    InvalidInput
+        An unknown path, fewer than one frame, or a room with no free spot
+        (turn) or no free loop (walk: a part narrower than twice the distance
+        to the walls, a partition or furniture in the way).
+    """
+    if path not in SEQUENCE_PATHS:
+        raise InvalidInput(f"unknown camera path {path!r}; known: {', '.join(SEQUENCE_PATHS)}")
+    if n_frames < 1:
+        raise InvalidInput(f"a sequence needs at least one frame, got {n_frames}")
+    sigma_t, sigma_r = (float(v) for v in pose_noise)
+    if not (sigma_t >= 0 and sigma_r >= 0):
+        raise InvalidInput(f"pose noise must be >= 0, got {pose_noise}")
+    intr = intrinsics or KINECT_INTRINSICS
+    gen = _generator(rng)
+    gen_path, gen_world, gen_pose, gen_render = (
+        np.random.default_rng(int(s)) for s in gen.integers(0, 2**63 - 1, size=4))
+    geom = _Geometry(room)
+    cameras = (_turn_poses(geom, intr, n_frames, gen_path) if path == "turn"
+               else _walk_poses(geom, n_frames, gen_path))
+    world_from_room = _random_rigid(gen_world)
+    posed: list[PosedFrame] = []
+    truths: list[GroundTruth] = []
+    true_poses: list[FloatArray] = []
+    names = tuple(f"frame-{k:06d}" for k in range(n_frames))
+    for name, camera in zip(names, cameras, strict=True):
+        frame, truth = render_depth(room, gen_render, camera=camera, noise=noise, intrinsics=intr)
+        room_from_camera = _pose_matrix(camera.world_from_cam(), np.asarray(camera.position))
+        reported = world_from_room @ room_from_camera @ _pose_noise(gen_pose, sigma_t, sigma_r)
+        posed.append(PosedFrame(name, frame, reported))
+        truths.append(truth)
+        true_poses.append(world_from_room @ room_from_camera)
+    visible = tuple(sorted({i for t in truths for i in t.visible_walls}))
+    labels = np.concatenate([t.labels.ravel() for t in truths])
+    elements = np.concatenate([t.element_index.ravel() for t in truths])
+    room_truth = _truth(room, np.eye(3), np.zeros(3), labels, elements, visible)
+    sequence = DepthSequence.of(posed, source=f"synthetic {room.kind} {path}")
+    return sequence, SequenceTruth(room_truth, world_from_room, np.array(true_poses),
+                                   tuple(truths), names, path)
 
 
 # --------------------------------------------------------------------------- benchmark set
