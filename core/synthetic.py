@@ -3238,8 +3238,9 @@ WALK_DISTANCE_RANGE_M = (0.8, 1.2)
 #: A walk looks along the inward normals of the walls within this arc length, m,
 #: so that it turns smoothly at corners.
 WALK_LOOK_WINDOW_M = 0.6
-#: A turn stands this far from the walls and from furniture, m.
-TURN_WALL_MARGIN_M = 0.6
+#: A turn stands this far from the walls and from furniture, m (half of it where
+#: no spot is that free).
+TURN_WALL_MARGIN_M = 1.0
 TURN_OBJECT_GAP_M = 0.4
 #: A camera keeps this far (horizontally) from anything that reaches up to
 #: ``SEQUENCE_CLEARANCE_BELOW_M`` under it, m: it is carried through the room,
@@ -3378,16 +3379,21 @@ def _turn_poses(geom: _Geometry, intrinsics: Intrinsics, n_frames: int,
     pitch = float(gen.uniform(*SEQUENCE_PITCH_RANGE_DEG))
     yaw0 = float(gen.uniform(0.0, 360.0))
     spots: list[FloatArray] = []
-    for _ in range(_TURN_TRIES):
-        xy = gen.uniform(lo, hi)
-        if _free_spot(geom, xy, keepouts, TURN_WALL_MARGIN_M, TURN_OBJECT_GAP_M) and \
-                _camera_clear(geom, np.array([xy[0], xy[1], z])):
-            spots.append(xy)
-            if len(spots) == _TURN_CANDIDATES:
-                break
+    for slack in (1.0, 0.5):
+        for _ in range(_TURN_TRIES):
+            xy = gen.uniform(lo, hi)
+            if _free_spot(geom, xy, keepouts, slack * TURN_WALL_MARGIN_M,
+                          slack * TURN_OBJECT_GAP_M) and \
+                    _camera_clear(geom, np.array([xy[0], xy[1], z])):
+                spots.append(xy)
+                if len(spots) == _TURN_CANDIDATES:
+                    break
+        if spots:
+            break
     if not spots:
         raise InvalidInput(f"no free spot for a turning camera in this {geom.room.kind} room")
-    # Score each spot by a coarse ring of views: the walls it sees, then how much it sees.
+    # Score each spot by a coarse ring of views: the walls it sees, then the views that
+    # see floor, then how much it sees.
     backdrops: list[_Backdrop] = []
     h, w = _image_size(intrinsics)
     rays = _pixel_rays(intrinsics, h, w, stride=max(h // 20, 1)).reshape(-1, 3)
@@ -3395,16 +3401,18 @@ def _turn_poses(geom: _Geometry, intrinsics: Intrinsics, n_frames: int,
     for xy in spots:
         origin = np.array([xy[0], xy[1], z])
         hits = np.zeros(geom.n_walls)
-        valid = 0.0
+        valid = floor = 0.0
         for k in range(12):
             pose = CameraPose(_vec3(origin), yaw0 + 30.0 * k, pitch)
-            t, _, element = _raycast(geom, backdrops, origin, rays @ pose.world_from_cam().T)
+            t, label, element = _raycast(geom, backdrops, origin,
+                                         rays @ pose.world_from_cam().T)
             ok = _valid(t)
             valid += float(ok.mean()) / 12
+            floor += float(np.any(ok & (label == LABEL_FLOOR))) / 12
             wall = element[ok] - 2
             wall = wall[(wall >= 0) & (wall < geom.n_walls)]
             hits += np.bincount(wall, minlength=geom.n_walls)
-        score = float(np.count_nonzero(hits >= 3)) + valid
+        score = float(np.count_nonzero(hits >= 3)) + floor + 0.1 * valid
         if best is None or score > best[0]:
             best = (score, xy)
     assert best is not None
@@ -3513,8 +3521,9 @@ def posed_sequence(
     room : Room
     path : "turn" or "walk"
         "turn": the camera stands at a free spot (``TURN_WALL_MARGIN_M`` from
-        the walls, ``TURN_OBJECT_GAP_M`` from furniture; of a few such spots
-        the one that sees most walls) at 1.0-1.6 m, pitched down 10-25
+        the walls, ``TURN_OBJECT_GAP_M`` from furniture, half that in a tight
+        room; of a few such spots the one that sees most walls, then floor
+        in most views) at 1.0-1.6 m, pitched down 10-25
         degrees, and turns 360 degrees about the vertical in ``n_frames``
         equal steps. "walk": it walks the whole loop 0.8-1.2 m from the walls
         (the footprint moved inwards), ``n_frames`` equal steps, looking into
