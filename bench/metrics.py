@@ -1133,3 +1133,128 @@ def truth_as_reconstruction(truth: GroundTruth, data: PointCloud | DepthFrame) -
         objects=objects,
     )
     return Reconstruction(scene, truth.labels, truth.element_index, input_points(data))
+
+
+# --------------------------------------------------------------------------- posed sequences
+
+
+def footprint_iou(scene: Any, truth: GroundTruth, snap: FloatArray | None) -> float:
+    """IoU of ``scene.footprint`` (the estimate's aligned frame) with the truth's footprint.
+
+    ``snap`` is the quarter turn ``G`` of :func:`frame_errors` (``p_est = G @ p_true``),
+    None when up is wrong (the IoU is then 0). The rule ``evaluate`` applies to clouds,
+    for inputs whose footprint is not scored there (a depth frame against its room).
+    """
+    if snap is None:
+        return 0.0
+    fp = np.asarray(scene.footprint, dtype=np.float64).reshape(-1, 2)
+    return polygon_iou(fp @ snap[:2, :2], truth.footprint)
+
+
+def object_f1_25(metrics: Mapping[str, Any], suffix: str = "") -> float:
+    """F1 at IoU 0.25 of one case from ``object_metrics``' counts (NaN without true objects)."""
+    true = float(metrics.get(f"obj_true{suffix}") or 0)
+    pred = float(metrics.get(f"obj_pred{suffix}") or 0)
+    if not true:
+        return float("nan")
+    recall = float(metrics.get(f"obj_hit25{suffix}") or 0) / true
+    precision = float(metrics.get(f"obj_pred_hit25{suffix}") or 0) / pred if pred else 0.0
+    return 2 * recall * precision / (recall + precision) if recall + precision > 0 else 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class _ScoredView:
+    """A scene with the per-sample labels to score it by (``evaluate``'s ``rec``)."""
+
+    scene: Any
+    labels: NDArray[np.integer]
+    element_index: NDArray[np.integer] | None = None
+    points_input: FloatArray | None = None
+
+
+#: Object metrics kept, with the suffix ``_all``, when every object of the room counts.
+_ROOM_OBJECT_KEYS = ("obj_true", "obj_pred", "obj_iou", "obj_iou_sum", "obj_hit25",
+                     "obj_pred_hit25")
+
+
+def _room_objects(rec: Any, truth: GroundTruth, snap: FloatArray) -> dict[str, Any]:
+    """``object_metrics`` with every box and item of the room counted (``_all`` keys)."""
+    m = object_metrics(rec, truth, "cloud", snap)
+    out = {f"{k}_all": m[k] for k in _ROOM_OBJECT_KEYS}
+    out["obj_f1_25_all"] = object_f1_25(out, "_all")
+    return out
+
+
+def _wall_recall_all(scene: Any, truth: GroundTruth, snap: FloatArray | None) -> float:
+    """Recall of every true wall ``MIN_CANDIDATE_WALL_M`` or longer (0 when not comparable)."""
+    every = wall_candidates(truth, "cloud")
+    if not every:
+        return float("nan")
+    if snap is None:
+        return 0.0
+    predicted = [wall_in_truth_frame(plain_wall(w), snap) for w in scene.walls]
+    return match_walls(predicted, [plain_wall(w) for w in truth.walls], every).recall
+
+
+def evaluate_frame_of_sequence(rec: Any, truth: GroundTruth) -> dict[str, Any]:
+    """A depth frame of a sequence reconstructed alone, against its own truth.
+
+    ``evaluate(rec, truth, "depth")`` (walls and objects: those the frame
+    sees), plus, against the whole room as for the fused map, ``fp_iou``
+    (its footprint against the room's), ``wall_recall_all`` and the ``_all``
+    object metrics (every object of the room counts); and ``obj_f1_25``.
+    """
+    out = evaluate(rec, truth, "depth")
+    fe = frame_errors(rec.scene.frame.matrix, truth.aligned_from_input)
+    snap = fe.snap if fe.up_correct else None
+    out["fp_iou"] = footprint_iou(rec.scene, truth, snap)
+    out["wall_recall_all"] = _wall_recall_all(rec.scene, truth, snap)
+    out["n_objects"] = len(rec.scene.objects)
+    out["obj_f1_25"] = object_f1_25(out)
+    out.update(_room_objects(rec, truth, fe.snap if fe.up_correct else fe.snap_axes))
+    return out
+
+
+def evaluate_sequence(fused: Any, truth: Any) -> dict[str, Any]:
+    """A fused map of a posed sequence against the room's truth.
+
+    Parameters
+    ----------
+    fused : SequenceReconstruction-shaped
+        ``fused.reconstruction`` (a Reconstruction whose input frame is the
+        world of the poses: ``scene.frame.matrix`` is aligned-from-world),
+        ``fused.frame_labels`` (frame name -> (H, W) labels).
+    truth : core.synthetic.SequenceTruth
+
+    Returns
+    -------
+    dict
+        ``evaluate``'s metrics of the fused scene against ``truth.in_world()``
+        (the room in the contract's aligned frame of a world input, so the
+        frames are matched as for any input: a quarter turn about up): frame,
+        floor and wall errors; wall recall over the walls some frame sees;
+        labels scored on every frame's pixels (``frame_labels`` joined in
+        frame order; a frame without labels counts as unlabelled); objects
+        seen by the frames (``OBJECT_MIN_SAMPLES`` of them in all). Plus
+        ``fp_iou`` against the whole footprint, ``residual_cm`` on the fused
+        points, ``obj_f1_25``, the ``_all`` object metrics (every object of
+        the room) and ``wall_recall_all`` (every wall ``MIN_CANDIDATE_WALL_M``
+        or longer).
+    """
+    world = truth.in_world()
+    rec = fused.reconstruction
+    shapes = [f.labels.shape for f in truth.frames]
+    labels = np.concatenate([
+        np.asarray(fused.frame_labels.get(name, np.zeros(shape, np.uint8))).reshape(-1)
+        for name, shape in zip(truth.names, shapes, strict=True)])
+    view = _ScoredView(rec.scene, labels)
+    out = evaluate(view, world, "depth")
+    fe = frame_errors(rec.scene.frame.matrix, world.aligned_from_input)
+    snap = fe.snap if fe.up_correct else None
+    out["fp_iou"] = footprint_iou(rec.scene, world, snap)
+    out["residual_cm"] = 100 * plane_residuals_m(rec)
+    out["obj_f1_25"] = object_f1_25(out)
+    out.update(_room_objects(view, world, fe.snap if fe.up_correct else fe.snap_axes))
+    out["wall_recall_all"] = _wall_recall_all(rec.scene, world, snap)
+    out["n_objects"] = len(rec.scene.objects)
+    return out
