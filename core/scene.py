@@ -112,14 +112,33 @@ def rectilinear_polygon_problem(polygon: tuple[tuple[float, float], ...]) -> str
 
 
 @dataclass(frozen=True, slots=True)
+class SequenceInfo:
+    """A posed sequence a fused map was made of (``core.fusion``).
+
+    ``layout`` is what it was read as ("7scenes", "tum") or "frames" (given
+    frame by frame: a map session); ``names`` the frames' names, in order.
+    """
+
+    frames: int
+    layout: str = "frames"
+    names: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class InputInfo:
-    """What came in and how much of it was used."""
+    """What came in and how much of it was used.
+
+    ``sequence`` is set for a map fused from posed frames: its input frame is
+    then the world frame of the poses, and ``kind`` is "points" (the map is
+    reconstructed as the cloud of its voxels).
+    """
 
     kind: Literal["points", "depth"]
     points_in: int
     points_used: int
     image_size: tuple[int, int] | None = None  # (H, W) px, depth maps only
     source: str = ""
+    sequence: SequenceInfo | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -33,6 +33,7 @@ from manhattan_mesh.core.pipeline.frame import (
     validate_frame,
     with_up,
 )
+from manhattan_mesh.core.pipeline.evidence import ViewEvidence
 from manhattan_mesh.core.pipeline.objects import RoomBounds, find_objects
 from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from manhattan_mesh.core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
@@ -183,8 +184,13 @@ def estimate_frame(
     params: Parameters,
     rng: np.random.Generator,
     gravity: NDArray[np.float64] | None,
+    evidence: ViewEvidence | None = None,
 ) -> FrameResult:
-    """Steps 5-8: candidates, choice, refinement, validation, up, plane refinement."""
+    """Steps 5-8: candidates, choice, refinement, validation, up, plane refinement.
+
+    With ``evidence`` (a fused map) its cameras' up weighs in the up
+    decision, and a frame it already has is refined instead of searched for.
+    """
     usable = samples.planar & np.isfinite(samples.normals_input[:, 0])
     index = np.flatnonzero(usable)
     if len(index) < 50:
@@ -197,7 +203,10 @@ def estimate_frame(
     normals = samples.normals_input[index]
     weights = samples.weights[index]
     points = samples.points_input[index]
-    candidates = candidate_frames(normals, weights, rng, use_em=samples.kind == "depth")
+    if evidence is not None and evidence.initial_frame is not None:
+        candidates = [np.asarray(evidence.initial_frame, dtype=np.float64)]
+    else:
+        candidates = candidate_frames(normals, weights, rng, use_em=samples.kind == "depth")
     supports = [
         triad_support(c, normals, weights, params.axis_inlier_angle_deg) for c in candidates
     ]
@@ -219,6 +228,7 @@ def estimate_frame(
         r, samples.points_input, samples.weights, planes,
         kind=samples.kind, gravity=gravity, min_support=params.min_plane_area,
         normals=samples.normals_input, planar=samples.planar,
+        cameras_up=None if evidence is None else evidence.cameras_up[None, :],
     )
     r = canonical_horizontal(with_up(r, up))
     for _ in range(2):
@@ -490,7 +500,34 @@ class Structure:
     oblique_walls: tuple[ObliqueWall, ...] = ()
 
 
-def _structure(samples: Samples, frame: FrameResult, params: Parameters) -> Structure:
+#: Free space counts for the floor plan between these heights above the
+#: floor and below the top, m (under a table is not seen through from above).
+FREE_EVIDENCE_BAND = (0.1, 0.1)
+
+
+def _free_evidence(evidence: ViewEvidence, r: NDArray[np.float64], floor_z: float,
+                   top_z: float, lines: list[WallLine], resolution: float
+                   ) -> NDArray[np.float64]:
+    """Aligned (x, y) of the space a fused map's rays crossed inside the room.
+
+    Each free voxel inside the walls, between the floor and the top, gives
+    points on the plan's grid over its square (``resolution`` apart), so that
+    it covers its area as floor samples would.
+    """
+    centres = evidence.free_points(r)
+    z = centres[:, 2]
+    keep = (z > floor_z + FREE_EVIDENCE_BAND[0]) & (z < top_z - FREE_EVIDENCE_BAND[1])
+    xy = np.unique(np.round(centres[keep, :2] / evidence.free_cell).astype(np.int64), axis=0)
+    centres_xy = xy.astype(np.float64) * evidence.free_cell
+    n = max(1, round(evidence.free_cell / resolution))
+    steps = (np.arange(n) + 0.5) / n - 0.5
+    grid = np.stack(np.meshgrid(steps, steps, indexing="ij"), axis=-1).reshape(-1, 2)
+    points = (centres_xy[:, None, :] + grid[None, :, :] * evidence.free_cell).reshape(-1, 2)
+    return points[~behind_walls(points, lines)]
+
+
+def _structure(samples: Samples, frame: FrameResult, params: Parameters,
+               views: ViewEvidence | None = None) -> Structure:
     r = frame.aligned_from_input
     aligned = rotate(samples.points_input, r)
     normals = rotate(samples.normals_input, r)
@@ -562,6 +599,10 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters) -> Stru
         for line in lines:
             keep &= ~seen_through(evidence, line, lines, viewpoint)
         evidence = evidence[keep]
+    if views is not None:
+        # Floor a fused map's rays passed over is inside the room, seen or not.
+        evidence = np.vstack([evidence, _free_evidence(views, r, floor_z, top_z, lines,
+                                                       params.footprint_resolution)])
     footprint = build_footprint(lines, evidence, params, viewpoint, obliques)
     walls = _wall_values(footprint, lines, aligned, normals, floor_z, top_z, params)
     oblique_walls = _oblique_values(obliques, footprint, aligned, normals, floor_z, top_z)
@@ -691,6 +732,8 @@ def _objects(
     labels: NDArray[np.uint8],
     element: NDArray[np.int32],
     n_oblique: int = 0,
+    views: ViewEvidence | None = None,
+    r: NDArray[np.float64] | None = None,
 ) -> tuple[Cuboid, ...]:
     """Step 11: cuboids for what is left; samples inside one become label 4 (in place)."""
     aligned, normals = full.points, full.normals
@@ -708,9 +751,14 @@ def _objects(
         t = aligned[:, 1 - wall.axis_index]
         in_span = (t >= wall.start) & (t <= wall.end)
         clear &= ~(in_span & (np.abs(aligned[:, wall.axis_index] - wall.offset) <= band))
+    is_free = None
+    if views is not None and r is not None:
+        rotation = r
+        is_free = lambda p: views.free_at(p, rotation)  # noqa: E731
     cuboids, inside = find_objects(
         aligned, normals, samples.full_sigma, (labels == LABEL_CLUTTER) & clear, room, params,
-        at_border=samples.full_at_border,
+        at_border=samples.full_at_border, is_free=is_free, free_cell=(
+            views.free_cell if views is not None else None),
     )
     first = 1 + (ceiling is not None) + len(walls) + n_oblique
     claim = (inside >= 0) & (labels == LABEL_CLUTTER)
@@ -772,6 +820,7 @@ def reconstruct(
     *,
     gravity: tuple[float, float, float] | NDArray[np.float64] | None = None,
     progress: Progress | None = None,
+    views: ViewEvidence | None = None,
 ) -> Reconstruction:
     """Reconstruct the room in a depth frame or a point cloud.
 
@@ -789,6 +838,9 @@ def reconstruct(
         which Manhattan axis is up instead of the scene's own evidence.
     progress : callable(stage, fraction), optional
         Called at the start of each stage.
+    views : ViewEvidence, optional
+        For a point cloud fused from posed frames (``core.fusion``): its
+        cameras' up and the free space their rays crossed.
 
     Returns
     -------
@@ -810,7 +862,7 @@ def reconstruct(
                 points_input=np.where(np.isfinite(rec.points_input.reshape(-1, 3)),
                                       data.points_input, np.nan),
             )
-    return _reconstruct(data, params, gravity, progress)
+    return _reconstruct(data, params, gravity, progress, views)
 
 
 def _reconstruct(
@@ -818,6 +870,7 @@ def _reconstruct(
     params: Parameters,
     gravity: tuple[float, float, float] | NDArray[np.float64] | None,
     progress: Progress | None,
+    views: ViewEvidence | None = None,
 ) -> Reconstruction:
     # As given (the scene records it), and as the unit vector the frame search uses.
     gravity_input: NDArray[np.float64] | None = None
@@ -845,7 +898,7 @@ def _reconstruct(
         with timer.stage("prepare", 0.05):
             samples = _prepare(data, params, step)
         with timer.stage("frame", 0.3):
-            frame = estimate_frame(samples, params, rng, gravity_up)
+            frame = estimate_frame(samples, params, rng, gravity_up, views)
         if frame.validated or grow(step) > max_step + 1e-9:
             break
         log.info("frame not validated (agreement %.2f) at step %g; retrying", frame.agreement,
@@ -860,7 +913,7 @@ def _reconstruct(
         warnings.append(frame.up.warning)
 
     with timer.stage("structure", 0.7):
-        structure = _structure(samples, frame, params)
+        structure = _structure(samples, frame, params, views)
     floor, ceiling, walls, footprint = (structure.floor, structure.ceiling, structure.walls,
                                         structure.footprint)
     warnings.extend(structure.warnings)
@@ -873,7 +926,7 @@ def _reconstruct(
         )
     with timer.stage("objects", 0.9):
         objects = _objects(samples, full, floor, ceiling, walls, params, labels_valid,
-                           element_valid, len(structure.oblique_walls))
+                           element_valid, len(structure.oblique_walls), views, r)
         del full  # two (K, 3) arrays: a dense cloud's are hundreds of MB
     shape = data.depth_m.shape if isinstance(data, DepthFrame) else (data.n_samples,)
     labels = np.full(int(np.prod(shape)), LABEL_UNUSED, dtype=np.uint8)

@@ -94,6 +94,12 @@ CAMERA_ANY_POSE = 0.1
 #: A floor below a depth camera lies at least this far below it, m.
 MIN_CAMERA_HEIGHT = 0.25
 
+#: Weight of the posed cameras' cue (a fused sequence): the mean over its
+#: cameras of the camera prior's log-likelihood, so many frames weigh as one
+#: camera's pose does in a depth frame (4 nats there), a little more, as the
+#: mean of many poses is steadier than one. Zero for every other input.
+POSES_WEIGHT = 6.0
+
 #: Weight of each cue, in nats per unit of the cue (a cue's values are in
 #: [-1, 1] or [0, 1]; the camera prior is a log-likelihood already). The
 #: whole-room cues describe a room a scan went all around; a depth frame's
@@ -108,7 +114,7 @@ MIN_CAMERA_HEIGHT = 0.25
 CUE_WEIGHTS: dict[str, dict[str, float]] = {
     "points": {
         "support": 6.0, "mass": 1.0, "tops": 1.3, "pair": 3.4, "height": 6.0,
-        "beyond": 6.0, "axes": 1.5, "openings": 0.5,
+        "beyond": 6.0, "axes": 1.5, "openings": 0.5, "poses": POSES_WEIGHT,
     },
     "depth": {
         "mass": 2.0, "pair": 4.0, "beyond": 4.0, "camera": 4.0, "facing": 1.0,
@@ -116,7 +122,7 @@ CUE_WEIGHTS: dict[str, dict[str, float]] = {
     },
 }
 CUE_NAMES = ("support", "mass", "tops", "pair", "height", "beyond", "camera", "facing",
-             "floor_view", "axes", "openings")
+             "floor_view", "axes", "openings", "poses")
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,6 +243,7 @@ def up_cues(
     camera: bool,
     normals: NDArray[np.float64] | None = None,
     planar: NDArray[np.bool_] | None = None,
+    cameras_up: NDArray[np.float64] | None = None,
 ) -> dict[str, NDArray[np.float64]]:
     """Every cue's rating of the six signed axes (see the module docstring).
 
@@ -252,6 +259,8 @@ def up_cues(
         ``camera``
     planar : (M,) bool, optional: the sample's normal is reliable; scattered
         samples (outliers seen through a window, noise) are no one's contents
+    cameras_up : (V, 3) float64, input frame, optional: the up (-y) of each
+        camera that saw the samples (a fused posed sequence), unit vectors
 
     Returns
     -------
@@ -369,6 +378,8 @@ def up_cues(
                 facing = float(np.sign(dots[along, a]) @ w_along / w_along.sum())
                 cues["facing"][2 * a] = facing
                 cues["facing"][2 * a + 1] = -facing
+    if cameras_up is not None and len(cameras_up):
+        cues["poses"] = _poses_cue(r, cameras_up)
     if whole_room:
         cues["openings"] = _openings_cue(aligned, surface_w > 0, normals_aligned, bounding,
                                          extents)
@@ -505,6 +516,24 @@ def _spanning_pieces(
     return out
 
 
+def _poses_cue(r: NDArray[np.float64], cameras_up: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The camera prior averaged over a sequence's cameras, per candidate (0+ ... 2-).
+
+    Each camera is mostly within a few tens of degrees of upright, sometimes
+    anyhow, as in a depth frame; the mean log-likelihood over the cameras
+    weighs the whole sequence as one steady camera.
+    """
+    dots = np.clip(np.asarray(cameras_up, dtype=np.float64) @ r.T, -1.0, 1.0)  # (V, 3)
+    out = np.zeros(6)
+    for k in range(6):
+        sign = 1.0 if k % 2 == 0 else -1.0
+        tilt = np.degrees(np.arccos(sign * dots[:, k // 2]))
+        out[k] = float(np.mean(np.log((1.0 - CAMERA_ANY_POSE)
+                                      * np.exp(-0.5 * (tilt / CAMERA_TILT_DEG) ** 2)
+                                      + CAMERA_ANY_POSE)))
+    return out
+
+
 def _across(normals_aligned: NDArray[np.float64], axis: int) -> NDArray[np.bool_]:
     return np.abs(normals_aligned[:, axis]) >= np.cos(np.radians(FACING_DEG))
 
@@ -556,6 +585,7 @@ def decide_up(
     min_support: float,
     normals: NDArray[np.float64] | None = None,
     planar: NDArray[np.bool_] | None = None,
+    cameras_up: NDArray[np.float64] | None = None,
 ) -> UpDecision:
     """Decide which signed axis is up, how sure that is, and what came second.
 
@@ -568,6 +598,8 @@ def decide_up(
     points, normals : (M, 3) float64, input frame (normals oriented toward the
         sensor for depth frames, of arbitrary sign for clouds)
     kind : "depth" (a camera's frame: depth maps, organised clouds) or "points"
+    cameras_up : (V, 3) float64, input frame, optional: a fused sequence's
+        cameras' up vectors (its poses' -y), for the ``poses`` cue
     """
     if gravity is not None:
         g = gravity / np.linalg.norm(gravity)
@@ -585,6 +617,7 @@ def decide_up(
     cues = up_cues(
         aligned_from_input, points, weights, planes, min_support=min_support,
         whole_room=kind != "depth", camera=kind == "depth", normals=normals, planar=planar,
+        cameras_up=cameras_up,
     )
     scores, probability = combine(cues, kind)
     order = np.argsort(-probability, kind="stable")

@@ -19,7 +19,8 @@ true object, from a logistic map fitted on the benchmark family.
 The stages live in their own modules, in the order :func:`find_objects`
 runs them: :mod:`.segmentation` (the contents cut into parts), :mod:`.faces`
 (a box fitted to each part), :mod:`.completion` (halves merged, gravity and
-walls), :mod:`.occlusion` (a depth frame's boxes grown into the unseen) and
+walls), :mod:`.occlusion` (a depth frame's boxes grown into the unseen, a
+fused map's kept out of the space its rays crossed) and
 :mod:`.constraints` (the room's shell, no overlaps, clutter dropped, the
 scene's cuboids). They pass :class:`~.candidate.Candidate` values along;
 only the last stage turns them into :class:`~core.scene.Cuboid`.
@@ -28,6 +29,8 @@ All positions here are in the aligned frame, metres.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,7 +48,7 @@ from manhattan_mesh.core.pipeline.objects.constraints import (
     to_cuboids,
 )
 from manhattan_mesh.core.pipeline.objects.faces import fit_candidates
-from manhattan_mesh.core.pipeline.objects.occlusion import carve_into_unseen
+from manhattan_mesh.core.pipeline.objects.occlusion import carve_into_unseen, trim_free_space
 from manhattan_mesh.core.pipeline.objects.segmentation import (
     EDGE_BIN_VOXELS,
     density_edges,
@@ -62,6 +65,8 @@ def find_objects(
     room: RoomBounds,
     params: Parameters,
     at_border: NDArray[np.bool_] | None = None,
+    is_free: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
+    free_cell: float | None = None,
 ) -> tuple[tuple[Cuboid, ...], NDArray[np.int32]]:
     """Objects among the candidate samples, as completed cuboids (thesis chapter 5).
 
@@ -74,6 +79,10 @@ def find_objects(
     room : RoomBounds
     params : Parameters
     at_border : (K,) bool, optional: samples at the edge of a depth frame's view
+    is_free : callable((P, 3) aligned points) -> (P,) bool, optional
+        Whether space was passed through by a ray (a fused map's views);
+        a completed box gives up what is free (``trim_free_space``)
+    free_cell : float, m: the free space's voxel, with ``is_free``
 
     Returns
     -------
@@ -89,6 +98,8 @@ def find_objects(
     complete(objects, room, params, points_aligned)
     if room.viewpoint is not None:
         carve_into_unseen(objects, points_aligned, room, params, at_border)
+    if is_free is not None and free_cell is not None:
+        trim_free_space(objects, points_aligned, is_free, free_cell)
     for box in objects:
         clip_to_room(box, room)
     separate(objects, points_aligned)

@@ -1,4 +1,4 @@
-"""Free space and the unseen, for a depth frame (thesis 5.3's voxels), aligned frame, m.
+"""Free space and the unseen (thesis 5.3's voxels), aligned frame, m.
 
 The rays from the camera to its samples cross free space; what lies behind a
 nearer sample on a line of sight was not seen. :func:`carve_into_unseen` is
@@ -8,6 +8,7 @@ of the view, grows into space the camera did not see.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -319,4 +320,60 @@ def _slab_probes(box: Candidate, axis: int, at: float) -> list[NDArray[np.float6
     return probes
 
 
-__all__ = ["carve_into_unseen", "is_back"]
+#: A slab at a side of a fused map's box that is more than this share free
+#: space (a ray crossed it in some frame) is not the box's; probes per side
+#: of a slab's grid, at most.
+TRIM_FREE_FRACTION = 0.5
+TRIM_PROBES = 8
+
+
+def trim_free_space(
+    candidates: list[Candidate],
+    points: NDArray[np.float64],
+    is_free: Callable[[NDArray[np.float64]], NDArray[np.bool_]],
+    cell: float,
+) -> None:
+    """A fused map's boxes give up the space its rays passed through (in place).
+
+    A box's completed sides (gravity, a wall behind) may reach into space that
+    another frame saw through: there is nothing there. Each horizontal side
+    moves inward a free voxel at a time while the slab there holds none of
+    the box's own samples and more than ``TRIM_FREE_FRACTION`` of it is
+    free, keeping at least one voxel of the box.
+
+    Parameters
+    ----------
+    candidates : list of Candidate
+    points : (K, 3) float64, aligned frame, m: every sample
+    is_free : callable((P, 3) aligned points) -> (P,) bool
+    cell : float, m: the free space's voxel
+    """
+    fractions = (np.arange(TRIM_PROBES) + 0.5) / TRIM_PROBES
+    for box in candidates:
+        own = points[box.index]
+        for axis in (0, 1):
+            other = 1 - axis
+            for side in (-1, 1):
+                while box.hi[axis] - box.lo[axis] > 2.0 * cell:
+                    if side > 0:
+                        a, b = box.hi[axis] - cell, box.hi[axis]
+                    else:
+                        a, b = box.lo[axis], box.lo[axis] + cell
+                    if bool(((own[:, axis] >= a) & (own[:, axis] <= b)).any()):
+                        break
+                    u = box.lo[other] + fractions * (box.hi[other] - box.lo[other])
+                    v = box.lo[2] + fractions * (box.hi[2] - box.lo[2])
+                    uu, vv = np.meshgrid(u, v, indexing="ij")
+                    probes = np.empty((uu.size, 3))
+                    probes[:, axis] = 0.5 * (a + b)
+                    probes[:, other] = uu.ravel()
+                    probes[:, 2] = vv.ravel()
+                    if float(np.mean(is_free(probes))) <= TRIM_FREE_FRACTION:
+                        break
+                    if side > 0:
+                        box.hi[axis] -= cell
+                    else:
+                        box.lo[axis] += cell
+
+
+__all__ = ["carve_into_unseen", "is_back", "trim_free_space"]

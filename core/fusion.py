@@ -1,0 +1,653 @@
+"""Posed depth frames fused into one map of a room (issue 14), and the map reconstructed.
+
+Every frame's samples go, through its pose, into one voxel grid in the world
+frame of the poses (:class:`VoxelMap`, ``params.dense_cloud_cell`` a side):
+per voxel the sum and count of its samples, how many frames saw a surface
+there, and how many saw *through* it. Memory grows with the surface the
+frames see, not with their number. Space a ray crossed is free in every
+frame: a voxel more frames saw through than saw (a person who walked by, a
+flying pixel) is no surface, and the free space a coarser grid keeps counts
+for the footprint and for objects (``pipeline.evidence.ViewEvidence``).
+
+The map is reconstructed as a point cloud in the world frame (the voxels'
+means), so the scene's input frame *is* the world frame of the poses and
+its ``frame.rotation`` is aligned_from_world. Labels go back to each frame's
+pixels through the voxel they fall in.
+
+:class:`MapState` is the incremental form: frames come one at a time (a
+robot streaming), the Manhattan frame found once is refined as they come,
+and element ids are stable across updates (:func:`stable_ids`).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manhattan_mesh.core.camera import Intrinsics
+from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
+from manhattan_mesh.core.inputs import DepthFrame, PointCloud, up_vector
+from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.evidence import ViewEvidence, contains, voxel_centres, voxel_keys
+from manhattan_mesh.core.pipeline.reconstruct import reconstruct
+from manhattan_mesh.core.scene import (
+    LABEL_UNUSED,
+    Cuboid,
+    InputInfo,
+    Reconstruction,
+    Scene,
+    SequenceInfo,
+    Wall,
+)
+from manhattan_mesh.core.sequence import DepthSequence, camera_up_world, check_pose
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, float], None]
+
+#: Pixels of a frame fused at most: a larger frame is taken every k-th pixel
+#: in both directions (a 640x480 frame every second one).
+FUSION_PIXELS = 80_000
+#: The free-space grid's voxel, m; rays traced per frame; the step along a
+#: ray, m; a ray counts as free from this far from the camera to this far
+#: short of what it hit, m (a surface's noise and the poses' error).
+FREE_CELL = 0.1
+FREE_RAYS = 1_500
+FREE_STEP = 0.1
+FREE_START = 0.2
+FREE_STOP = 0.15
+#: A surface voxel is seen through in a frame when it lies this much in front
+#: of the depth that frame measured along its line of sight, m, plus three
+#: sigmas of the sensor's noise there: pose errors of 1-2 cm and a degree
+#: move a surface 5-7 cm at 3 m, and must not carve it.
+SEE_THROUGH_MARGIN = 0.1
+#: A voxel seen through by at least this many frames, and by as many as saw
+#: it, is free.
+CARVE_MIN_PASSES = 2
+#: Version of the bytes :meth:`MapState.to_bytes` writes.
+STATE_VERSION = 1
+
+
+def _stride(shape: tuple[int, int]) -> int:
+    return max(1, math.ceil(math.sqrt(shape[0] * shape[1] / FUSION_PIXELS)))
+
+
+@lru_cache(maxsize=8)
+def _rays(intrinsics: Intrinsics, shape: tuple[int, int], stride: int) -> NDArray[np.float64]:
+    """Camera-frame rays ``(x/z, y/z, 1)`` of every ``stride``-th pixel, (h, w, 3), read-only."""
+    v, u = np.mgrid[0:shape[0]:stride, 0:shape[1]:stride]
+    rays = np.empty((*u.shape, 3))
+    rays[..., 0] = (u - intrinsics.cx) / intrinsics.fx
+    rays[..., 1] = (v - intrinsics.cy) / intrinsics.fy
+    rays[..., 2] = 1.0
+    rays.setflags(write=False)
+    return rays
+
+
+def _sigma(depth: NDArray[np.float64], params: Parameters) -> NDArray[np.float64]:
+    """The sensor's noise at each depth, m (the depth pipeline's model)."""
+    out: NDArray[np.float64] = params.depth_noise_base + params.depth_noise_quadratic * (
+        np.maximum(depth - 0.4, 0.0)) ** 2
+    return out
+
+
+def _merge(keys: NDArray[np.int64], new: NDArray[np.int64]
+           ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Sorted unique ``keys`` with sorted unique ``new`` added.
+
+    Returns the merged keys, where each old key went and where each new one is.
+    """
+    fresh = new[~contains(keys, new)]
+    merged = np.concatenate([keys, fresh])
+    order = np.argsort(merged, kind="stable")
+    merged = merged[order]
+    place = np.empty(len(order), dtype=np.int64)
+    place[order] = np.arange(len(order))
+    return merged, place[: len(keys)], np.searchsorted(merged, new)
+
+
+@dataclass(eq=False)
+class VoxelMap:
+    """The fused samples of many posed frames, world frame, m.
+
+    Attributes
+    ----------
+    cell : float, m: the surface voxels' side
+    keys : (M,) int64, ascending: surface voxels (``evidence.voxel_keys``)
+    sums : (M, 3) float64, world frame, m: the sum of each voxel's samples
+    hits : (M,) int64: samples per voxel
+    views : (M,) int64: frames that saw a surface in the voxel
+    passes : (M,) int64: frames that saw through it
+    free_keys : (F,) int64, ascending: free-space voxels (side ``FREE_CELL``)
+    up_sum : (3,) float64, world frame: the sum of the cameras' up vectors
+    frames : int
+    """
+
+    cell: float
+    keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    sums: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    views: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    passes: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    free_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    up_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    frames: int = 0
+
+    def add(self, depth: DepthFrame, world_from_camera: NDArray[np.float64],
+            params: Parameters) -> None:
+        """Fuse one frame: what it saw through, what it saw, and the free space."""
+        pose = np.asarray(world_from_camera, dtype=np.float64)
+        r, t = pose[:3, :3], pose[:3, 3]
+        self._see_through(depth, r, t, params)
+        stride = _stride(depth.shape)
+        d = depth.depth_m[::stride, ::stride]
+        valid = np.isfinite(d) & (d >= params.depth_min) & (d <= params.depth_max)
+        rays = _rays(depth.intrinsics, depth.shape, stride)[valid]
+        camera = rays * d[valid][:, None]
+        if len(camera):
+            world = camera @ r.T + t
+            keys = voxel_keys(world, self.cell)
+            order = np.argsort(keys, kind="stable")
+            keys, world = keys[order], world[order]
+            unique, start, counts = np.unique(keys, return_index=True, return_counts=True)
+            sums = np.add.reduceat(world, start, axis=0)
+            merged, old_at, new_at = _merge(self.keys, unique)
+            size = len(merged)
+            self.sums = _grown(self.sums, old_at, size)
+            self.hits = _grown(self.hits, old_at, size)
+            self.views = _grown(self.views, old_at, size)
+            self.passes = _grown(self.passes, old_at, size)
+            self.keys = merged
+            self.sums[new_at] += sums
+            self.hits[new_at] += counts
+            self.views[new_at] += 1
+            self._free_rays(rays, d[valid], r, t)
+        self.up_sum = self.up_sum + camera_up_world(pose)
+        self.frames += 1
+
+    def _see_through(self, depth: DepthFrame, r: NDArray[np.float64], t: NDArray[np.float64],
+                     params: Parameters) -> None:
+        """Count the surface voxels this frame saw through (before its own samples)."""
+        if len(self.keys) == 0:
+            return
+        k = depth.intrinsics
+        centres = self.sums / self.hits[:, None]
+        camera = (centres - t) @ r  # r.T @ (p - t), row-wise
+        z = camera[:, 2]
+        front = z > params.depth_min
+        u = np.full(len(z), -1, dtype=np.int64)
+        v = np.full(len(z), -1, dtype=np.int64)
+        u[front] = np.rint(k.fx * camera[front, 0] / z[front] + k.cx).astype(np.int64)
+        v[front] = np.rint(k.fy * camera[front, 1] / z[front] + k.cy).astype(np.int64)
+        h, w = depth.shape
+        inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        index = np.flatnonzero(inside)
+        measured = depth.depth_m[v[index], u[index]]
+        ok = np.isfinite(measured) & (measured <= params.depth_max)
+        index, measured = index[ok], measured[ok]
+        through = z[index] < measured - SEE_THROUGH_MARGIN - 3.0 * _sigma(measured, params)
+        self.passes[index[through]] += 1
+
+    def _free_rays(self, rays: NDArray[np.float64], depth: NDArray[np.float64],
+                   r: NDArray[np.float64], t: NDArray[np.float64]) -> None:
+        """Add the free space along an even subset of the frame's rays."""
+        pick = np.linspace(0, len(depth) - 1, min(FREE_RAYS, len(depth))).astype(np.int64)
+        rays, depth = rays[pick], depth[pick]
+        length = np.linalg.norm(rays, axis=1)  # metres of ray per metre of depth
+        reach = depth * length - FREE_STOP
+        steps = np.arange(FREE_START, float(reach.max(initial=0.0)), FREE_STEP)
+        if len(steps) == 0:
+            return
+        along = steps[None, :] <= reach[:, None]  # (R, S)
+        ray_index, step_index = np.nonzero(along)
+        unit = rays / length[:, None]
+        camera = unit[ray_index] * steps[step_index, None]
+        keys = np.unique(voxel_keys(camera @ r.T + t, FREE_CELL))
+        if len(self.free_keys):
+            keys = np.union1d(self.free_keys, keys)
+        self.free_keys = keys
+
+    def kept(self) -> NDArray[np.bool_]:
+        """The voxels that are surface: not seen through by as many frames as saw them."""
+        free: NDArray[np.bool_] = (self.passes >= CARVE_MIN_PASSES) & (self.passes >= self.views)
+        return ~free
+
+    def points(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """The kept voxels' means (world frame, m) and their keys."""
+        keep = self.kept()
+        means: NDArray[np.float64] = self.sums[keep] / self.hits[keep, None]
+        return means, self.keys[keep]
+
+    def evidence(self, initial_frame: NDArray[np.float64] | None = None) -> ViewEvidence:
+        norm = float(np.linalg.norm(self.up_sum))
+        up = self.up_sum / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+        return ViewEvidence(up, self.free_keys, FREE_CELL, initial_frame)
+
+    def arrays(self) -> dict[str, NDArray[Any]]:
+        return {"keys": self.keys, "sums": self.sums, "hits": self.hits, "views": self.views,
+                "passes": self.passes, "free_keys": self.free_keys, "up_sum": self.up_sum}
+
+    @classmethod
+    def from_arrays(cls, cell: float, frames: int, arrays: dict[str, NDArray[Any]]) -> VoxelMap:
+        return cls(cell, *(np.array(arrays[name]) for name in (
+            "keys", "sums", "hits", "views", "passes", "free_keys", "up_sum")), frames=frames)
+
+
+def _grown(values: NDArray[Any], old_at: NDArray[np.int64], size: int) -> NDArray[Any]:
+    out = np.zeros((size, *values.shape[1:]), dtype=values.dtype)
+    out[old_at] = values
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SequenceReconstruction:
+    """A posed sequence's fused map, reconstructed.
+
+    Attributes
+    ----------
+    reconstruction : Reconstruction
+        The map as a cloud: its scene in the world frame of the poses (the
+        input frame; ``frame.rotation`` is aligned_from_world), one label per
+        fused point, ``points_input`` the points (world frame, m).
+    frame_labels : dict of frame name -> (H, W) uint8
+        Each frame's pixels' contract label codes (0: invalid, or removed).
+    frame_elements : dict of frame name -> (H, W) int32
+        Each pixel's element index into ``scene.elements``, -1 for none.
+    """
+
+    reconstruction: Reconstruction
+    frame_labels: dict[str, NDArray[np.uint8]]
+    frame_elements: dict[str, NDArray[np.int32]]
+
+    @property
+    def scene(self) -> Scene:
+        return self.reconstruction.scene
+
+
+def _map_reconstruction(voxels: VoxelMap, params: Parameters, source: str,
+                        sequence: SequenceInfo, gravity: NDArray[np.float64] | None,
+                        initial_frame: NDArray[np.float64] | None,
+                        progress: Progress | None) -> tuple[Reconstruction, NDArray[np.int64]]:
+    """The fused map reconstructed as a cloud in the world frame; and its points' keys."""
+    points, keys = voxels.points()
+    if len(points) == 0:
+        raise ReconstructionFailed(
+            f"{source}: no valid depth in {voxels.frames} frames (expected depths "
+            f"{params.depth_min}-{params.depth_max} m)")
+    cloud = PointCloud(points, source=source)
+    rec = reconstruct(cloud, params, gravity=gravity, progress=progress,
+                      views=voxels.evidence(initial_frame))
+    scene = rec.scene
+    scene = replace(scene, input=replace(scene.input, sequence=sequence))
+    return replace(rec, scene=scene), keys
+
+
+#: Voxels of the dense index of a map's labels at most (int32 each); a map
+#: larger than that is looked up by binary search.
+MAX_DENSE_LOOKUP = 32_000_000
+
+
+class _VoxelLookup:
+    """Which map point each pixel's voxel is (-1: none), world frame."""
+
+    def __init__(self, keys: NDArray[np.int64], cell: float) -> None:
+        self.keys, self.cell = keys, cell
+        self.dense: NDArray[np.int32] | None = None
+        self.lo = np.zeros(3, dtype=np.int64)
+        self.dims = np.zeros(3, dtype=np.int64)
+        if len(keys) == 0:
+            return
+        centres = voxel_centres(keys, cell)
+        self.lo = np.floor(centres.min(axis=0) / cell).astype(np.int64)
+        self.dims = np.floor(centres.max(axis=0) / cell).astype(np.int64) - self.lo + 1
+        if int(np.prod(self.dims)) <= MAX_DENSE_LOOKUP:
+            index = np.floor(centres / cell).astype(np.int64) - self.lo
+            flat = (index[:, 0] * self.dims[1] + index[:, 1]) * self.dims[2] + index[:, 2]
+            self.dense = np.full(int(np.prod(self.dims)), -1, dtype=np.int32)
+            self.dense[flat] = np.arange(len(keys), dtype=np.int32)
+
+    def pixels(self, depth: DepthFrame, pose: NDArray[np.float64], valid: NDArray[np.int64]
+               ) -> NDArray[np.int64]:
+        """The map point of each ``valid`` pixel (flat indices) of a posed frame."""
+        out = np.full(len(valid), -1, dtype=np.int64)
+        if len(self.keys) == 0 or len(valid) == 0:
+            return out
+        rays = _rays(depth.intrinsics, depth.shape, 1)
+        d = depth.depth_m.reshape(-1)[valid]
+        x = rays[..., 0].reshape(-1)[valid] * d
+        y = rays[..., 1].reshape(-1)[valid] * d
+        r, t = pose[:3, :3], pose[:3, 3]
+        if self.dense is None:
+            world = np.stack([x, y, d], axis=1) @ r.T + t
+            pixel_keys = voxel_keys(world, self.cell)
+            at = np.minimum(np.searchsorted(self.keys, pixel_keys), len(self.keys) - 1)
+            found = self.keys[at] == pixel_keys
+            out[found] = at[found]
+            return out
+        # Column by column, in voxel units: (N, 3) temporaries cost more than the sums.
+        inside = np.ones(len(d), dtype=bool)
+        flat = np.zeros(len(d), dtype=np.int64)
+        for axis in range(3):
+            a = r[axis] / self.cell
+            index = np.floor(a[0] * x + a[1] * y + a[2] * d + t[axis] / self.cell
+                             ).astype(np.int64) - self.lo[axis]
+            inside &= (index >= 0) & (index < self.dims[axis])
+            flat = flat * self.dims[axis] + index
+        out[inside] = self.dense[flat[inside]]
+        return out
+
+
+def _frame_labels(depth: DepthFrame, pose: NDArray[np.float64], lookup: _VoxelLookup,
+                  labels: NDArray[np.uint8], element: NDArray[np.int32], params: Parameters
+                  ) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
+    """A frame's pixels labelled as the map voxel each falls in."""
+    h, w = depth.shape
+    out = np.full(h * w, LABEL_UNUSED, dtype=np.uint8)
+    out_element = np.full(h * w, -1, dtype=np.int32)
+    d = depth.depth_m.reshape(-1)
+    valid = np.flatnonzero((d >= params.depth_min) & (d <= params.depth_max))
+    at = lookup.pixels(depth, pose, valid)
+    found = at >= 0
+    out[valid[found]] = labels[at[found]]
+    out_element[valid[found]] = element[at[found]]
+    return out.reshape(h, w), out_element.reshape(h, w)
+
+
+def reconstruct_sequence(
+    sequence: DepthSequence,
+    params: Parameters | None = None,
+    *,
+    gravity: tuple[float, float, float] | NDArray[np.float64] | None = None,
+    progress: Progress | None = None,
+) -> SequenceReconstruction:
+    """Fuse a posed depth sequence into one map and reconstruct the room.
+
+    Parameters
+    ----------
+    sequence : DepthSequence
+    params : Parameters, optional
+    gravity : (3,) float, world frame, optional
+        A vector pointing up in the world frame of the poses.
+    progress : callable(stage, fraction), optional
+
+    Returns
+    -------
+    SequenceReconstruction
+        The scene in the world frame, and labels per frame.
+    """
+    params = params or Parameters()
+    gravity_up = None if gravity is None else up_vector(gravity)
+    start = time.perf_counter()
+    voxels = VoxelMap(params.dense_cloud_cell)
+    shapes: list[tuple[int, int]] = []
+    for k, frame in enumerate(sequence):
+        if progress is not None:
+            progress("fuse", 0.5 * k / len(sequence))
+        voxels.add(frame.depth, frame.world_from_camera, params)
+        shapes.append(frame.depth.shape)
+    fused_ms = (time.perf_counter() - start) * 1000.0
+    names = tuple(ref.name for ref in sequence.frames)
+    info = SequenceInfo(frames=len(names), layout=sequence.layout, names=names)
+    rec, keys = _map_reconstruction(voxels, params, sequence.source, info, gravity_up, None,
+                                    None if progress is None else
+                                    (lambda s, f: progress(s, 0.5 + 0.4 * f)))
+    start = time.perf_counter()
+    frame_labels: dict[str, NDArray[np.uint8]] = {}
+    frame_elements: dict[str, NDArray[np.int32]] = {}
+    lookup = _VoxelLookup(keys, voxels.cell)
+    for frame in sequence:
+        labels, element = _frame_labels(frame.depth, frame.world_from_camera, lookup,
+                                        rec.labels, rec.element_index, params)
+        frame_labels[frame.name] = labels
+        frame_elements[frame.name] = element
+    labels_ms = (time.perf_counter() - start) * 1000.0
+    scene = rec.scene
+    timings = (("fuse", round(fused_ms, 2)), *scene.timings_ms,
+               ("frame_labels", round(labels_ms, 2)))
+    rec = replace(rec, scene=replace(scene, timings_ms=timings))
+    if progress is not None:
+        progress("done", 1.0)
+    return SequenceReconstruction(rec, frame_labels, frame_elements)
+
+
+# ---------------------------------------------------------------------- stable ids
+
+
+#: A wall of an update is the same wall as before when it lies on the same
+#: axis this close (m) and their spans overlap; an object when their boxes
+#: overlap by this IoU, or their centres are this close (m).
+SAME_WALL_OFFSET = 0.15
+SAME_OBJECT_IOU = 0.25
+SAME_OBJECT_CENTRE = 0.25
+
+
+def _box_iou(a: Cuboid, b: Cuboid) -> float:
+    lo = np.maximum(a.lo, b.lo)
+    hi = np.minimum(a.hi, b.hi)
+    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
+    union = float(np.prod(a.size)) + float(np.prod(b.size)) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _match(new: Iterable[Any], old: list[Any], score: Callable[[Any, Any], float]
+           ) -> dict[str, str]:
+    """Greedy one-to-one matching, best score first; new id -> old id."""
+    pairs = sorted(((score(n, o), i, j) for i, n in enumerate(new) for j, o in enumerate(old)),
+                   key=lambda p: -p[0])
+    new_list = list(new)
+    out: dict[str, str] = {}
+    used: set[int] = set()
+    for value, i, j in pairs:
+        if value <= 0 or new_list[i].id in out or j in used:
+            continue
+        out[new_list[i].id] = old[j].id
+        used.add(j)
+    return out
+
+
+def _wall_score(a: Wall, b: Wall) -> float:
+    if a.axis != b.axis or abs(a.offset - b.offset) > SAME_WALL_OFFSET:
+        return 0.0
+    overlap = min(a.end, b.end) - max(a.start, b.start)
+    if overlap <= 0:
+        return 0.0
+    return overlap - abs(a.offset - b.offset)
+
+
+def _object_score(a: Cuboid, b: Cuboid) -> float:
+    iou = _box_iou(a, b)
+    if iou >= SAME_OBJECT_IOU:
+        return 1.0 + iou
+    gap = float(np.linalg.norm(np.subtract(a.center, b.center)))
+    return 1.0 - gap / SAME_OBJECT_CENTRE if gap < SAME_OBJECT_CENTRE else 0.0
+
+
+def _number(identifier: str, prefix: str) -> int:
+    tail = identifier[len(prefix):]
+    return int(tail) if identifier.startswith(prefix) and tail.isdigit() else -1
+
+
+def stable_ids(previous: Scene | None, scene: Scene, next_ids: dict[str, int]
+               ) -> tuple[Scene, dict[str, int]]:
+    """``scene`` with its walls and objects named as in ``previous`` where they match.
+
+    A wall keeps its id while it stays on its line (``SAME_WALL_OFFSET``) and
+    overlaps what it was; an object while its box overlaps (``SAME_OBJECT_IOU``)
+    or its centre stays near. Everything new takes the next unused number of
+    its kind (``next_ids``: prefix -> number), so an id is never reused in a
+    map. References (rooms' walls, objects' wall and support) follow.
+    """
+    mapping: dict[str, str] = {}
+    counters = dict(next_ids)
+    groups = (("wall_", scene.walls, [] if previous is None else list(previous.walls),
+               _wall_score),
+              ("oblique_wall_", scene.oblique_walls,
+               [] if previous is None else list(previous.oblique_walls),
+               lambda a, b: 1.0 if abs(a.offset - b.offset) < SAME_WALL_OFFSET
+               and np.dot(a.normal, b.normal) > 0.99 else 0.0),
+              ("object_", scene.objects, [] if previous is None else list(previous.objects),
+               _object_score))
+    for prefix, new, old, score in groups:
+        matched = _match(new, old, score)
+        counters[prefix] = max([counters.get(prefix, 0)]
+                               + [_number(e.id, prefix) + 1 for e in old])
+        for element in new:
+            if element.id in matched:
+                mapping[element.id] = matched[element.id]
+            else:
+                mapping[element.id] = f"{prefix}{counters[prefix]}"
+                counters[prefix] += 1
+
+    def rename(identifier: str | None) -> str | None:
+        return None if identifier is None else mapping.get(identifier, identifier)
+
+    walls = tuple(replace(w, id=mapping[w.id]) for w in scene.walls)
+    obliques = tuple(replace(w, id=mapping[w.id]) for w in scene.oblique_walls)
+    objects = tuple(replace(o, id=mapping[o.id], attached_to=rename(o.attached_to),
+                            supported_by=rename(o.supported_by)) for o in scene.objects)
+    rooms = tuple(replace(room, walls=tuple(mapping.get(w, w) for w in room.walls))
+                  for room in scene.rooms)
+    return (replace(scene, walls=walls, oblique_walls=obliques, objects=objects, rooms=rooms),
+            counters)
+
+
+# ---------------------------------------------------------------------- map sessions
+
+
+@dataclass(frozen=True, slots=True)
+class MapUpdate:
+    """What an append did: the frames so far, whether the scene changed, and the map."""
+
+    frames: int
+    changed: bool
+    reconstruction: Reconstruction | None
+    warning: str | None = None
+
+
+class MapState:
+    """A map that grows a frame at a time, element ids stable across updates.
+
+    The Manhattan frame is estimated once, when the map first holds a room,
+    and refined with every update after (``ViewEvidence.initial_frame``).
+    """
+
+    def __init__(self, intrinsics: Intrinsics, params: Parameters, voxels: VoxelMap,
+                 frame: NDArray[np.float64] | None = None,
+                 next_ids: dict[str, int] | None = None,
+                 current: Reconstruction | None = None) -> None:
+        self.intrinsics = intrinsics
+        self.params = params
+        self.voxels = voxels
+        self.frame = frame
+        self.next_ids = dict(next_ids or {})
+        self._current = current
+        self._scene_json: str | None = None
+
+    @classmethod
+    def create(cls, intrinsics: Intrinsics, params: Parameters | None = None) -> MapState:
+        params = params or Parameters()
+        return cls(intrinsics, params, VoxelMap(params.dense_cloud_cell))
+
+    @property
+    def frames(self) -> int:
+        return self.voxels.frames
+
+    def reconstruction(self) -> Reconstruction | None:
+        return self._current
+
+    def append(self, depth: DepthFrame, world_from_camera: object,
+               name: str | None = None) -> MapUpdate:
+        """Fuse one frame (camera frame depth, camera-to-world pose) and update the scene.
+
+        Raises InvalidInput for a malformed pose (naming the frame) or a frame
+        whose size differs from the map's intrinsics'. When the map does not
+        hold a room yet, the update says why and the map keeps the frame.
+        """
+        label = name or f"frame {self.frames}"
+        pose = check_pose(world_from_camera, label)
+        self.intrinsics.check_image(*depth.shape)
+        frame = depth if depth.intrinsics == self.intrinsics else DepthFrame(
+            depth.depth_m, self.intrinsics, source=depth.source)
+        self.voxels.add(frame, pose, self.params)
+        info = SequenceInfo(frames=self.frames, layout="frames", names=())
+        try:
+            rec, _ = _map_reconstruction(self.voxels, self.params, "map", info, None,
+                                         self.frame, None)
+        except (ReconstructionFailed, InvalidInput) as exc:
+            return MapUpdate(self.frames, False, self._current, str(exc))
+        previous = None if self._current is None else self._current.scene
+        scene, self.next_ids = stable_ids(previous, rec.scene, self.next_ids)
+        self.frame = np.asarray(scene.frame.aligned_from_input, dtype=np.float64)
+        rec = replace(rec, scene=scene)
+        changed = previous is None or _content(previous) != _content(scene)
+        self._current = rec
+        return MapUpdate(self.frames, changed, rec)
+
+    def to_bytes(self) -> bytes:
+        """The map as an ``.npz`` (no pickle): the voxels, the frame, the ids; bounded."""
+        meta = {"version": STATE_VERSION, "cell": self.voxels.cell, "frames": self.frames,
+                "intrinsics": [self.intrinsics.fx, self.intrinsics.fy, self.intrinsics.cx,
+                               self.intrinsics.cy, self.intrinsics.width,
+                               self.intrinsics.height],
+                "params": self.params.to_dict(), "next_ids": self.next_ids}
+        arrays = dict(self.voxels.arrays())
+        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+        if self.frame is not None:
+            arrays["frame"] = self.frame
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        return buffer.getvalue()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> MapState:
+        """A map written by :meth:`to_bytes`; its scene is rebuilt from the voxels."""
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+                arrays = {name: npz[name] for name in npz.files}
+            meta = json.loads(arrays.pop("meta").tobytes())
+        except (ValueError, KeyError, OSError) as exc:
+            raise InvalidInput(f"not a map state: {exc}") from exc
+        if meta.get("version") != STATE_VERSION:
+            raise InvalidInput(f"map state version {meta.get('version')!r}; expected "
+                               f"{STATE_VERSION}")
+        fx, fy, cx, cy, width, height = meta["intrinsics"]
+        intrinsics = Intrinsics(fx, fy, cx, cy, width, height)
+        params = Parameters(**meta["params"])
+        frame = arrays.pop("frame", None)
+        voxels = VoxelMap.from_arrays(float(meta["cell"]), int(meta["frames"]), arrays)
+        state = cls(intrinsics, params, voxels, frame, meta["next_ids"])
+        if voxels.frames:
+            try:
+                rec, _ = _map_reconstruction(voxels, params, "map", SequenceInfo(
+                    frames=voxels.frames, layout="frames", names=()), None, frame, None)
+                state._current = rec  # the saved frame's ids: matched against none
+                scene, state.next_ids = stable_ids(None, rec.scene, {})
+            except (ReconstructionFailed, InvalidInput):
+                pass
+        return state
+
+
+def _content(scene: Scene) -> tuple[Any, ...]:
+    """What a client sees of a scene, without its timings."""
+    return (scene.floor, scene.ceiling, scene.walls, scene.oblique_walls, scene.objects,
+            scene.footprint, scene.rooms, scene.frame.aligned_from_input)
+
+
+__all__ = [
+    "MapState",
+    "MapUpdate",
+    "SequenceReconstruction",
+    "VoxelMap",
+    "reconstruct_sequence",
+    "stable_ids",
+]
