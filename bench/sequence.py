@@ -55,15 +55,27 @@ if str(REPO) not in sys.path:  # run as a script: make ``bench`` importable
     sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
 
-from bench.accuracy import _fmt, _jsonable  # noqa: E402
+from bench.accuracy import REAL_DIR, _fmt, _jsonable  # noqa: E402
 from bench.metrics import (  # noqa: E402
+    CUBE_ROTATIONS,
+    PlainWall,
     evaluate_frame_of_sequence,
     evaluate_sequence,
+    match_walls,
+    object_candidates,
+    plain_wall,
+    snap_to_group,
+    wall_in_truth_frame,
     wilson_interval,
+    worst_axis_deg,
 )
+from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
 from manhattan_mesh.core.errors import InvalidInput  # noqa: E402
-from manhattan_mesh.core.sequence import DepthSequence  # noqa: E402
+from manhattan_mesh.core.inputs import DepthFrame  # noqa: E402
+from manhattan_mesh.core.scene import LABEL_FLOOR  # noqa: E402
+from manhattan_mesh.core.sequence import DepthSequence, FrameRef, check_pose  # noqa: E402
 from manhattan_mesh.core.synthetic import (  # noqa: E402
     KINECT_INTRINSICS,
     QUICK_INTRINSICS,
@@ -202,7 +214,7 @@ def make_case(seed: int, path: str, index: int, n_frames: int, full_res: bool = 
 def load_fusion() -> tuple[Callable[[DepthSequence], Any] | None, str]:
     """``core.fusion.reconstruct_sequence``, or None and why not."""
     try:
-        from manhattan_mesh.core.fusion import reconstruct_sequence  # type: ignore[attr-defined]
+        from manhattan_mesh.core.fusion import reconstruct_sequence
     except Exception as exc:  # absent, or still being written
         return None, f"manhattan_mesh.core.fusion.reconstruct_sequence is not available ({exc})"
     return (lambda sequence: reconstruct_sequence(sequence)), "manhattan_mesh.core.fusion"
@@ -290,6 +302,9 @@ def run_task(task: tuple[str, int]) -> dict[str, Any]:
         return out
     out["gen_s"] = time.perf_counter() - start
     out["frames_n"] = len(sequence)
+    out["truth"] = {"walls": len(truth.truth.walls), "walls_seen": len(truth.truth.visible_walls),
+                    "objects": len(object_candidates(truth.truth, "cloud")[0]),
+                    "objects_seen": len(object_candidates(truth.truth, "depth")[0])}
     if _FUSION is not None:
         fused, error, elapsed = _timed(_FUSION, sequence)
         if fused is None:
@@ -378,8 +393,8 @@ def _gain(r: Mapping[str, Any], how: str = "room") -> float:
     """Fused object mean IoU minus the single frames' (``GAINS``); NaN without objects."""
     fused, single = r.get("fused"), r.get("single")
     fused_key, statistic, single_key = GAINS[how]
-    true_key = "obj_true_all" if fused_key.endswith("_all") else "obj_true"
-    if fused is None or single is None or not fused.get(true_key):
+    count = r.get("truth", {}).get("objects" if fused_key.endswith("_all") else "objects_seen")
+    if fused is None or single is None or not count:
         return math.nan
     other = single[statistic].get(single_key)
     other = math.nan if other is None else float(other)
@@ -600,7 +615,8 @@ def worst_cases(results: Sequence[Mapping[str, Any]], seed: int, n_frames: int,
 def compare(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
     """Cases whose checks changed between two --json reports: new failures first."""
     before = {(c["path"], c["index"]): c for c in old.get("cases", [])}
-    failures, fixes = [], []
+    failures: list[str] = []
+    fixes: list[str] = []
     for case in new.get("cases", []):
         previous = before.get((case["path"], case["index"]))
         if previous is None:
@@ -662,6 +678,280 @@ def timing_lines(results: Sequence[Mapping[str, Any]], timing: Mapping[str, Any]
     return "\n".join(lines)
 
 
+# --------------------------------------------------------------------------- the real kitchen
+
+#: The 7-Scenes kitchen sequence (``../shared/data/real/MANIFEST.md``): Kinect v1 depth in
+#: millimetres, K = 585, 585, 320, 240.
+KITCHEN_DIR = REAL_DIR / "7scenes_redkitchen_seq"
+KITCHEN_INTRINSICS = Intrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
+KITCHEN_DEPTH_SCALE = 1000.0
+#: Floor layers: heights of floor-labelled points in bins of this, m; a layer is a local
+#: maximum over +-FLOOR_LAYER_GAP_M holding FLOOR_LAYER_SHARE of the highest one's count.
+FLOOR_BIN_M = 0.005
+FLOOR_LAYER_GAP_M = 0.03
+FLOOR_LAYER_SHARE = 0.15
+FLOOR_BAND_M = 0.15
+#: A table: a free-standing object (no wall it is attached to) whose top is this high
+#: above the floor, m, and at least this wide both ways, m.
+TABLE_TOP_RANGE_M = (0.6, 0.95)
+TABLE_MIN_SIDE_M = 0.5
+
+
+def load_kitchen(directory: Path = KITCHEN_DIR) -> tuple[DepthSequence, str]:
+    """The kitchen sequence as a DepthSequence, and what read it.
+
+    Through ``core.readers.sequence.read_sequence`` when it is there, else a
+    local reader of the 7-Scenes layout (``frame-NNNNNN.depth.png`` uint16 mm,
+    ``frame-NNNNNN.pose.txt`` 4x4 camera-to-world), frames read lazily.
+    """
+    try:
+        from manhattan_mesh.core.readers.sequence import (
+            read_sequence,
+        )
+    except ImportError:
+        pass
+    else:
+        return (read_sequence(directory, intrinsics=KITCHEN_INTRINSICS,
+                              depth_scale=KITCHEN_DEPTH_SCALE),
+                "manhattan_mesh.core.readers.sequence")
+    from PIL import Image
+
+    def loader(path: Path) -> Callable[[], DepthFrame]:
+        def load() -> DepthFrame:
+            with Image.open(path) as image:
+                raw = np.asarray(image, dtype=np.float64)
+            return DepthFrame(raw / KITCHEN_DEPTH_SCALE, KITCHEN_INTRINSICS, source=str(path))
+        return load
+
+    refs = []
+    for depth in sorted(directory.glob("frame-*.depth.png")):
+        name = depth.name.removesuffix(".depth.png")
+        pose = check_pose(np.loadtxt(directory / f"{name}.pose.txt"), name)
+        refs.append(FrameRef(name, pose, loader(depth)))
+    return DepthSequence(tuple(refs), str(directory), "7scenes"), "a local 7-Scenes reader"
+
+
+def floor_layers(heights: NDArray[np.float64], floor: float) -> list[float]:
+    """Heights of the distinct floor layers among floor-labelled samples (aligned z, m).
+
+    A fused floor doubled by pose errors shows two layers a few centimetres apart.
+    """
+    z = heights[np.isfinite(heights)]
+    z = z[np.abs(z - floor) <= FLOOR_BAND_M]
+    if len(z) == 0:
+        return []
+    edges = np.arange(floor - FLOOR_BAND_M, floor + FLOOR_BAND_M + FLOOR_BIN_M, FLOOR_BIN_M)
+    counts, _ = np.histogram(z, bins=edges)
+    reach = max(1, round(FLOOR_LAYER_GAP_M / FLOOR_BIN_M))
+    padded = np.pad(counts, reach)
+    window = np.lib.stride_tricks.sliding_window_view(padded, 2 * reach + 1).max(axis=1)
+    maxima = np.flatnonzero((counts == window) & (counts >= FLOOR_LAYER_SHARE * counts.max())
+                            & (counts > 0))
+    # plateaus: one layer per run of equal neighbouring maxima
+    peaks = [int(p) for k, p in enumerate(maxima) if k == 0 or p - maxima[k - 1] > reach]
+    return [float(edges[p] + FLOOR_BIN_M / 2) for p in peaks]
+
+
+def floor_report(rec: Any) -> dict[str, Any]:
+    """A reconstruction's floor: its height, the residual of its floor-labelled samples, layers."""
+    scene = rec.scene
+    labels = np.asarray(rec.labels).reshape(-1)
+    points = np.asarray(rec.points_input, dtype=np.float64).reshape(-1, 3)
+    z = points[labels == LABEL_FLOOR] @ np.asarray(scene.frame.matrix, dtype=np.float64)[2]
+    z = z[np.isfinite(z)]
+    floor = float(scene.floor.height)
+    return {"floor_m": floor, "floor_observed": bool(getattr(scene.floor, "observed", True)),
+            "floor_samples": len(z),
+            "floor_residual_cm": 100 * float(np.median(np.abs(z - floor))) if len(z)
+            else math.nan,
+            "floor_layers": len(floor_layers(z, floor))}
+
+
+def _wall_row(w: Any) -> dict[str, Any]:
+    return {"id": w.id, "axis": w.axis, "offset_m": float(w.offset), "inward": int(w.inward),
+            "start_m": float(w.start), "end_m": float(w.end),
+            "length_m": float(w.end - w.start), "observed": float(w.observed_fraction)}
+
+
+def _object_row(c: Any, floor: float) -> dict[str, Any]:
+    lo, hi = c.lo, c.hi
+    table = (c.label == "object" and c.attached_to is None
+             and TABLE_TOP_RANGE_M[0] <= hi[2] - floor <= TABLE_TOP_RANGE_M[1]
+             and min(c.size[0], c.size[1]) >= TABLE_MIN_SIDE_M)
+    return {"id": c.id, "label": c.label, "size_m": [float(v) for v in c.size],
+            "center_m": [float(v) for v in c.center], "top_above_floor_m": float(hi[2] - floor),
+            "bottom_above_floor_m": float(lo[2] - floor), "attached_to": c.attached_to,
+            "confidence": float(c.confidence), "table_like": bool(table)}
+
+
+def frame_into_map(scene: Any, world_from_camera: NDArray[np.float64],
+                   map_scene: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """How a frame's aligned frame sits in the map's: ``p_map = G @ p_frame + s``.
+
+    Returns ``G`` (the nearest of the 24 cube rotations to ``R_map @ R_wc @
+    R_frame.T``), ``s = R_map @ t_wc`` (m) and the residual angle between the
+    two frames, degrees.
+    """
+    r_map = np.asarray(map_scene.frame.matrix, dtype=np.float64)
+    r_frame = np.asarray(scene.frame.matrix, dtype=np.float64)
+    pose = np.asarray(world_from_camera, dtype=np.float64)
+    m = r_map @ pose[:3, :3] @ r_frame.T
+    g = snap_to_group(m, CUBE_ROTATIONS)
+    return g, r_map @ pose[:3, 3], worst_axis_deg(m, g)
+
+
+def walls_into_map(scene: Any, g: NDArray[np.float64], s: NDArray[np.float64]) -> list[PlainWall]:
+    """A frame's walls in the map's aligned frame (``frame_into_map``); up must agree."""
+    out = []
+    for w in scene.walls:
+        moved = wall_in_truth_frame(plain_wall(w), g.T)  # p_frame = G.T @ (p_map - s)
+        b = moved.axis
+        out.append(PlainWall(b, moved.offset + float(s[b]), moved.inward,
+                             moved.start + float(s[1 - b]), moved.end + float(s[1 - b]),
+                             moved.observed_fraction))
+    return out
+
+
+def run_real(quiet: bool = False, frames: int | None = None) -> tuple[str, dict[str, Any]]:
+    """The kitchen sequence fused, beside each of its frames reconstructed alone."""
+    title = (f"7-Scenes kitchen sequence ({KITCHEN_DIR.name}): the fused map beside each frame "
+             "alone; heights above the map's floor, positions in the map's aligned frame (m)")
+    if not KITCHEN_DIR.is_dir():
+        return f"{title}\n  skipped: {KITCHEN_DIR} does not exist", {"skipped": "no data"}
+    fusion, fusion_note = load_fusion()
+    single, single_note = load_single()
+    sequence, reader = load_kitchen()
+    if frames is not None:
+        sequence = DepthSequence(tuple(sequence.frames[:frames]), sequence.source,
+                                 sequence.layout)
+    lines = [title, f"  {len(sequence)} frames {sequence.frames[0].name} .. "
+             f"{sequence.frames[-1].name}, read by {reader}"]
+    report: dict[str, Any] = {"frames": [f.name for f in sequence.frames], "reader": reader}
+    if fusion is None:
+        lines.append(f"  fused map: skipped: {fusion_note}")
+        return "\n".join(lines), {**report, "skipped": fusion_note}
+    fused, error, elapsed = _timed(fusion, sequence)
+    if fused is None:
+        lines.append(f"  fused map: failed in {elapsed:.2f} s: {error}")
+        return "\n".join(lines), {**report, "error": error, "time_s": elapsed}
+    rec = fused.reconstruction
+    scene = rec.scene
+    fmap = {**floor_report(rec), "time_s": elapsed, "points": len(rec.labels),
+            "walls": [_wall_row(w) for w in scene.walls],
+            "objects": [_object_row(c, float(scene.floor.height)) for c in scene.objects],
+            "up_world": [float(v) for v in np.asarray(scene.frame.matrix)[2]],
+            "warnings": list(scene.warnings)}
+    report["fused"] = fmap
+    floor = fmap["floor_m"]
+    verdict = ("PASS" if fmap["floor_residual_cm"] <= REAL_FLOOR_RESIDUAL_TARGET_CM
+               and fmap["floor_layers"] == 1 else "MISS")
+    lines += [
+        f"  fused in {elapsed:.2f} s ({len(sequence) / elapsed:.1f} frames/s), "
+        f"{fmap['points']} map points; up (world) "
+        + " ".join(f"{v:+.3f}" for v in fmap["up_world"]),
+        f"  floor: {fmap['floor_residual_cm']:.2f} cm median residual of its "
+        f"{fmap['floor_samples']} floor points, {fmap['floor_layers']} floor layer(s) "
+        f"(target: one, <= {REAL_FLOOR_RESIDUAL_TARGET_CM:g} cm)  {verdict}",
+        f"  walls ({len(scene.walls)}):",
+        f"    {'id':<10}{'axis':>5}{'offset':>9}{'from':>8}{'to':>8}{'length':>8}{'seen':>6}"]
+    for w in fmap["walls"]:
+        lines.append(f"    {w['id']:<10}{w['axis']:>5}{w['offset_m']:>9.3f}{w['start_m']:>8.2f}"
+                     f"{w['end_m']:>8.2f}{w['length_m']:>8.2f}{w['observed']:>6.2f}")
+    tables = [o for o in fmap["objects"] if o["table_like"]]
+    lines.append(f"  objects ({len(scene.objects)}; table-like: free-standing, top "
+                 f"{TABLE_TOP_RANGE_M[0]:g}-{TABLE_TOP_RANGE_M[1]:g} m, both sides >= "
+                 f"{TABLE_MIN_SIDE_M:g} m: {len(tables)}):")
+    lines.append(f"    {'id':<11}{'label':<8}{'size x y z':>20}{'centre x y':>16}{'top':>6}"
+                 f"{'conf':>6}  attached / table")
+    for o in sorted(fmap["objects"], key=lambda o: -float(np.prod(o["size_m"]))):
+        size, centre = o["size_m"], o["center_m"]
+        lines.append(f"    {o['id']:<11}{o['label']:<8}"
+                     f"{size[0]:>7.2f}{size[1]:>6.2f}{size[2]:>6.2f}"
+                     f"{centre[0]:>8.2f}{centre[1]:>8.2f}{o['top_above_floor_m']:>6.2f}"
+                     f"{o['confidence']:>6.2f}  {o['attached_to'] or '-'}"
+                     + ("  TABLE" if o["table_like"] else ""))
+    for warning in fmap["warnings"]:
+        lines.append(f"  warning: {warning}")
+    if single is None:
+        lines.append(f"  single frames: skipped: {single_note}")
+        return "\n".join(lines), report
+
+    map_walls = [plain_wall(w) for w in scene.walls]
+    observed = [k for k, w in enumerate(scene.walls) if w.observed_fraction > 0]
+    rows = []
+    for frame in sequence:
+        rec1, error, elapsed = _timed(single, frame.depth)
+        row: dict[str, Any] = {"frame": frame.name, "time_s": elapsed}
+        if rec1 is None:
+            rows.append({**row, "error": error})
+            if not quiet:
+                print(f"[{frame.name}] {error}", file=sys.stderr, flush=True)
+            continue
+        s1 = rec1.scene
+        g, shift, angle = frame_into_map(s1, frame.world_from_camera, scene)
+        row.update(floor_report(rec1))
+        row["frame_vs_map_deg"] = angle
+        row["up_agrees"] = bool(g[2, 2] > 0.5)
+        row["walls"] = len(s1.walls)
+        row["walls_observed"] = sum(1 for w in s1.walls if w.observed_fraction > 0)
+        row["objects"] = len(s1.objects)
+        row["table_like"] = 0
+        if row["up_agrees"]:
+            row["floor_vs_map_cm"] = 100 * (float(s1.floor.height) + float(shift[2]) - floor)
+            match = match_walls(walls_into_map(s1, g, shift), map_walls, observed)
+            row["map_walls_found"] = len(match.pairs)
+            for c in s1.objects:
+                centre = g @ np.asarray(c.center) + shift
+                size = np.abs(g) @ np.asarray(c.size)
+                moved = dataclasses.replace(c, center=tuple(float(v) for v in centre),
+                                            size=tuple(float(v) for v in size))
+                row["table_like"] += int(_object_row(moved, floor)["table_like"])
+        rows.append(row)
+        if not quiet:
+            print(f"[{frame.name}] {elapsed:.2f} s", file=sys.stderr, flush=True)
+    report["frames_alone"] = rows
+    ok = [r for r in rows if "error" not in r]
+    lines.append("")
+    lines.append(f"  each frame alone ({len(ok)} of {len(rows)} reconstructed; floor vs map: its "
+                 "floor's height in the map's frame minus the map's; map walls found: of the "
+                 f"{len(observed)} observed walls of the map):")
+    head = f"    {'':<22}{'min':>9}{'median':>9}{'max':>9}{'fused':>9}"
+    lines += [head, "    " + "-" * (len(head) - 4)]
+    fused_values = {"floor_residual_cm": fmap["floor_residual_cm"],
+                    "floor_layers": fmap["floor_layers"], "walls": len(scene.walls),
+                    "walls_observed": len(observed), "map_walls_found": len(observed),
+                    "objects": len(scene.objects), "table_like": len(tables),
+                    "floor_vs_map_cm": 0.0, "frame_vs_map_deg": 0.0, "time_s": fmap["time_s"]}
+    for label, key in (("floor residual cm", "floor_residual_cm"),
+                       ("floor layers", "floor_layers"),
+                       ("floor vs map cm", "floor_vs_map_cm"),
+                       ("frame vs map deg", "frame_vs_map_deg"),
+                       ("walls", "walls"), ("walls observed", "walls_observed"),
+                       ("map walls found", "map_walls_found"),
+                       ("objects", "objects"), ("table-like objects", "table_like"),
+                       ("time s", "time_s")):
+        values = _finite(r.get(key) for r in ok)
+        spec = "d" if key in ("floor_layers", "walls", "walls_observed", "map_walls_found",
+                              "objects", "table_like") else ".2f"
+        cells = [_fmt(min(values), ".2f", 9) if values else _fmt(None, ".2f", 9),
+                 _fmt(float(np.median(values)), ".2f", 9) if values else _fmt(None, ".2f", 9),
+                 _fmt(max(values), ".2f", 9) if values else _fmt(None, ".2f", 9)]
+        if spec == "d" and values:
+            cells = [f"{int(min(values)):>9d}", f"{float(np.median(values)):>9.1f}",
+                     f"{int(max(values)):>9d}"]
+        fused_cell = fused_values.get(key)
+        lines.append(f"    {label:<22}{''.join(cells)}"
+                     f"{_fmt(fused_cell, spec if spec != 'd' else 'd', 9)}")
+    disagree = [r["frame"] for r in ok if not r["up_agrees"]]
+    if disagree:
+        lines.append(f"    up disagrees with the map's in {len(disagree)} frame(s): "
+                     + ", ".join(disagree[:8]))
+    for r in rows:
+        if "error" in r:
+            lines.append(f"    {r['frame']}: raised: {r['error'][:100]}")
+    return "\n".join(lines), report
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -703,12 +993,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     if args.real:
-        from bench.sequence_real import run_real
-
-        text, report = run_real(quiet=args.quiet)
+        text, real = run_real(quiet=args.quiet)
         print(text)
         if args.json is not None:
-            args.json.write_text(json.dumps(_jsonable(report), indent=1) + "\n")
+            args.json.write_text(json.dumps(_jsonable(real), indent=1) + "\n")
             print(f"wrote {args.json}")
         return 0
 
