@@ -19,7 +19,7 @@ reconstructed alone.
 
 Usage::
 
-    python bench/sequence.py                                   # 30 turns + 30 walks, 36 frames
+    python bench/sequence.py                                   # 30 turns + 30 walks, 24 frames
     python bench/sequence.py --jobs 2 --json sequence.json
     python bench/sequence.py --cases 2 --frames 12 --paths turn  # a quick look
     python bench/sequence.py --only room=l_shaped --only index=3 # one case
@@ -969,8 +969,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the cases")
     parser.add_argument("--cases", type=int, default=30, metavar="N", help="cases per path (30)")
-    parser.add_argument("--frames", type=int, default=36, metavar="N",
-                        help="frames per sequence (36)")
+    parser.add_argument("--frames", type=int, default=24, metavar="N",
+                        help="frames per sequence (24: a turn in 15-degree steps)")
     parser.add_argument("--paths", default="turn,walk", metavar="P",
                         help="camera paths, comma-separated (turn,walk)")
     parser.add_argument("--full-res", action="store_true",
