@@ -457,8 +457,9 @@ def comparison_table(title: str, results: Sequence[Mapping[str, Any]]) -> str:
                   for r in cases if "single" in r]
         pairs = [(_value(r["fused"], key), r["single"]["best"].get(key)) for r in cases
                  if "fused" in r and "single" in r]
-        better = [(f > b) if higher else (f < b) for f, b in pairs
-                  if b is not None and not math.isnan(f) and not math.isnan(float(b))]
+        better = [] if key == "time_s" else [
+            (f > b) if higher else (f < b) for f, b in pairs
+            if b is not None and not math.isnan(f) and not math.isnan(float(b))]
         spec = ".4f" if key in ("frame_deg",) else ".3f"
         lines.append(f"{label:<26}{_fmt(_median(fused), spec, 9)}{_fmt(_median(best), spec, 12)}"
                      f"{_fmt(_median(median), spec, 14)}"
