@@ -11,6 +11,11 @@ XYZ/CSV/TXT text, one module each) plus ``manhattan_mesh.readers`` plugins;
 
 Depth maps need intrinsics (``intrinsics`` or a ``camera`` preset) and are
 converted to metres here, once (see :mod:`core.readers._depth`).
+
+A posed depth *sequence* (a folder or a zip in the 7-Scenes or TUM RGB-D
+layout) is not one file: :func:`read_sequence` reads it into a
+:class:`core.sequence.DepthSequence`, each frame's depth through
+:func:`read_input`; :func:`is_sequence` tells one.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ if TYPE_CHECKING:
     from manhattan_mesh.core.camera import CameraPreset, Intrinsics
     from manhattan_mesh.core.inputs import DepthFrame, PointCloud
     from manhattan_mesh.core.readers._depth import depth_frame_from_raw
+    from manhattan_mesh.core.sequence import DepthSequence
 
 __all__ = [
     "DEPTH_ENCODINGS",
@@ -56,8 +62,10 @@ __all__ = [
     "check_pixels",
     "check_points",
     "depth_frame_from_raw",
+    "is_sequence",
     "list_formats",
     "read_input",
+    "read_sequence",
     "refresh_readers",
     "sniff_format",
 ]
@@ -71,6 +79,34 @@ def __getattr__(name: str) -> Any:
 
         return depth_frame_from_raw
     raise AttributeError(f"module 'manhattan_mesh.core.readers' has no attribute {name!r}")
+
+
+def read_sequence(
+    source: str | os.PathLike[str] | bytes,
+    *,
+    name: str | None = None,
+    intrinsics: Intrinsics | str | None = None,
+    camera: str | None = None,
+    depth_scale: float | None = None,
+    depth_encoding: str | None = None,
+    limits: ReadLimits | None = None,
+) -> DepthSequence:
+    """Read a posed depth sequence (a folder, a zip file or a zip's bytes).
+
+    The 7-Scenes and TUM RGB-D layouts; see :func:`core.readers.sequence.read_sequence`.
+    """
+    from manhattan_mesh.core.readers import sequence
+
+    return sequence.read_sequence(
+        source, name=name, intrinsics=intrinsics, camera=camera, depth_scale=depth_scale,
+        depth_encoding=depth_encoding, limits=limits)
+
+
+def is_sequence(source: str | os.PathLike[str] | bytes) -> bool:
+    """Whether ``source`` is a folder or a zip holding a posed depth sequence's layout."""
+    from manhattan_mesh.core.readers import sequence
+
+    return sequence.is_sequence(source)
 
 
 def _load_source(

@@ -56,7 +56,13 @@ class ReadLimits:
     max_points : int or None
         Most points a point cloud may declare (header) or hold.
     max_pixels : int or None
-        Most pixels (H x W) a depth map may declare (header) or hold.
+        Most pixels (H x W) a depth map may declare (header) or hold; in a
+        sequence, each frame.
+    max_frames : int or None
+        Most frames a posed sequence (:func:`core.readers.read_sequence`) may hold.
+    max_unpacked_bytes : int or None
+        Most bytes the members of a zip may declare in all, uncompressed
+        (checked from the zip's directory before anything is inflated).
 
     Exceeding a limit raises :class:`~core.errors.InputTooLarge`.
     """
@@ -64,9 +70,12 @@ class ReadLimits:
     max_bytes: int | None = None
     max_points: int | None = None
     max_pixels: int | None = None
+    max_frames: int | None = None
+    max_unpacked_bytes: int | None = None
 
     def __post_init__(self) -> None:
-        for name in ("max_bytes", "max_points", "max_pixels"):
+        for name in ("max_bytes", "max_points", "max_pixels", "max_frames",
+                     "max_unpacked_bytes"):
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or value < 1):
                 raise InvalidInput(
