@@ -23,7 +23,12 @@ Fields added to version 1 after its first release (``frame.up_confidence``,
 ``ceiling.observed_fraction``, ``oblique_walls``, ``rooms``, and the objects'
 ``faces``, ``supported_by`` and ``shape``) are always written but not
 required on reading: a document without them loads with the defaults of
-:mod:`core.scene`.
+:mod:`core.scene`. Two are written only for a map fused from a posed
+sequence: ``input.sequence`` (its frames, layout and frame names) and
+``frame.aligned_from_world`` (the rotation from the poses' world frame to
+the aligned frame: ``frame.rotation`` again, the world frame being the
+sequence's input frame, named for readers who look for it); every other
+scene's bytes stay as they were.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ from manhattan_mesh.core.scene import (
     ObliqueWall,
     RoomOutline,
     Scene,
+    SequenceInfo,
     Wall,
     polygon_area,
 )
@@ -146,6 +152,18 @@ def _room_dict(room: RoomOutline) -> dict[str, Any]:
     }
 
 
+def _sequence_dict(sequence: SequenceInfo) -> dict[str, Any]:
+    return {"frames": int(sequence.frames), "layout": str(sequence.layout),
+            "names": [str(n) for n in sequence.names]}
+
+
+def _sequence_from(d: Mapping[str, Any] | None) -> SequenceInfo | None:
+    if d is None:
+        return None
+    return SequenceInfo(frames=int(d["frames"]), layout=str(d["layout"]),
+                        names=tuple(str(n) for n in d["names"]))
+
+
 def scene_to_dict(scene: Scene) -> dict[str, Any]:
     """The contract's ``scene.json`` document for a scene.
 
@@ -163,6 +181,7 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
     frame = scene.frame
     info = scene.input
     ceiling = scene.ceiling
+    rotation = [[_num(x, ROTATION_DECIMALS) for x in row] for row in frame.aligned_from_input]
     return {
         "schema_version": scene.schema_version,
         "units": scene.units,
@@ -172,11 +191,10 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
             "points_used": int(info.points_used),
             "image_size": None if info.image_size is None else [int(n) for n in info.image_size],
             "source": info.source,
+            **({} if info.sequence is None else {"sequence": _sequence_dict(info.sequence)}),
         },
         "frame": {
-            "rotation": [
-                [_num(x, ROTATION_DECIMALS) for x in row] for row in frame.aligned_from_input
-            ],
+            "rotation": rotation,
             "confidence": _num(frame.confidence),
             "validated": bool(frame.validated),
             "downsample_step": _num(frame.downsample_step),
@@ -189,6 +207,8 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
                 "up": [_num(v, ROTATION_DECIMALS) for v in frame.up_runner_up],
                 "confidence": _num(frame.up_runner_up_confidence),
             },
+            # A sequence's input frame is the world frame of its poses.
+            **({} if info.sequence is None else {"aligned_from_world": rotation}),
         },
         "floor": {
             "id": scene.floor.id,
@@ -382,6 +402,7 @@ def scene_from_dict(document: Mapping[str, Any]) -> Scene:
             if info["image_size"] is None
             else (int(info["image_size"][0]), int(info["image_size"][1])),
             source=str(info["source"]),
+            sequence=_sequence_from(info.get("sequence")),
         ),
         frame=_frame_from(d["frame"]),
         floor=_floor_from(d["floor"]),

@@ -31,6 +31,7 @@ from manhattan_mesh.core.scene import (
     ObliqueWall,
     RoomOutline,
     Scene,
+    SequenceInfo,
     Wall,
 )
 from tests.conftest import ALIGNED_FROM_CAMERA, HALF_SQRT2
@@ -695,3 +696,54 @@ def test_any_valid_scene_writes_valid_stable_bytes(scene: Scene) -> None:
         np.testing.assert_allclose(read.end, written.end, atol=1e-6)
         np.testing.assert_allclose(read.normal, written.normal, atol=1e-6)
         assert read.angle_deg == pytest.approx(written.angle_deg, abs=1e-3)
+
+
+def _sequence_scene(scene: Scene) -> Scene:
+    """``scene`` as the map of a posed sequence: its input frame is the poses' world."""
+    info = dataclasses.replace(scene.input, kind="points", image_size=None, sequence=SequenceInfo(
+        frames=3, layout="7scenes", names=("frame-000151", "frame-000152", "frame-000153")))
+    return dataclasses.replace(scene, input=info)
+
+
+def test_a_sequence_scene_records_its_frames_and_the_rotation_from_world(
+        rectangle_scene: Scene) -> None:
+    scene = _sequence_scene(rectangle_scene)
+    document = scene_to_dict(scene)
+    validate_scene_dict(document)
+    jsonschema.validate(document, load_schema(), cls=jsonschema.Draft202012Validator)
+    assert document["input"]["sequence"] == {
+        "frames": 3, "layout": "7scenes",
+        "names": ["frame-000151", "frame-000152", "frame-000153"]}
+    assert document["frame"]["aligned_from_world"] == document["frame"]["rotation"]
+    assert scene_from_dict(document) == scene
+    assert scene_to_json(scene_from_dict(json.loads(scene_to_json(scene)))) == scene_to_json(scene)
+
+
+def test_sequence_fields_are_written_for_sequences_only(scene: Scene) -> None:
+    document = scene_to_dict(scene)
+    assert "sequence" not in document["input"]
+    assert "aligned_from_world" not in document["frame"]
+    assert scene_from_dict(document).input.sequence is None
+
+
+def test_a_map_session_sequence_may_have_no_names(rectangle_scene: Scene) -> None:
+    scene = dataclasses.replace(rectangle_scene, input=dataclasses.replace(
+        rectangle_scene.input, kind="points", image_size=None,
+        sequence=SequenceInfo(frames=12)))
+    document = scene_to_dict(scene)
+    assert document["input"]["sequence"] == {"frames": 12, "layout": "frames", "names": []}
+    assert scene_from_dict(document) == scene
+
+
+@pytest.mark.parametrize(("where", "value"), [
+    ("sequence", {"frames": -1, "layout": "tum", "names": []}),
+    ("sequence", {"frames": 2, "layout": "tum"}),
+    ("sequence", {"frames": 2, "layout": "tum", "names": [1, 2]}),
+    ("aligned_from_world", [[1, 0, 0], [0, 1, 0]]),
+])
+def test_malformed_sequence_fields_break_the_schema(rectangle_scene: Scene, where: str,
+                                                    value: Any) -> None:
+    document = scene_to_dict(_sequence_scene(rectangle_scene))
+    (document["input"] if where == "sequence" else document["frame"])[where] = value
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(document, load_schema(), cls=jsonschema.Draft202012Validator)
