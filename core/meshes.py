@@ -69,14 +69,18 @@ class TriangleMesh:
         return bool((counts == 1).all() and np.isin(reverse, unique).all())
 
     def vertices(
-        self, frame: Literal["input", "aligned"], aligned_from_input: NDArray[np.float64]
+        self, frame: Literal["input", "aligned", "world"], aligned_from_input: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """The vertices in the input frame (``R.T @ p_aligned``) or the aligned frame, m."""
+        """The vertices in the input frame (``R.T @ p_aligned``) or the aligned frame, m.
+
+        ``"world"`` is a posed sequence's input frame (its scene is in the world
+        frame of the poses), so it gives the input frame's vertices.
+        """
         if frame == "aligned":
             return self.vertices_aligned
-        if frame == "input":
+        if frame in ("input", "world"):
             return self.vertices_aligned @ np.asarray(aligned_from_input, dtype=np.float64)
-        raise InvalidInput(f"frame must be 'input' or 'aligned', got {frame!r}")
+        raise InvalidInput(f"frame must be 'input', 'aligned' or 'world', got {frame!r}")
 
 
 @dataclass(frozen=True, slots=True, eq=False)

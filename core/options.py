@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from typing import Literal, get_args
 
-#: Frame of exported geometry: the input's own (overlays the input) or the Manhattan frame.
-Frame = Literal["input", "aligned"]
+#: Frame of exported geometry: the input's own (overlays the input), the Manhattan frame,
+#: or the world frame of a posed sequence's poses (the same as its input frame: a
+#: sequence is reconstructed in the world frame; only a sequence has one).
+Frame = Literal["input", "aligned", "world"]
 #: What an export holds: the room structure, the objects, or both.
 Include = Literal["structure", "objects", "both"]
 #: Objects as their cuboids, or as their detail meshes where they have one.

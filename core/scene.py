@@ -7,7 +7,9 @@ with ``R = frame.aligned_from_input``; metres throughout.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
@@ -527,12 +529,18 @@ class Reconstruction:
         -1 for none.
     points_input : (N, 3) or (H, W, 3) float64, input frame, metres
         The samples' positions (NaN where invalid).
+    frame_labels : mapping of frame name -> (H, W) uint8, or None
+        For a map fused from a posed sequence (``scene.input.sequence``): the
+        contract label code of every pixel of every frame, in the sequence's
+        order (the ``frame_labels`` export). None otherwise: ``labels`` then
+        are the input's own samples'.
     """
 
     scene: Scene
     labels: NDArray[np.uint8]
     element_index: NDArray[np.int32]
     points_input: NDArray[np.float64]
+    frame_labels: Mapping[str, NDArray[np.uint8]] | None = None
 
     def __post_init__(self) -> None:
         if self.labels.shape != self.element_index.shape:
@@ -543,6 +551,18 @@ class Reconstruction:
             array = np.array(getattr(self, name), copy=True)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
+        if self.frame_labels is not None:
+            frames: dict[str, NDArray[np.uint8]] = {}
+            for frame, codes in self.frame_labels.items():
+                codes = np.asarray(codes)
+                if codes.ndim != 2 or codes.dtype != np.uint8:
+                    raise InvalidInput(
+                        f"frame_labels[{frame!r}] must be (H, W) uint8 label codes, got "
+                        f"{codes.dtype} of shape {codes.shape}")
+                array = np.array(codes, copy=True)
+                array.setflags(write=False)
+                frames[str(frame)] = array
+            object.__setattr__(self, "frame_labels", MappingProxyType(frames))
 
     def legend(self) -> dict[str, Any]:
         """Label codes and the element ids by index, for the labels export."""

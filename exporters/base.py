@@ -77,10 +77,13 @@ class ExportOptions:
 
     Parameters
     ----------
-    frame : "input" or "aligned"
+    frame : "input", "aligned" or "world"
         Frame of exported geometry. ``"input"`` (the default) overlays the
         uploaded data; ``"aligned"`` is the Manhattan frame,
-        ``p_aligned = R @ p_input`` (contract, "Frames and units").
+        ``p_aligned = R @ p_input`` (contract, "Frames and units"); ``"world"``
+        is the world frame of a posed sequence's poses, which is a sequence's
+        input frame (the same vertices as ``"input"``), and only a sequence
+        has one (:func:`check_frame`; :func:`default_frame` picks it for one).
     include : "structure", "objects" or "both"
         Room structure (floor, ceiling, walls, oblique walls), objects, or both.
     detail : "cuboids" or "mesh"
@@ -198,9 +201,32 @@ def render(
     SolidFailed
         When a solid cannot be built watertight (nothing is written then).
     """
+    check_frame(result, options)
     if solids is None:
         solids = solids_for(result, options) if uses_solids(exporter) else Solids((), ())
     return exporter.export(result, solids, options)
+
+
+def is_sequence_result(result: Reconstruction) -> bool:
+    """Whether ``result`` is a map fused from a posed sequence (its input frame is the world)."""
+    return result.scene.input.sequence is not None
+
+
+def default_frame(result: Reconstruction) -> Frame:
+    """The frame exports are in when none is asked for: ``"world"`` for a posed sequence
+    (the frame of its poses), ``"input"`` for anything else."""
+    return "world" if is_sequence_result(result) else "input"
+
+
+def check_frame(result: Reconstruction, options: ExportOptions) -> None:
+    """Raise ``InvalidInput`` for ``frame="world"`` on what is not a posed sequence's map."""
+    if options.frame == "world" and not is_sequence_result(result):
+        info = result.scene.input
+        what = "depth map" if info.kind == "depth" else "point cloud"
+        raise InvalidInput(
+            f"frame=world needs a posed sequence (the world frame is its poses'), but this "
+            f"reconstruction is of one {what}{f' ({info.source})' if info.source else ''}, "
+            "which has no world frame; use frame=input (its own frame) or frame=aligned")
 
 
 def uses_solids(exporter: Exporter) -> bool:
@@ -311,6 +337,7 @@ def export_items(
     result: Reconstruction, solids: Solids, options: ExportOptions
 ) -> tuple[ExportItem, ...]:
     """The elements ``options`` include, in scene order, geometry in ``options.frame``."""
+    check_frame(result, options)
     scene = result.scene
     chosen: list[Solid] = []
     if options.include in ("structure", "both"):
@@ -337,7 +364,8 @@ def aligned_from_export(result: Reconstruction, options: ExportOptions) -> NDArr
     """The rotation from the frame ``options.frame`` names to the aligned frame (z up), (3, 3).
 
     ``R`` (``frame.aligned_from_input``, row 2 the estimated up) for
-    ``frame="input"``, the identity for ``frame="aligned"``. Formats whose
+    ``frame="input"`` (and ``"world"``, a sequence's input frame), the identity for
+    ``frame="aligned"``. Formats whose
     viewers show world coordinates (glTF, USD) put it on their root, so that
     every export stands upright whatever the input's own axes were (a depth
     frame's camera frame is y down, z forward), while the vertices stay in
@@ -372,7 +400,7 @@ def scene_metadata(
         "units": "m",
         "frame": options.frame,
         "aligned_from_input": [list(row) for row in scene.frame.aligned_from_input],
-        "up": [float(v) for v in scene.frame.matrix[2]] if options.frame == "input"
+        "up": [float(v) for v in scene.frame.matrix[2]] if options.frame != "aligned"
         else [0.0, 0.0, 1.0],
         "wall_thickness": solids.thickness,
         "include": options.include,

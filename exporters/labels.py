@@ -13,6 +13,15 @@ palette gives every class a colour, so the file reads back as codes
 chunk ``manhattan-mesh:legend`` holds the legend as JSON: the code names and
 the element ids by index (:meth:`Reconstruction.legend`).
 
+``frame_labels``: the per-frame labels of a map fused from a posed
+sequence (``Reconstruction.frame_labels``), as one ``labels.npz``: a zip of
+NPY 1.0 arrays, no pickles, one per frame in the sequence's order, named by
+the frame (``frame-000151.npy``, read back as ``numpy.load(f)["frame-000151"]``),
+each the ``(H, W)`` uint8 codes of that frame's pixels. Its entries carry a
+fixed date (1980-01-01), so the same labels give the same bytes. Only a
+sequence's reconstruction has it; for one frame or one cloud it is an error
+that points to ``labels``.
+
 Labels belong to the input samples, so no frame conversion applies and
 ``ExportOptions`` do not change the bytes.
 """
@@ -21,6 +30,7 @@ from __future__ import annotations
 
 import io
 import json
+import zipfile
 from typing import ClassVar
 
 import numpy as np
@@ -43,6 +53,9 @@ LABEL_COLORS: dict[int, tuple[int, int, int]] = {
 }
 #: Key of the PNG text chunk holding the legend.
 LEGEND_KEY = "manhattan-mesh:legend"
+#: Date of every entry of ``labels.npz``: the zip format's earliest, so bytes never
+#: depend on the clock (numpy.savez stamps the time of writing).
+NPZ_DATE = (1980, 1, 1, 0, 0, 0)
 
 
 class LabelsExporter:
@@ -89,4 +102,34 @@ class LabelsPngExporter:
         info.add_text(LEGEND_KEY, json.dumps(legend, sort_keys=True))
         buffer = io.BytesIO()
         image.save(buffer, format="PNG", pnginfo=info, optimize=False, compress_level=6)
+        return buffer.getvalue()
+
+
+class FrameLabelsExporter:
+    """``labels.npz``: a posed sequence's per-frame labels; ``numpy.load(path)[frame]``."""
+
+    name: ClassVar[str] = "frame_labels"
+    media_type: ClassVar[str] = "application/octet-stream"
+    suffix: ClassVar[str] = ".npz"
+    stem: ClassVar[str] = "labels"
+    uses_solids: ClassVar[bool] = False
+
+    def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
+        frames = result.frame_labels
+        if frames is None:
+            info = result.scene.input
+            what = "depth map" if info.kind == "depth" else "point cloud"
+            raise InvalidInput(
+                f"frame_labels needs the per-frame labels of a posed sequence, but this "
+                f"reconstruction is of one {what}; export 'labels' (.npy, one code per input "
+                "sample) instead")
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+            for frame, codes in frames.items():
+                array = io.BytesIO()
+                np.save(array, np.ascontiguousarray(codes, dtype=np.uint8), allow_pickle=False)
+                entry = zipfile.ZipInfo(f"{frame}.npy", date_time=NPZ_DATE)
+                entry.compress_type = zipfile.ZIP_DEFLATED
+                entry.external_attr = 0o644 << 16  # a plain file, as numpy.savez writes
+                archive.writestr(entry, array.getvalue())
         return buffer.getvalue()

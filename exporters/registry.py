@@ -31,6 +31,7 @@ ENTRY_POINT_GROUP = "manhattan_mesh.exporters"
 BUILTIN_EXPORTERS: dict[str, str] = {
     "floorplan": "manhattan_mesh.exporters.floorplan:FloorplanExporter",
     "floorplan_png": "manhattan_mesh.exporters.floorplan_png:FloorplanPngExporter",
+    "frame_labels": "manhattan_mesh.exporters.labels:FrameLabelsExporter",
     "glb": "manhattan_mesh.exporters.gltf:GlbExporter",
     "gltf": "manhattan_mesh.exporters.gltf:GltfExporter",
     "ifc": "manhattan_mesh.exporters.ifc:IfcExporter",

@@ -531,8 +531,10 @@ def build_graph(result: Reconstruction, options: ExportOptions) -> dict[str, Any
         "frame": {
             "name": options.frame,
             "aligned_from_input": _round(r, DIRECTION_DECIMALS),
-            "up": _round(r[2] if options.frame == "input" else np.eye(3)[2], DIRECTION_DECIMALS),
-            "box_axes": _round(r if options.frame == "input" else np.eye(3), DIRECTION_DECIMALS),
+            "up": _round(r[2] if options.frame != "aligned" else np.eye(3)[2],
+                         DIRECTION_DECIMALS),
+            "box_axes": _round(r if options.frame != "aligned" else np.eye(3),
+                               DIRECTION_DECIMALS),
         },
         "wall_thickness": _round(t),
         "tolerances": {"supported_by": SUPPORT_TOLERANCE, "attached_to": ATTACH_TOLERANCE},

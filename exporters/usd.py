@@ -322,7 +322,7 @@ def build_stage(result: Reconstruction, solids: Solids, options: ExportOptions) 
     # One referenceable asset with no models inside it: a component.
     Usd.ModelAPI(root.GetPrim()).SetKind(Kind.Tokens.component)
     root.GetPrim().SetCustomData(_usd_dict(scene_metadata(result, solids, options), ROOT_NAME))
-    if options.frame == "input":
+    if options.frame != "aligned":  # input, or a sequence's world (its input frame)
         # World = R @ input: the estimated up becomes the stage's +Z (module docstring).
         x, y, z, w = rotation_quaternion(aligned_from_export(result, options))
         root.AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Quatd(w, x, y, z))

@@ -389,6 +389,7 @@ def test_formats_lists_every_exporter_with_its_file(capsys: pytest.CaptureFixtur
         assert info.origin.split()[0] in rows[info.name]
     assert rows["glb"][3] == "scene.glb" and rows["usdz"][3] == "scene.usdz"
     assert rows["obj"][3] == "scene.obj.zip" and rows["labels_png"][3] == "labels.png"
+    assert rows["frame_labels"][1:4] == ["application/octet-stream", ".npz", "labels.npz"]
     assert rows["floorplan"][1:4] == ["image/svg+xml", ".svg", "floorplan.svg"]
     assert rows["floorplan_png"][3] == "floorplan.png" and rows["preview"][3] == "preview.png"
     assert rows["stl"][4:] == ["plugin", "(mm-stl-plugin", "0.1)"]

@@ -40,6 +40,7 @@ def _fresh_registry() -> Iterator[None]:
 BUILTIN_TYPES = {
     "floorplan": ("image/svg+xml", ".svg"),
     "floorplan_png": ("image/png", ".png"),
+    "frame_labels": ("application/octet-stream", ".npz"),
     "glb": ("model/gltf-binary", ".glb"),
     "gltf": ("model/gltf+json", ".gltf"),
     "ifc": ("application/x-step", ".ifc"),
@@ -79,6 +80,7 @@ def test_obj_without_mtl_is_a_plain_obj() -> None:
     assert media_type(obj, ExportOptions(mtl=False)) == "model/obj"
     assert file_name(obj) == "scene.obj.zip"
     assert file_name(registry.get_exporter("labels_png")) == "labels.png"
+    assert file_name(registry.get_exporter("frame_labels")) == "labels.npz"
     assert file_name(registry.get_exporter("nav2")) == "map.nav2.zip"
     assert file_name(registry.get_exporter("rosbag")) == "scene.mcap"
     assert file_name(registry.get_exporter("scenegraph")) == "scene.graph.json"
@@ -111,9 +113,9 @@ def test_export_options_are_validated(field: str, value: object) -> None:
 
 def test_unknown_exporter_lists_the_available_ones() -> None:
     expected = (
-        "unknown export format 'step'; available: floorplan, floorplan_png, glb, gltf, ifc, "
-        "json, labels, labels_png, nav2, obj, ply, preview, rosbag, scenegraph, stl, usda, "
-        "usdc, usdz"
+        "unknown export format 'step'; available: floorplan, floorplan_png, frame_labels, glb, "
+        "gltf, ifc, json, labels, labels_png, nav2, obj, ply, preview, rosbag, scenegraph, stl, "
+        "usda, usdc, usdz"
     )
     with pytest.raises(UnknownExporter, match=expected):
         registry.get_exporter("step")

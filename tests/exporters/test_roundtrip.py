@@ -67,6 +67,11 @@ def _export(
         with pytest.raises(InvalidInput, match=r"labels_png needs the \(H, W\) labels"):
             render(exporter, result, options, solids)
         return None
+    if name == "frame_labels" and result.frame_labels is None:
+        # Only a posed sequence has labels per frame (tests/exporters/test_sequence_exports.py).
+        with pytest.raises(InvalidInput, match="frame_labels needs the per-frame labels"):
+            render(exporter, result, options, solids)
+        return None
     return render(exporter, result, options, solids)
 
 
@@ -142,6 +147,8 @@ def test_contract_scenes_round_trip(
     """A room with an oblique wall, a frame with no walls, an inferred floor: every format."""
     result, solids = contract_case
     data = _export(name, result, solids, options)
+    if data is None:
+        return  # frame_labels, refused as _export expects: these are no sequences
     assert data, "an export must be non-empty bytes"
     assert _export(name, result, solids, options) == data, "bytes must be deterministic"
     if name not in MODULES:
@@ -190,6 +197,8 @@ def test_an_inferred_floor_is_marked_inferred(name: str) -> None:
     assert not result.scene.floor.observed and result.scene.floor.inferred_from == "objects"
     options = ExportOptions()
     data = _export(name, result, solids, options)
+    if name == "frame_labels":
+        return  # a sequence's per-frame labels: no floor metadata, and this is no sequence
     assert data
     if name not in MODULES:
         return  # a plugin: no re-reader

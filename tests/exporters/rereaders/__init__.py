@@ -2,7 +2,7 @@
 
 Each module has ``reread(data, result, solids, options)``: it parses the bytes
 with an independent library (trimesh for OBJ and glTF, usd-core for USD,
-plyfile for PLY, Pillow for PNG, NumPy for NPY, jsonschema for JSON and the
+plyfile for PLY, Pillow for PNG, NumPy for NPY and NPZ, jsonschema for JSON and the
 scene graph, PyYAML and Pillow for the nav2 map, rosbags for the ROS 2 bag,
 IfcOpenShell for IFC, xml.etree for SVG), checks what only that format carries,
 and returns the mesh elements it found as ``{element_id: Reread}`` (empty for
@@ -46,6 +46,7 @@ RereadFn = Callable[[bytes, Reconstruction, Solids, ExportOptions], dict[str, Re
 MODULES: dict[str, str] = {
     "floorplan": "floorplan",
     "floorplan_png": "floorplan",
+    "frame_labels": "labels",
     "glb": "gltf",
     "gltf": "gltf",
     "ifc": "ifc",
