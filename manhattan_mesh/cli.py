@@ -2,7 +2,7 @@
 
 Subcommands::
 
-    manhattan-mesh reconstruct INPUT --out DIR [options]   depth map / cloud -> scene.json, ...
+    manhattan-mesh reconstruct INPUT --out DIR [options]   depth map, cloud, sequence -> scene.json
     manhattan-mesh sample --out DIR                        the same, on a generated L-shaped room
     manhattan-mesh cameras                                 camera presets
     manhattan-mesh formats                                 input and export formats
@@ -24,7 +24,7 @@ import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, nullcontext
-from dataclasses import fields, is_dataclass
+from dataclasses import fields, is_dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -42,6 +42,7 @@ from manhattan_mesh.core.options import (
     MAX_THICKNESS,
     MIN_MAP_RESOLUTION,
     MIN_THICKNESS,
+    Frame,
 )
 from manhattan_mesh.core.params import Parameters
 
@@ -50,7 +51,8 @@ from manhattan_mesh.core.params import Parameters
 # (the registry imports a format's module when it is asked for).
 if TYPE_CHECKING:
     from manhattan_mesh.core.inputs import DepthFrame, PointCloud
-    from manhattan_mesh.core.scene import Reconstruction
+    from manhattan_mesh.core.scene import Reconstruction, Scene
+    from manhattan_mesh.core.sequence import DepthSequence
     from manhattan_mesh.exporters.base import Exporter, ExportOptions
 
 PROG = "manhattan-mesh"
@@ -146,13 +148,23 @@ def output_name(exporter: Exporter, options: ExportOptions | None = None) -> str
     return file_name(exporter, options)
 
 
-def export_options(args: argparse.Namespace) -> ExportOptions:
+def export_options(args: argparse.Namespace, sequence: bool = False) -> ExportOptions:
     """``--frame``, ``--include``, ``--detail``, ``--no-mtl``, ``--wall-thickness``,
-    ``--no-physics``, ``--map-resolution`` and ``--robot-height``."""
+    ``--no-physics``, ``--map-resolution`` and ``--robot-height``.
+
+    Without ``--frame``, the frame is ``world`` for a posed sequence (the frame of its
+    poses) and ``input`` otherwise; ``--frame world`` needs a sequence.
+    """
     from manhattan_mesh.exporters.base import ExportOptions
 
+    frame: Frame = args.frame or ("world" if sequence else "input")
+    if frame == "world" and not sequence:
+        raise InvalidInput(
+            "--frame world needs a posed sequence (a folder or a zip of depth frames with "
+            "their poses), whose poses give the world frame; this input has none: use "
+            "--frame input or --frame aligned")
     return ExportOptions(
-        frame=args.frame, include=args.include, detail=args.detail, mtl=not args.no_mtl,
+        frame=frame, include=args.include, detail=args.detail, mtl=not args.no_mtl,
         wall_thickness=args.wall_thickness, physics=not args.no_physics,
         map_resolution=args.map_resolution, robot_min_height=args.robot_height[0],
         robot_max_height=args.robot_height[1],
@@ -212,22 +224,7 @@ def _progress(stage: str, fraction: float) -> None:
     logger.info("[%3.0f%%] %s", 100.0 * fraction, stage)
 
 
-def _reconstruct_and_write(
-    data: DepthFrame | PointCloud,
-    out: Path,
-    exporters: Sequence[Exporter],
-    params: Parameters,
-    gravity: tuple[float, float, float] | None,
-    options: ExportOptions,
-) -> Reconstruction:
-    from manhattan_mesh.exporters.base import render, solids_for, uses_solids
-
-    pipeline = _import_core("manhattan_mesh.core.pipeline")
-    logger.info("reconstructing %s (%d samples)", data.source, data.n_samples)
-    result: Reconstruction = pipeline.reconstruct(
-        data, params=params, gravity=gravity, progress=_progress
-    )
-    scene = result.scene
+def _log_scene(scene: Scene) -> None:
     for name, ms in scene.timings_ms:
         logger.info("  %-16s %9.1f ms", name, ms)
     ceiling = "none" if scene.ceiling is None else f"z = {scene.ceiling.height:.3f} m"
@@ -237,6 +234,11 @@ def _reconstruct_and_write(
     )
     for warning in scene.warnings:
         logger.warning("%s", warning)
+
+
+def _write(result: Reconstruction, out: Path, exporters: Sequence[Exporter],
+           options: ExportOptions) -> None:
+    from manhattan_mesh.exporters.base import render, solids_for, uses_solids
 
     out.mkdir(parents=True, exist_ok=True)
     solids = None
@@ -249,7 +251,62 @@ def _reconstruct_and_write(
         data_bytes = render(exporter, result, options, solids)
         path.write_bytes(data_bytes)
         logger.info("wrote %s (%d bytes)", path, len(data_bytes))
+
+
+def _reconstruct_and_write(
+    data: DepthFrame | PointCloud,
+    out: Path,
+    exporters: Sequence[Exporter],
+    params: Parameters,
+    gravity: tuple[float, float, float] | None,
+    options: ExportOptions,
+) -> Reconstruction:
+    pipeline = _import_core("manhattan_mesh.core.pipeline")
+    logger.info("reconstructing %s (%d samples)", data.source, data.n_samples)
+    result: Reconstruction = pipeline.reconstruct(
+        data, params=params, gravity=gravity, progress=_progress
+    )
+    _log_scene(result.scene)
+    _write(result, out, exporters, options)
     return result
+
+
+def sequence_formats(exporters: Sequence[Exporter]) -> list[Exporter]:
+    """``--format``'s exporters for a posed sequence: ``labels`` is the labels of every
+    frame's pixels there, ``labels.npz`` (``frame_labels``); the map's own samples are
+    its fused voxels, whose labels ``points.ply`` carries."""
+    from manhattan_mesh.exporters.registry import get_exporter
+
+    names = [("frame_labels" if e.name == "labels" else e.name) for e in exporters]
+    return [get_exporter(name) for name in dict.fromkeys(names)]
+
+
+def _reconstruct_sequence_and_write(
+    sequence: DepthSequence,
+    out: Path,
+    exporters: Sequence[Exporter],
+    params: Parameters,
+    gravity: tuple[float, float, float] | None,
+    options: ExportOptions,
+) -> Reconstruction:
+    fusion = _import_core("manhattan_mesh.core.fusion")
+    logger.info("reconstructing %s (%d frames, %s layout) in the world frame of its poses",
+                sequence.source, len(sequence), sequence.layout)
+    fused = fusion.reconstruct_sequence(sequence, params, gravity=gravity, progress=_progress)
+    result: Reconstruction = replace(fused.reconstruction, frame_labels=fused.frame_labels)
+    _log_scene(result.scene)
+    _write(result, out, sequence_formats(exporters), options)
+    return result
+
+
+def _is_sequence_input(path: Path) -> bool:
+    """Whether ``path`` is read as a posed sequence: a folder, or a zip."""
+    if path.is_dir():
+        return True
+    from manhattan_mesh.core.readers.sequence import is_zip
+
+    with open(path, "rb") as f:
+        return is_zip(f.read(4))
 
 
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
@@ -258,7 +315,6 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
     # Everything that can be checked without reading the input is checked first.
     exporters = parse_formats(args.format)
-    options = export_options(args)
     intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics is not None else None
     camera = get_camera_preset(args.camera).name if args.camera is not None else None
     gravity = parse_vector3(args.gravity, "--gravity") if args.gravity is not None else None
@@ -267,10 +323,25 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     path = Path(args.input)
     if not path.exists():
         raise InvalidInput(f"input file {path} does not exist")
-    if path.is_dir():
-        raise InvalidInput(f"{path} is a directory; expected a depth map or point cloud file")
+    sequence = _is_sequence_input(path)
+    options = export_options(args, sequence)
 
     readers = _import_core("manhattan_mesh.core.readers")
+    if sequence:
+        from manhattan_mesh.core.readers.sequence import LAYOUTS_EXPECTED
+
+        if path.is_dir() and not readers.is_sequence(path):
+            raise InvalidInput(f"{path} is a directory with no posed sequence in it; expected a "
+                               f"depth map or point cloud file, or {LAYOUTS_EXPECTED}")
+        if args.input_format is not None:
+            raise InvalidInput(
+                f"--input-format reads one file, but {path} is a posed sequence (a folder or a "
+                "zip), read by its layout; leave --input-format out")
+        frames = readers.read_sequence(
+            path, intrinsics=intrinsics, camera=camera, depth_scale=args.depth_scale,
+            depth_encoding=args.depth_encoding)
+        _reconstruct_sequence_and_write(frames, out, exporters, params, gravity, options)
+        return 0
     data = readers.read_input(
         path,
         input_format=args.input_format,
@@ -442,12 +513,14 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--format", action="append", default=[], metavar="NAME",
         help="also export NAME (repeatable or comma-separated), e.g. labels -> "
-        "DIR/labels.npy; 'manhattan-mesh formats' lists them with their file names",
+        "DIR/labels.npy (DIR/labels.npz, per frame, for a sequence); 'manhattan-mesh "
+        "formats' lists them with their file names",
     )
     parser.add_argument(
-        "--frame", choices=FRAMES, default=FRAMES[0],
-        help="frame of exported geometry: the input's own (default; overlays the input) "
-        "or the Manhattan frame (z up)",
+        "--frame", choices=FRAMES, default=None,
+        help="frame of exported geometry: the input's own (default; overlays the input), "
+        "the Manhattan frame (z up), or the world frame of a posed sequence's poses (a "
+        "sequence's own frame, and its default)",
     )
     parser.add_argument(
         "--include", choices=INCLUDES, default="both",
@@ -503,11 +576,17 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     reconstruct = commands.add_parser(
-        "reconstruct", help="reconstruct a room from a depth map or a point cloud",
+        "reconstruct",
+        help="reconstruct a room from a depth map, a point cloud or a posed depth sequence",
         description="Read INPUT, find the Manhattan frame, floor, ceiling, walls and "
-        "footprint, and write DIR/scene.json (plus any --format).",
+        "footprint, and write DIR/scene.json (plus any --format). A folder or a zip is a "
+        "posed depth sequence (the 7-Scenes layout, frame-NNNNNN.depth.png + .pose.txt, or "
+        "TUM RGB-D's, depth.txt + depth/ + groundtruth.txt), fused into one map in the world "
+        "frame of its poses.",
     )
-    reconstruct.add_argument("input", metavar="INPUT", help="depth map or point cloud file")
+    reconstruct.add_argument(
+        "input", metavar="INPUT",
+        help="depth map or point cloud file, or a posed sequence: a folder or a zip")
     reconstruct.add_argument(
         "--intrinsics", metavar="FX,FY,CX,CY",
         help="pinhole intrinsics of a depth map, pixels (win over --camera's)",
