@@ -100,7 +100,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     metrics = Metrics()
     dispatcher = Dispatcher(
         store, settings.workers, settings.job_time_limit,
-        job_limits(settings.max_upload_bytes, settings.max_points, settings.max_pixels),
+        job_limits(settings.max_upload_bytes, settings.max_points, settings.max_pixels,
+                   settings.max_sequence_frames),
         on_finish=metrics.job_finished, lease=settings.job_lease,
         max_attempts=settings.max_attempts,
     )

@@ -97,7 +97,7 @@ def run_job_task(job_id: str) -> None:
     try:
         worker.run_job(settings.database_url, str(settings.data_dir), job_id,
                        job_limits(settings.max_upload_bytes, settings.max_points,
-                                  settings.max_pixels), token,
+                                  settings.max_pixels, settings.max_sequence_frames), token,
                        time_limit_s=settings.job_time_limit)
     finally:
         stop.set()

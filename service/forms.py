@@ -124,7 +124,10 @@ def parse_upload_form(fields: dict[str, str]) -> dict[str, Any]:
 class ExportQuery(BaseModel):
     """The query of an export: what to export, in which frame (``ExportOptions``)."""
 
-    frame: Frame = Field("input", description="input (overlays the upload) or aligned (z up)")
+    frame: Frame | None = Field(
+        None, description="input (overlays the upload), aligned (z up), or world (the frame of "
+        "a posed sequence's poses, which is its input frame); default: world for a sequence, "
+        "input otherwise")
     include: Include = Field("both", description="structure, objects or both")
     detail: Detail = Field("cuboids", description="objects as cuboids or as detail meshes")
     mtl: bool = Field(True, description="obj: zip the OBJ with its MTL")
@@ -144,5 +147,9 @@ class ExportQuery(BaseModel):
         description="nav2, rosbag: top of the robot's height band above the floor, m "
         "(above robot_min_height)")
 
-    def options(self) -> ExportOptions:
-        return ExportOptions(**self.model_dump())
+    def options(self, default_frame: Frame = "input") -> ExportOptions:
+        """The export options; ``default_frame`` when the query names no frame (``world``
+        for a posed sequence's job, so that both spellings share one cached export)."""
+        values = self.model_dump()
+        values["frame"] = self.frame or default_frame
+        return ExportOptions(**values)

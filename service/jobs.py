@@ -335,12 +335,13 @@ class Jobs:
             path, size, digest = self.artifacts.save_upload(job_id, source, name,
                                                             settings.max_upload_bytes)
             limits = job_limits(settings.max_upload_bytes, settings.max_points,
-                                settings.max_pixels)
+                                settings.max_pixels, settings.max_sequence_frames)
             # Decoded and checked by the executor (a child process): never in this one.
             kind = self.executor.decode(path, job_request, limits, name)
             with open(path, "rb") as head:  # the signature only, not the whole upload again
                 sniffed = sniff_format(head.read(SNIFF_BYTES), name)
-            fmt = job_request["read"].get("input_format") or sniffed or "unknown"
+            fmt = (job_request["read"].get("input_format")
+                   or ("zip" if kind == "sequence" else sniffed) or "unknown")
             request_hash = hashlib.sha256(
                 (digest + json.dumps(job_request, sort_keys=True)).encode()).hexdigest()
             # The request id goes with the job, so the worker's log lines carry it (after

@@ -95,14 +95,21 @@ def upload_schema() -> dict[str, Any]:
     readers = sorted(info.name for info in list_formats())
     properties: dict[str, Any] = {
         "file": {"type": "string", "format": "binary",
-                 "description": "The depth map or point cloud (any format of GET /v1/formats)."},
+                 "description": "The depth map or point cloud (any format of GET /v1/formats), "
+                                "or a zip of a posed depth sequence: the 7-Scenes layout "
+                                "(frame-NNNNNN.depth.png and frame-NNNNNN.pose.txt, a 4x4 "
+                                "camera-to-world matrix in metres) or the TUM RGB-D layout "
+                                "(depth.txt, depth/, groundtruth.txt), at the zip's root or "
+                                "inside one top folder; its frames are fused in the world "
+                                "frame of the poses."},
         "input_format": {"type": "string", "enum": readers,
                          "description": "Read the file as this format instead of guessing "
                                         "from its bytes and name."},
         "intrinsics": {"type": "string", "pattern": r"^\s*[^,]+(,[^,]+){3}\s*$",
                        "examples": ["525,525,319.5,239.5"],
-                       "description": "Pinhole intrinsics of a depth map, fx,fy,cx,cy in "
-                                      "pixels; they win over the camera preset's."},
+                       "description": "Pinhole intrinsics of a depth map (every frame of a "
+                                      "sequence), fx,fy,cx,cy in pixels; they win over the "
+                                      "camera preset's."},
         "camera": {"type": "string", "enum": sorted(CAMERA_PRESETS),
                    "description": "A camera preset (GET /v1/cameras): intrinsics, depth scale "
                                   "and encoding."},
@@ -113,7 +120,8 @@ def upload_schema() -> dict[str, Any]:
                            "description": "How raw depth values encode distance."},
         "gravity": {"type": "string", "examples": ["0,-1,0"],
                     "description": "A vector pointing up (against gravity) in the input "
-                                   "frame, x,y,z (e.g. from an IMU)."},
+                                   "frame (a sequence's: the world frame of its poses), x,y,z "
+                                   "(e.g. from an IMU)."},
         "params": {"type": "string", "contentMediaType": "application/json",
                    "examples": ['{"cell_size": 0.04, "seed": 1}'],
                    "description": "The options above and the core parameters as one JSON "

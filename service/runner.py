@@ -474,6 +474,17 @@ class Dispatcher:
             self.on_finish(status, reason, time.monotonic() - entry.started)
 
 
-def job_limits(max_bytes: int, max_points: int, max_pixels: int) -> dict[str, int]:
-    """The ReadLimits fields a worker reads its job's upload with."""
-    return {"max_bytes": max_bytes, "max_points": max_points, "max_pixels": max_pixels}
+#: The members of an uploaded zip (a posed sequence) may declare at most this many times
+#: the upload limit, uncompressed: depth PNGs hardly compress further, text lists do.
+ZIP_EXPANSION = 4
+
+
+def job_limits(max_bytes: int, max_points: int, max_pixels: int,
+               max_frames: int | None = None) -> dict[str, int]:
+    """The ReadLimits fields a worker reads its job's upload with (``max_frames``: of a
+    posed sequence)."""
+    limits = {"max_bytes": max_bytes, "max_points": max_points, "max_pixels": max_pixels,
+              "max_unpacked_bytes": ZIP_EXPANSION * max_bytes}
+    if max_frames is not None:
+        limits["max_frames"] = max_frames
+    return limits

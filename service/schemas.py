@@ -59,7 +59,8 @@ class InputSummary(BaseModel):
 
     name: str = Field(description="The uploaded file's name.")
     format: str = Field(description="The reader that reads it (see GET /v1/formats).")
-    kind: Literal["depth", "points"] = Field(description="A depth map or a point cloud.")
+    kind: Literal["depth", "points", "sequence"] = Field(
+        description="A depth map, a point cloud, or a posed depth sequence (a zip).")
     bytes: int = Field(description="Size of the upload, bytes.")
 
 

@@ -81,7 +81,10 @@ class Settings(BaseSettings):
     )
     max_upload_bytes: int = Field(256 * 1024 * 1024, ge=1, description="Largest upload, bytes.")
     max_points: int = Field(20_000_000, ge=1, description="Most points a point cloud may hold.")
-    max_pixels: int = Field(16_000_000, ge=1, description="Most pixels a depth map may hold.")
+    max_pixels: int = Field(16_000_000, ge=1, description="Most pixels a depth map may hold "
+                            "(in a posed sequence, each frame).")
+    max_sequence_frames: int = Field(
+        2000, ge=1, description="Most frames an uploaded posed sequence (a zip) may hold.")
     api_keys: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="API keys, comma-separated; each plain or as sha256:<hex>. Stored hashed. "

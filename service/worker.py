@@ -25,18 +25,24 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from manhattan_mesh.core.contract import scene_from_dict, scene_to_json
 from manhattan_mesh.core.errors import InputTooLarge, ReconError
-from manhattan_mesh.core.readers import ReadLimits, read_input
+from manhattan_mesh.core.readers import ReadLimits, read_input, read_sequence
+from manhattan_mesh.core.readers.sequence import is_zip
 from manhattan_mesh.core.scene import Reconstruction
 from manhattan_mesh.service.observability import configure_logging, request_id_var
 from manhattan_mesh.service.problems import problem, problem_of
 from manhattan_mesh.service.store import SqlJobStore, open_store
+
+if TYPE_CHECKING:
+    from manhattan_mesh.core.inputs import DepthFrame, PointCloud
+    from manhattan_mesh.core.sequence import DepthSequence
 
 logger = logging.getLogger(__name__)
 
@@ -45,6 +51,8 @@ CHILD_LOG_LEVEL = "warning"
 
 SCENE_FILE = "scene.json"
 RESULT_FILE = "result.npz"
+#: A posed sequence's labels per frame: ``names`` (the frames in order) and ``frame_<k>``.
+FRAME_LABELS_FILE = "frame_labels.npz"
 EXPORTS_DIR = "exports"
 
 
@@ -99,12 +107,26 @@ def input_path(job_dir: Path) -> Path:
     return found[0]
 
 
-def read_request(path: Path, request: dict[str, Any], limits: ReadLimits) -> Any:
-    """The upload read as the request says (format, intrinsics, camera, depth options)."""
+def read_request(path: Path, request: dict[str, Any],
+                 limits: ReadLimits) -> DepthFrame | PointCloud | DepthSequence:
+    """The upload read as the request says (format, intrinsics, camera, depth options).
+
+    A zip (without an ``input_format`` saying otherwise) is a posed depth sequence
+    (``core.readers.read_sequence``): a 415 when it holds no sequence's layout.
+    """
     read = request.get("read", {})
+    name = request.get("input_name") or path.name
+    if read.get("input_format") is None:
+        with open(path, "rb") as head:
+            zipped = is_zip(head.read(4))
+        if zipped:
+            return read_sequence(
+                path, name=name, intrinsics=read.get("intrinsics"), camera=read.get("camera"),
+                depth_scale=read.get("depth_scale"), depth_encoding=read.get("depth_encoding"),
+                limits=limits)
     return read_input(
         path,
-        name=request.get("input_name") or path.name,
+        name=name,
         input_format=read.get("input_format"),
         intrinsics=read.get("intrinsics"),
         camera=read.get("camera"),
@@ -131,22 +153,29 @@ def limit_memory(extra_bytes: int) -> None:
 
 def check_upload(path: str, request: dict[str, Any], limits: dict[str, int],
                  memory_bytes: int) -> str:
-    """Decode an upload and make a reconstruction's first checks; ``"depth"`` or ``"points"``.
+    """Decode an upload and make a reconstruction's first checks; ``"depth"``, ``"points"``
+    or ``"sequence"``.
 
     Runs in a child process (``service.runner.Decoders``) with its memory
     capped at ``memory_bytes`` more than it starts with. Raises ReconError
     (a 4xx) for a file that cannot be reconstructed: unreadable, too large,
-    too few valid samples, no extent, one constant depth.
+    too few valid samples, no extent, one constant depth. A posed sequence
+    has its layout, every pose and every frame's header checked, and its
+    first frame decoded (intrinsics, depth scale and encoding fit it).
     """
     from manhattan_mesh.core.inputs import DepthFrame
     from manhattan_mesh.core.params import Parameters
     from manhattan_mesh.core.pipeline.preprocess import check_input
+    from manhattan_mesh.core.sequence import DepthSequence
 
     configure_child_logging()
     if multiprocessing.parent_process() is not None:
         limit_memory(memory_bytes)
     try:
         data = read_request(Path(path), request, ReadLimits(**limits))
+        if isinstance(data, DepthSequence):
+            data.frames[0].load()
+            return "sequence"
         check_input(data, Parameters.from_mapping(request.get("params", {})))
     except MemoryError:
         raise InputTooLarge(
@@ -164,21 +193,35 @@ def _write_atomically(path: Path, data: bytes) -> None:
 
 
 def save_result(job_dir: Path, result: Reconstruction) -> None:
-    """``scene.json`` and ``result.npz`` of a finished reconstruction."""
+    """``scene.json`` and ``result.npz`` of a finished reconstruction (and a sequence's
+    ``frame_labels.npz``); the scene last, as it marks the result complete."""
     arrays = job_dir / RESULT_FILE
     tmp = job_dir / f".{RESULT_FILE}.{os.getpid()}.tmp.npz"
     np.savez(tmp, labels=result.labels, element_index=result.element_index,
              points_input=result.points_input)
     os.replace(tmp, arrays)
+    if result.frame_labels is not None:
+        frames = job_dir / FRAME_LABELS_FILE
+        tmp = job_dir / f".{FRAME_LABELS_FILE}.{os.getpid()}.tmp.npz"
+        # Frame names are data, not keywords: stored in order beside numbered arrays.
+        stored: dict[str, Any] = {f"frame_{k}": codes
+                                  for k, codes in enumerate(result.frame_labels.values())}
+        np.savez_compressed(tmp, names=np.array(list(result.frame_labels), dtype=str), **stored)
+        os.replace(tmp, frames)
     _write_atomically(job_dir / SCENE_FILE, scene_to_json(result.scene))
 
 
 def load_result(job_dir: Path) -> Reconstruction:
     """The reconstruction saved by :func:`save_result` (the scene at contract precision)."""
     scene = scene_from_dict(json.loads((job_dir / SCENE_FILE).read_text("utf-8")))
+    frame_labels = None
+    if (job_dir / FRAME_LABELS_FILE).exists():
+        with np.load(job_dir / FRAME_LABELS_FILE, allow_pickle=False) as frames:
+            frame_labels = {str(name): frames[f"frame_{k}"]
+                            for k, name in enumerate(frames["names"])}
     with np.load(job_dir / RESULT_FILE, allow_pickle=False) as arrays:
         return Reconstruction(scene, arrays["labels"], arrays["element_index"],
-                              arrays["points_input"])
+                              arrays["points_input"], frame_labels)
 
 
 @functools.lru_cache(maxsize=4)
@@ -201,6 +244,7 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
     """
     from manhattan_mesh.core.params import Parameters
     from manhattan_mesh.core.pipeline import reconstruct
+    from manhattan_mesh.core.sequence import DepthSequence
 
     hold_on(lifeline)
     configure_child_logging()
@@ -224,7 +268,14 @@ def run_job(database: str, data_dir: str, job_id: str, limits: dict[str, int],
                 store.set_progress(job_id, stage, 0.05 + 0.9 * fraction)
 
             t0 = time.perf_counter()
-            result = reconstruct(data, params, gravity=gravity, progress=progress)
+            if isinstance(data, DepthSequence):
+                # Fused in the world frame of its poses; gravity is a world vector.
+                from manhattan_mesh.core.fusion import reconstruct_sequence
+
+                fused = reconstruct_sequence(data, params, gravity=gravity, progress=progress)
+                result = replace(fused.reconstruction, frame_labels=fused.frame_labels)
+            else:
+                result = reconstruct(data, params, gravity=gravity, progress=progress)
             timings["reconstruct_ms"] = round(1000 * (time.perf_counter() - t0), 2)
             store.set_progress(job_id, "saving", 0.97)
             t0 = time.perf_counter()

@@ -139,7 +139,8 @@ UPLOAD_BODY = {
 
 
 @router.post(
-    "", status_code=202, response_model=Job, summary="Upload a depth map or a point cloud",
+    "", status_code=202, response_model=Job,
+    summary="Upload a depth map, a point cloud or a posed depth sequence (a zip)",
     responses={
         201: {"model": Job, "description": "Done within `Prefer: wait` (or an earlier upload "
                                            "with this Idempotency-Key that is done)."},
@@ -152,6 +153,13 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
     """Start a reconstruction of one uploaded file.
 
     The format comes from the file's bytes and name, or from `input_format`.
+    A zip is a posed depth sequence, in the 7-Scenes layout
+    (`frame-NNNNNN.depth.png` with `frame-NNNNNN.pose.txt`, a 4x4 camera-to-world
+    matrix) or the TUM RGB-D one (`depth.txt`, `depth/`, `groundtruth.txt`; each
+    frame takes the pose nearest in time, within 0.02 s), at its root or inside
+    one top folder: its frames are fused into one map in the world frame of the
+    poses, with the intrinsics and depth options of the form applied to every
+    frame (TUM defaults to the `tum` preset). A zip with neither layout is a 415.
     Reading options and core parameters are form fields named like the
     command line's options, or one JSON part `params`. The file is decoded
     and checked before the job is accepted: a bad file is a 4xx now, never a
@@ -269,10 +277,16 @@ def get_export(
     """The export in `format`, generated once per option set and cached.
 
     Options as query parameters: `frame`, `include`, `detail`, `mtl`,
-    `wall_thickness` (see the command line's `--frame` etc.).
+    `wall_thickness` (see the command line's `--frame` etc.). A posed sequence's
+    exports are in the world frame of its poses unless `frame` says otherwise, and
+    `frame_labels` gives its labels per frame (`labels.npz`); `frame=world` is a 422
+    for any other job.
     """
     try:
-        export = state.jobs.export(caller, job_id, format, query.options())
+        record = state.jobs.get(caller, job_id)
+        sequence = record.input_kind == "sequence"
+        export = state.jobs.export(caller, job_id, format,
+                                   query.options("world" if sequence else "input"))
     except _LAYER_ERRORS as exc:
         raise _problem(exc) from None
     state.metrics.exports.labels(format.strip().lower(), export.cache).inc()

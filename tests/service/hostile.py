@@ -15,6 +15,7 @@ import io
 import os
 import signal
 import struct
+import zipfile
 import zlib
 from dataclasses import dataclass, field
 
@@ -102,6 +103,48 @@ def _png_declaring(width: int, height: int) -> bytes:
 def _png_zip_bomb() -> bytes:
     """A 16-bit 4000x4000 PNG of zeros (32 MB of pixels) that compresses to ~30 kB."""
     return _png(np.zeros((4000, 4000), dtype=np.uint16))
+
+
+def _zip(members: dict[str, bytes]) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_STORED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return buffer.getvalue()
+
+
+_IDENTITY_POSE = b"1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n"
+
+
+def _seven_scenes(frames: int = 2, pose: bytes = _IDENTITY_POSE) -> dict[str, bytes]:
+    """The members of a small 7-Scenes sequence: 320x240 ramps of millimetres."""
+    depth = _png((np.arange(240 * 320) % 3000 + 500).astype(np.uint16).reshape(240, 320))
+    members = {}
+    for k in range(frames):
+        members[f"seq/frame-{k:06d}.depth.png"] = depth
+        members[f"seq/frame-{k:06d}.pose.txt"] = pose if k == frames - 1 else _IDENTITY_POSE
+    return members
+
+
+def _zip_declaring(members: dict[str, bytes], member: str, size: int) -> bytes:
+    """A stored zip whose directory says ``member`` inflates to ``size`` bytes."""
+    data = bytearray(_zip(members))
+    at = data.find(b"PK\x01\x02")
+    while at >= 0:
+        name_length = struct.unpack("<H", data[at + 28 : at + 30])[0]
+        if data[at + 46 : at + 46 + name_length].decode() == member:
+            data[at + 24 : at + 28] = struct.pack("<I", size)
+            break
+        at = data.find(b"PK\x01\x02", at + 4)
+    return bytes(data)
+
+
+def _zip_counting(members: dict[str, bytes], count: int) -> bytes:
+    """A zip whose end record declares ``count`` members."""
+    data = bytearray(_zip(members))
+    end = data.rfind(b"PK\x05\x06")
+    data[end + 8 : end + 12] = struct.pack("<HH", count, count)
+    return bytes(data)
 
 
 def cases() -> list[Case]:
@@ -245,8 +288,45 @@ def cases() -> list[Case]:
     add(Case("empty file", 422, "invalid_input", "a.ply", b""))
     add(Case("random bytes", 415, "unsupported_format", "a.bin",
              np.random.default_rng(1).bytes(4096)))
+    # A zip is read as a posed depth sequence: one with no sequence's layout inside stays
+    # a 415 (no reader for it), saying which layouts were expected.
     add(Case("a zip archive", 415, "unsupported_format", "a.zip",
              b"PK\x03\x04" + b"\0" * 200))
+
+    # --- zips of posed depth sequences --------------------------------------------------
+    add(Case("zip holding no sequence", 415, "unsupported_format", "a.zip",
+             _zip({"scan/room.ply": _ply_points(room), "readme.txt": b"hello"}), dict(K)))
+    add(Case("zip member climbing out with ..", 422, "invalid_input", "a.zip",
+             _zip({**_seven_scenes(), "seq/../../etc/cron.d/x": b"* * * * * root true"}),
+             dict(K)))
+    add(Case("zip member with an absolute path", 422, "invalid_input", "a.zip",
+             _zip({**_seven_scenes(), "/etc/passwd": b"root::0:0::/:/bin/sh"}), dict(K)))
+    add(Case("zip member declaring 4 GB uncompressed", 413, "input_too_large", "a.zip",
+             _zip_declaring({**_seven_scenes(), "seq/pad.bin": b"\0" * 64}, "seq/pad.bin",
+                            0xFFFFFFF0), dict(K)))
+    add(Case("zip declaring 65000 members", 413, "input_too_large", "a.zip",
+             _zip_counting(_seven_scenes(), 65000), dict(K)))
+    add(Case("zip frame declaring 100000 x 100000 pixels", 413, "input_too_large", "a.zip",
+             _zip({**_seven_scenes(), "seq/frame-000000.depth.png":
+                   _png_declaring(100_000, 100_000)}), dict(K)))
+    add(Case("zip of two sequences", 422, "invalid_input", "a.zip",
+             _zip({**_seven_scenes(), **{k.replace("seq/", "other/"): v
+                                         for k, v in _seven_scenes().items()}}), dict(K)))
+    add(Case("zip sequence without intrinsics", 422, "invalid_input", "a.zip",
+             _zip(_seven_scenes()), {"depth_scale": "1000"}))
+    add(Case("zip sequence with a NaN pose", 422, "invalid_input", "a.zip",
+             _zip(_seven_scenes(pose=_IDENTITY_POSE.replace(b"1 0 0 0", b"nan 0 0 0", 1))),
+             dict(K)))
+    add(Case("zip sequence with a scaled pose", 422, "invalid_input", "a.zip",
+             _zip(_seven_scenes(pose=b"2 0 0 0 0 2 0 0 0 0 2 0 0 0 0 1")), dict(K)))
+    add(Case("zip sequence with a depth map but no pose", 422, "invalid_input", "a.zip",
+             _zip({k: v for k, v in _seven_scenes(3).items()
+                   if k != "seq/frame-000001.pose.txt"}), dict(K)))
+    add(Case("zip tum sequence without groundtruth.txt", 422, "invalid_input", "a.zip",
+             _zip({"depth.txt": b"1.0 depth/1.0.png\n", "depth/1.0.png": flat_png}), dict(K)))
+    add(Case("zip sequence whose first frame is not a png", 422, "invalid_input", "a.zip",
+             _zip({**_seven_scenes(), "seq/frame-000000.depth.png": b"\x89PNG\r\n\x1a\n"
+                   + b"\0" * 64}), dict(K)))
     add(Case("png bytes named and forced as npy", 422, "invalid_input", "a.npy",
              flat_png, {**K, "input_format": "npy"}))
 
