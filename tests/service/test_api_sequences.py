@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -108,3 +109,34 @@ def test_a_sequence_zip_with_a_malformed_pose_is_refused_naming_the_frame(
     assert_problem(response, 422, "invalid_input", "pose of frame-000163", "16 numbers")
     response = api.submit(kitchen_seq_upload, camera="")
     assert_problem(response, 422, "invalid_input", "7-Scenes sequence", "intrinsics")
+
+
+def test_the_openapi_document_describes_sequence_uploads(api: Api) -> None:
+    document = api.get("/openapi.json").json()
+    schemas = document["components"]["schemas"]
+    upload = schemas["ReconstructionUpload"]["properties"]["file"]["description"]
+    assert "zip of a posed depth sequence" in upload and "TUM RGB-D" in upload
+    assert "sequence" in schemas["InputSummary"]["properties"]["kind"]["enum"]
+    assert "posed depth sequence" in document["paths"]["/v1/reconstructions"]["post"]["summary"]
+    parameters = document["paths"]["/v1/reconstructions/{job_id}/exports/{format}"]["get"][
+        "parameters"]
+    frame = next(p for p in parameters if p["name"] == "frame")
+    assert "world" in json.dumps(frame["schema"])
+    assert "SceneSequence" in schemas
+
+
+def test_a_tum_zip_is_accepted_with_the_tum_preset(idle_api: Api, tmp_path: Path) -> None:
+    folder = seq.write_tum(tmp_path / "rgbd_dataset_freiburg1_xyz")
+    response = idle_api.post("/v1/reconstructions", files={
+        "file": ("fr1_xyz.zip", seq.zip_folder(folder, "rgbd_dataset_freiburg1_xyz"),
+                 "application/zip")})
+    assert response.status_code == 202, response.text
+    summary = response.json()["input"]
+    assert (summary["name"], summary["format"], summary["kind"]) == (
+        "fr1_xyz.zip", "zip", "sequence")
+    # A frame without a pose near it in time is refused at once, naming the frame.
+    late = seq.write_tum(tmp_path / "late", depth_times=(1.0, 1.5), pose_times=(1.0, 1.4, 1.6))
+    response = idle_api.post("/v1/reconstructions", files={
+        "file": ("late.zip", seq.zip_folder(late), "application/zip")})
+    assert_problem(response, 422, "invalid_input", "frame 1.500000", "0.02 s")
+    assert idle_api.state.store.counts()["queued"] == 1
