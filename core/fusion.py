@@ -1,7 +1,8 @@
 """Posed depth frames fused into one map of a room (issue 14), and the map reconstructed.
 
 Every frame's samples go, through its pose, into one voxel grid in the world
-frame of the poses (:class:`VoxelMap`, ``params.dense_cloud_cell`` a side):
+frame of the poses (:class:`VoxelMap`, half the cloud pipeline's
+``params.cell_size`` a side, so each of its cells holds eight voxels):
 per voxel the sum and count of its samples, how many frames saw a surface
 there, and how many saw *through* it. Memory grows with the surface the
 frames see, not with their number. Space a ray crossed is free in every
@@ -26,7 +27,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
@@ -35,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manhattan_mesh.core.camera import Intrinsics
+from manhattan_mesh.core.contract import scene_from_dict, scene_to_json
 from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
 from manhattan_mesh.core.inputs import DepthFrame, PointCloud, up_vector
 from manhattan_mesh.core.params import Parameters
@@ -43,7 +45,7 @@ from manhattan_mesh.core.pipeline.reconstruct import reconstruct
 from manhattan_mesh.core.scene import (
     LABEL_UNUSED,
     Cuboid,
-    InputInfo,
+    Element,
     Reconstruction,
     Scene,
     SequenceInfo,
@@ -76,6 +78,11 @@ SEE_THROUGH_MARGIN = 0.1
 CARVE_MIN_PASSES = 2
 #: Version of the bytes :meth:`MapState.to_bytes` writes.
 STATE_VERSION = 1
+
+
+def fusion_cell(params: Parameters) -> float:
+    """The side of a map's voxels, m: half the cloud pipeline's cell."""
+    return params.cell_size / 2.0
 
 
 def _stride(shape: tuple[int, int]) -> int:
@@ -142,20 +149,29 @@ class VoxelMap:
     free_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     up_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     frames: int = 0
+    reg: _Moments = field(default_factory=lambda: _Moments(REGISTRATION_CELL))
+    rotation_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros((3, 3)))
+    given_shift_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    map_shift_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
     def add(self, depth: DepthFrame, world_from_camera: NDArray[np.float64],
-            params: Parameters) -> None:
-        """Fuse one frame: what it saw through, what it saw, and the free space."""
-        pose = np.asarray(world_from_camera, dtype=np.float64)
-        r, t = pose[:3, :3], pose[:3, 3]
-        self._see_through(depth, r, t, params)
+            params: Parameters) -> NDArray[np.float64]:
+        """Fuse one frame: registered to the map, what it saw through, what it saw,
+        and the free space. Returns the frame's pose in the map frame (map_from_camera).
+        """
+        given = np.asarray(world_from_camera, dtype=np.float64)
         stride = _stride(depth.shape)
         d = depth.depth_m[::stride, ::stride]
         valid = np.isfinite(d) & (d >= params.depth_min) & (d <= params.depth_max)
         rays = _rays(depth.intrinsics, depth.shape, stride)[valid]
         camera = rays * d[valid][:, None]
+        pose = self.reg.register(camera, given, self.frames) if len(camera) else given
+        r, t = pose[:3, :3], pose[:3, 3]
+        self._see_through(depth, r, t, params)
         if len(camera):
-            world = camera @ r.T + t
+            world = _transform(camera, r, t)
+            # The planes for registering later frames: a sample in REGISTRATION_THIN.
+            self.reg.add(world[::REGISTRATION_THIN])
             keys = voxel_keys(world, self.cell)
             order = np.argsort(keys, kind="stable")
             keys, world = keys[order], world[order]
@@ -173,7 +189,29 @@ class VoxelMap:
             self.views[new_at] += 1
             self._free_rays(rays, d[valid], r, t)
         self.up_sum = self.up_sum + camera_up_world(pose)
+        self.rotation_sum = self.rotation_sum + given[:3, :3] @ r.T
+        self.given_shift_sum = self.given_shift_sum + given[:3, 3]
+        self.map_shift_sum = self.map_shift_sum + t
         self.frames += 1
+        return pose
+
+    def world_from_map(self) -> NDArray[np.float64]:
+        """The rigid transform that best takes the map frame to the poses' world, (4, 4).
+
+        Registration moves each frame from its given pose; the map is then in
+        the frame of the first poses. The mean of ``given @ registered^-1``
+        over the frames (rotations averaged by projection, translations by
+        mean) brings it back to the world of all the poses, so the map's
+        place is the average of the poses', not the first frame's error.
+        """
+        out = np.eye(4)
+        if self.frames == 0:
+            return out
+        u, _, vt = np.linalg.svd(self.rotation_sum)
+        rotation = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+        out[:3, :3] = rotation
+        out[:3, 3] = (self.given_shift_sum - rotation @ self.map_shift_sum) / self.frames
+        return out
 
     def _see_through(self, depth: DepthFrame, r: NDArray[np.float64], t: NDArray[np.float64],
                      params: Parameters) -> None:
@@ -182,7 +220,7 @@ class VoxelMap:
             return
         k = depth.intrinsics
         centres = self.sums / self.hits[:, None]
-        camera = (centres - t) @ r  # r.T @ (p - t), row-wise
+        camera = _transform(centres - t, r.T, np.zeros(3))
         z = camera[:, 2]
         front = z > params.depth_min
         u = np.full(len(z), -1, dtype=np.int64)
@@ -212,7 +250,7 @@ class VoxelMap:
         ray_index, step_index = np.nonzero(along)
         unit = rays / length[:, None]
         camera = unit[ray_index] * steps[step_index, None]
-        keys = np.unique(voxel_keys(camera @ r.T + t, FREE_CELL))
+        keys = np.unique(voxel_keys(_transform(camera, r, t), FREE_CELL))
         if len(self.free_keys):
             keys = np.union1d(self.free_keys, keys)
         self.free_keys = keys
@@ -223,24 +261,253 @@ class VoxelMap:
         return ~free
 
     def points(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-        """The kept voxels' means (world frame, m) and their keys."""
+        """The kept voxels' means (world frame, m) and their keys (map frame)."""
         keep = self.kept()
         means: NDArray[np.float64] = self.sums[keep] / self.hits[keep, None]
-        return means, self.keys[keep]
+        world = self.world_from_map()
+        return means @ world[:3, :3].T + world[:3, 3], self.keys[keep]
 
     def evidence(self, initial_frame: NDArray[np.float64] | None = None) -> ViewEvidence:
-        norm = float(np.linalg.norm(self.up_sum))
-        up = self.up_sum / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
-        return ViewEvidence(up, self.free_keys, FREE_CELL, initial_frame)
+        world = self.world_from_map()
+        up = world[:3, :3] @ self.up_sum
+        norm = float(np.linalg.norm(up))
+        up = up / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+        map_from_world = np.asarray(np.linalg.inv(world), dtype=np.float64)
+        return ViewEvidence(up, self.free_keys, FREE_CELL, initial_frame, map_from_world)
+
+    #: The arrays :meth:`arrays` gives, in order.
+    ARRAYS = ("keys", "sums", "hits", "views", "passes", "free_keys", "up_sum", "rotation_sum",
+              "given_shift_sum", "map_shift_sum")
 
     def arrays(self) -> dict[str, NDArray[Any]]:
-        return {"keys": self.keys, "sums": self.sums, "hits": self.hits, "views": self.views,
-                "passes": self.passes, "free_keys": self.free_keys, "up_sum": self.up_sum}
+        out = {name: getattr(self, name) for name in self.ARRAYS}
+        out.update({f"reg_{k}": v for k, v in self.reg.arrays().items()})
+        return out
 
     @classmethod
     def from_arrays(cls, cell: float, frames: int, arrays: dict[str, NDArray[Any]]) -> VoxelMap:
-        return cls(cell, *(np.array(arrays[name]) for name in (
-            "keys", "sums", "hits", "views", "passes", "free_keys", "up_sum")), frames=frames)
+        voxels = cls(cell, frames=frames)
+        for name in cls.ARRAYS:
+            setattr(voxels, name, np.array(arrays[name]))
+        voxels.reg = _Moments.from_arrays(REGISTRATION_CELL, {
+            k[4:]: v for k, v in arrays.items() if k.startswith("reg_")})
+        return voxels
+
+
+#: The registration grid's cell, m: a frame's samples are matched to the
+#: plane through the samples of a map cell near them (or one of its 26
+#: neighbours), within this distance, m.
+REGISTRATION_CELL = 0.08
+REGISTRATION_REACH = 0.12
+#: Samples of a frame used to register it, and Gauss-Newton iterations.
+REGISTRATION_SAMPLES = 1_200
+#: Every this many of a frame's samples go into the registration planes.
+REGISTRATION_THIN = 4
+REGISTRATION_ITERATIONS = 8
+#: Matched samples count as at most this many independent ones against the
+#: pose prior.
+REGISTRATION_EFFECTIVE = 200
+#: Fewer matched samples than this leave a frame at its given pose.
+REGISTRATION_MIN_MATCHES = 30
+#: A map cell is a plane to match when its smallest spread is this share of
+#: the middle one, at most, and it holds this many samples.
+REGISTRATION_FLATNESS = 0.15
+REGISTRATION_MIN_SAMPLES = 8
+#: The poses' expected error, the prior that holds the directions the scene
+#: does not fix (one wall seen: sliding along it): rad and m, 1 sigma; and
+#: the samples' noise about their plane, m (Huber scale).
+POSE_PRIOR_ROTATION = math.radians(1.0)
+POSE_PRIOR_TRANSLATION = 0.02
+REGISTRATION_SIGMA = 0.01
+#: The 8 cells whose centres surround a point (from the cell below its position
+#: less half a cell).
+_NEIGHBOURS = np.array([(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)],
+                       dtype=np.int64)
+
+
+def _transform(points: NDArray[np.float64], r: NDArray[np.float64],
+               t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``points @ r.T + t`` for (N, 3) points, column by column: numpy's (N, 3) @
+    (3, 3) is several times slower, and BLAS threads fight over a busy host."""
+    out = np.empty((len(points), 3))
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    for i in range(3):
+        np.multiply(x, r[i, 0], out=out[:, i])
+        out[:, i] += y * r[i, 1]
+        out[:, i] += z * r[i, 2]
+        out[:, i] += t[i]
+    return out
+
+
+def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _exp_so3(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    angle = float(np.linalg.norm(w))
+    k = _skew(w)
+    if angle < 1e-12:
+        return np.eye(3) + k
+    out: NDArray[np.float64] = (np.eye(3) + math.sin(angle) / angle * k
+                                + (1.0 - math.cos(angle)) / angle**2 * (k @ k))
+    return out
+
+
+@dataclass(eq=False)
+class _Moments:
+    """A coarse grid of the map's samples' first and second moments, map frame:
+    each cell's plane, for registering frames (point-to-plane ICP)."""
+
+    cell: float
+    keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    count: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    first: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    second: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 6)))
+    _planes: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None = None
+    _index: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int32]] | None = None
+
+    def add(self, world: NDArray[np.float64]) -> None:
+        keys = voxel_keys(world, self.cell)
+        order = np.argsort(keys, kind="stable")
+        keys, world = keys[order], world[order]
+        unique, start, counts = np.unique(keys, return_index=True, return_counts=True)
+        # Moments about the cell's centre: small numbers, no cancellation.
+        local = world - voxel_centres(keys, self.cell)
+        x, y, z = local[:, 0], local[:, 1], local[:, 2]
+        products = np.stack([x * x, y * y, z * z, x * y, x * z, y * z], axis=1)
+        merged, old_at, new_at = _merge(self.keys, unique)
+        size = len(merged)
+        self.count = _grown(self.count, old_at, size)
+        self.first = _grown(self.first, old_at, size)
+        self.second = _grown(self.second, old_at, size)
+        self.keys = merged
+        self.count[new_at] += counts
+        self.first[new_at] += np.add.reduceat(local, start, axis=0)
+        self.second[new_at] += np.add.reduceat(products, start, axis=0)
+        self._planes = None
+        self._index = None
+
+    def planes(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Each cell's mean (map frame), unit normal and whether it is a plane."""
+        if self._planes is None:
+            n = np.maximum(self.count, 1.0)[:, None]
+            mean = self.first / n
+            s = self.second / n
+            cov = np.empty((len(n), 3, 3))
+            cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = s[:, 0], s[:, 1], s[:, 2]
+            cov[:, 0, 1] = cov[:, 1, 0] = s[:, 3]
+            cov[:, 0, 2] = cov[:, 2, 0] = s[:, 4]
+            cov[:, 1, 2] = cov[:, 2, 1] = s[:, 5]
+            cov -= mean[:, :, None] * mean[:, None, :]
+            values, vectors = np.linalg.eigh(cov)
+            flat = ((values[:, 0] <= REGISTRATION_FLATNESS * np.maximum(values[:, 1], 1e-12))
+                    & (self.count >= REGISTRATION_MIN_SAMPLES))
+            self._planes = (mean + voxel_centres(self.keys, self.cell), vectors[:, :, 0], flat)
+        return self._planes
+
+    def register(self, camera: NDArray[np.float64], given: NDArray[np.float64],
+                 frames: int) -> NDArray[np.float64]:
+        """The pose that best lays a frame's samples on the map's planes, near ``given``.
+
+        Point-to-plane Gauss-Newton (Huber-weighted) with the poses' expected
+        error as a prior (``POSE_PRIOR_*``): the directions the planes seen
+        do not fix keep the given pose. The first frame keeps its pose.
+        """
+        if frames == 0 or len(self.keys) == 0:
+            return given
+        centres, normals, flat = self.planes()
+        lo, dims, dense = self._dense()
+        pick = np.linspace(0, len(camera) - 1, min(REGISTRATION_SAMPLES, len(camera)))
+        source = camera[pick.astype(np.int64)]
+        r0, t0 = given[:3, :3], given[:3, 3]
+        # The correction: a rotation about the camera's centre (rad), then a
+        # shift (m), map frame: world = exp(w) R0 x + t0 + v.
+        delta = np.zeros(6)
+        prior = np.diag([1.0 / POSE_PRIOR_ROTATION**2] * 3 + [1.0 / POSE_PRIOR_TRANSLATION**2] * 3)
+        prior *= REGISTRATION_SIGMA**2  # in units of a sample's full weight
+        for _ in range(REGISTRATION_ITERATIONS):
+            rotation = _exp_so3(delta[:3])
+            centred = _transform(source, rotation @ r0, np.zeros(3))
+            world = centred + t0 + delta[3:]
+            # The 8 cells around each sample: the plane nearest it.
+            cells = ((np.floor(world / self.cell - 0.5).astype(np.int64) - lo)[:, None, :]
+                     + _NEIGHBOURS)
+            inside = np.all((cells >= 0) & (cells < dims), axis=2)
+            flat_index = (cells[..., 0] * dims[1] + cells[..., 1]) * dims[2] + cells[..., 2]
+            cell = np.where(inside, dense[np.where(inside, flat_index, 0)], -1)
+            ok = cell >= 0
+            cell = np.where(ok, cell, 0)
+            ok &= flat[cell]
+            diff = world[:, None, :] - centres[cell]
+            residual = np.abs(np.einsum("ijk,ijk->ij", diff, normals[cell]))
+            ok &= np.einsum("ijk,ijk->ij", diff, diff) <= REGISTRATION_REACH**2
+            residual = np.where(ok, residual, np.inf)
+            best = np.argmin(residual, axis=1)
+            rows = np.arange(len(world))
+            matched = np.isfinite(residual[rows, best])
+            if matched.sum() < REGISTRATION_MIN_MATCHES:
+                break
+            p = world[matched]
+            chosen = cell[rows[matched], best[matched]]
+            qm, nm = centres[chosen], normals[chosen]
+            r = np.einsum("ij,ij->i", p - qm, nm)
+            jacobian = np.hstack([np.cross(centred[matched], nm), nm])
+            # Huber weights at a robust scale of the residuals (not below the noise).
+            scale = max(2.0 * REGISTRATION_SIGMA, 3.0 * float(np.median(np.abs(r))))
+            weight = np.minimum(1.0, scale / np.maximum(np.abs(r), 1e-12))
+            # The samples' errors are not independent (the map's own error is
+            # common to them): they count as REGISTRATION_EFFECTIVE samples.
+            weight *= min(1.0, REGISTRATION_EFFECTIVE / len(r))
+            a = (jacobian * weight[:, None]).T @ jacobian + prior
+            b = (jacobian * weight[:, None]).T @ r + prior @ delta
+            step = np.linalg.solve(a, -b)
+            rotation = _exp_so3(step[:3]) @ _exp_so3(delta[:3])
+            delta = np.concatenate([_log_so3(rotation), delta[3:] + step[3:]])
+            if np.linalg.norm(step[:3]) < 2e-4 and np.linalg.norm(step[3:]) < 2e-4:
+                break
+        out = np.eye(4)
+        out[:3, :3] = _exp_so3(delta[:3]) @ r0
+        out[:3, 3] = t0 + delta[3:]
+        return out
+
+    def _dense(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int32]]:
+        """The cells as a dense index over their bounding box: lowest cell, size, index."""
+        if self._index is None:
+            centres = voxel_centres(self.keys, self.cell)
+            cells = np.floor(centres / self.cell).astype(np.int64)
+            lo = cells.min(axis=0)
+            dims = cells.max(axis=0) - lo + 1
+            if int(np.prod(dims)) > MAX_DENSE_LOOKUP:  # a huge map: its central part
+                mid = np.median(cells, axis=0).astype(np.int64)
+                half = round(MAX_DENSE_LOOKUP ** (1 / 3)) // 2
+                lo = np.maximum(lo, mid - half)
+                dims = np.minimum(dims, 2 * half)
+            dense = np.full(int(np.prod(dims)), -1, dtype=np.int32)
+            local = cells - lo
+            inside = np.all((local >= 0) & (local < dims), axis=1)
+            flat = (local[:, 0] * dims[1] + local[:, 1]) * dims[2] + local[:, 2]
+            dense[flat[inside]] = np.flatnonzero(inside).astype(np.int32)
+            self._index = (lo, dims, dense)
+        return self._index
+
+    def arrays(self) -> dict[str, NDArray[Any]]:
+        return {"keys": self.keys, "count": self.count, "first": self.first,
+                "second": self.second}
+
+    @classmethod
+    def from_arrays(cls, cell: float, arrays: dict[str, NDArray[Any]]) -> _Moments:
+        if not arrays:
+            return cls(cell)
+        return cls(cell, np.array(arrays["keys"]), np.array(arrays["count"]),
+                   np.array(arrays["first"]), np.array(arrays["second"]))
+
+
+def _log_so3(r: NDArray[np.float64]) -> NDArray[np.float64]:
+    angle = math.acos(max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0)))
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * w
+    return angle / (2.0 * math.sin(angle)) * w
 
 
 def _grown(values: NDArray[Any], old_at: NDArray[np.int64], size: int) -> NDArray[Any]:
@@ -388,13 +655,12 @@ def reconstruct_sequence(
     params = params or Parameters()
     gravity_up = None if gravity is None else up_vector(gravity)
     start = time.perf_counter()
-    voxels = VoxelMap(params.dense_cloud_cell)
-    shapes: list[tuple[int, int]] = []
+    voxels = VoxelMap(fusion_cell(params))
+    registered: list[NDArray[np.float64]] = []  # map_from_camera, 16 numbers a frame
     for k, frame in enumerate(sequence):
         if progress is not None:
             progress("fuse", 0.5 * k / len(sequence))
-        voxels.add(frame.depth, frame.world_from_camera, params)
-        shapes.append(frame.depth.shape)
+        registered.append(voxels.add(frame.depth, frame.world_from_camera, params))
     fused_ms = (time.perf_counter() - start) * 1000.0
     names = tuple(ref.name for ref in sequence.frames)
     info = SequenceInfo(frames=len(names), layout=sequence.layout, names=names)
@@ -405,9 +671,9 @@ def reconstruct_sequence(
     frame_labels: dict[str, NDArray[np.uint8]] = {}
     frame_elements: dict[str, NDArray[np.int32]] = {}
     lookup = _VoxelLookup(keys, voxels.cell)
-    for frame in sequence:
-        labels, element = _frame_labels(frame.depth, frame.world_from_camera, lookup,
-                                        rec.labels, rec.element_index, params)
+    for frame, pose in zip(sequence, registered, strict=True):
+        labels, element = _frame_labels(frame.depth, pose, lookup, rec.labels,
+                                        rec.element_index, params)
         frame_labels[frame.name] = labels
         frame_elements[frame.name] = element
     labels_ms = (time.perf_counter() - start) * 1000.0
@@ -425,10 +691,10 @@ def reconstruct_sequence(
 
 #: A wall of an update is the same wall as before when it lies on the same
 #: axis this close (m) and their spans overlap; an object when their boxes
-#: overlap by this IoU, or their centres are this close (m).
+#: overlap by this share of the smaller one, or their centres are this close (m).
 SAME_WALL_OFFSET = 0.15
-SAME_OBJECT_IOU = 0.25
-SAME_OBJECT_CENTRE = 0.25
+SAME_OBJECT_SHARE = 0.3
+SAME_OBJECT_CENTRE = 0.3
 
 
 def _box_iou(a: Cuboid, b: Cuboid) -> float:
@@ -465,9 +731,15 @@ def _wall_score(a: Wall, b: Wall) -> float:
 
 
 def _object_score(a: Cuboid, b: Cuboid) -> float:
-    iou = _box_iou(a, b)
-    if iou >= SAME_OBJECT_IOU:
-        return 1.0 + iou
+    """How much two boxes are one object: overlap, as a share of the smaller
+    (an object grows as more of it is seen), else the nearness of centres."""
+    lo = np.maximum(a.lo, b.lo)
+    hi = np.minimum(a.hi, b.hi)
+    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
+    smaller = min(float(np.prod(a.size)), float(np.prod(b.size)))
+    share = inter / smaller if smaller > 0 else 0.0
+    if share >= SAME_OBJECT_SHARE:
+        return 1.0 + share + _box_iou(a, b)
     gap = float(np.linalg.norm(np.subtract(a.center, b.center)))
     return 1.0 - gap / SAME_OBJECT_CENTRE if gap < SAME_OBJECT_CENTRE else 0.0
 
@@ -477,26 +749,30 @@ def _number(identifier: str, prefix: str) -> int:
     return int(tail) if identifier.startswith(prefix) and tail.isdigit() else -1
 
 
-def stable_ids(previous: Scene | None, scene: Scene, next_ids: dict[str, int]
-               ) -> tuple[Scene, dict[str, int]]:
+def stable_ids(previous: Scene | None, scene: Scene, next_ids: dict[str, int],
+               retired: Sequence[Element] = ()) -> tuple[Scene, dict[str, int]]:
     """``scene`` with its walls and objects named as in ``previous`` where they match.
 
     A wall keeps its id while it stays on its line (``SAME_WALL_OFFSET``) and
-    overlaps what it was; an object while its box overlaps (``SAME_OBJECT_IOU``)
-    or its centre stays near. Everything new takes the next unused number of
-    its kind (``next_ids``: prefix -> number), so an id is never reused in a
-    map. References (rooms' walls, objects' wall and support) follow.
+    overlaps what it was; an object while its box overlaps (``SAME_OBJECT_SHARE``
+    of the smaller) or its centre stays near. An element of ``retired`` (in
+    an earlier scene, not in ``previous``) that matches gets its id back.
+    Everything new takes the next unused number of its kind (``next_ids``:
+    prefix -> number), so an id is never reused for another element. References
+    (rooms' walls, objects' wall and support) follow.
     """
     mapping: dict[str, str] = {}
     counters = dict(next_ids)
-    groups = (("wall_", scene.walls, [] if previous is None else list(previous.walls),
-               _wall_score),
+    old_walls = ([] if previous is None else list(previous.walls)) + [
+        e for e in retired if isinstance(e, Wall)]
+    old_objects = ([] if previous is None else list(previous.objects)) + [
+        e for e in retired if isinstance(e, Cuboid)]
+    groups = (("wall_", scene.walls, old_walls, _wall_score),
               ("oblique_wall_", scene.oblique_walls,
                [] if previous is None else list(previous.oblique_walls),
                lambda a, b: 1.0 if abs(a.offset - b.offset) < SAME_WALL_OFFSET
                and np.dot(a.normal, b.normal) > 0.99 else 0.0),
-              ("object_", scene.objects, [] if previous is None else list(previous.objects),
-               _object_score))
+              ("object_", scene.objects, old_objects, _object_score))
     for prefix, new, old, score in groups:
         matched = _match(new, old, score)
         counters[prefix] = max([counters.get(prefix, 0)]
@@ -551,12 +827,16 @@ class MapState:
         self.frame = frame
         self.next_ids = dict(next_ids or {})
         self._current = current
-        self._scene_json: str | None = None
+        #: The frame the current scene was refined from (None: searched for).
+        self._refined_from: NDArray[np.float64] | None = None
+        #: Walls and objects of earlier scenes that the current one lacks (most
+        #: recent last): one that comes back gets its id back.
+        self._retired: list[Element] = []
 
     @classmethod
     def create(cls, intrinsics: Intrinsics, params: Parameters | None = None) -> MapState:
         params = params or Parameters()
-        return cls(intrinsics, params, VoxelMap(params.dense_cloud_cell))
+        return cls(intrinsics, params, VoxelMap(fusion_cell(params)))
 
     @property
     def frames(self) -> int:
@@ -580,18 +860,30 @@ class MapState:
             depth.depth_m, self.intrinsics, source=depth.source)
         self.voxels.add(frame, pose, self.params)
         info = SequenceInfo(frames=self.frames, layout="frames", names=())
+        initial = self.frame
         try:
             rec, _ = _map_reconstruction(self.voxels, self.params, "map", info, None,
-                                         self.frame, None)
+                                         initial, None)
         except (ReconstructionFailed, InvalidInput) as exc:
             return MapUpdate(self.frames, False, self._current, str(exc))
         previous = None if self._current is None else self._current.scene
-        scene, self.next_ids = stable_ids(previous, rec.scene, self.next_ids)
+        scene, self.next_ids = stable_ids(previous, rec.scene, self.next_ids, self._retired)
+        self._retire(previous, scene)
+        self._refined_from = initial
         self.frame = np.asarray(scene.frame.aligned_from_input, dtype=np.float64)
         rec = replace(rec, scene=scene)
         changed = previous is None or _content(previous) != _content(scene)
         self._current = rec
         return MapUpdate(self.frames, changed, rec)
+
+    def _retire(self, previous: Scene | None, scene: Scene) -> None:
+        now = {e.id for e in scene.walls} | {e.id for e in scene.objects}
+        gone: list[Element] = []
+        if previous is not None:
+            gone += [w for w in previous.walls if w.id not in now]
+            gone += [o for o in previous.objects if o.id not in now]
+        kept = [e for e in self._retired if e.id not in now]
+        self._retired = (kept + gone)[-MAX_RETIRED:]
 
     def to_bytes(self) -> bytes:
         """The map as an ``.npz`` (no pickle): the voxels, the frame, the ids; bounded."""
@@ -604,8 +896,14 @@ class MapState:
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
         if self.frame is not None:
             arrays["frame"] = self.frame
+        if self._refined_from is not None:
+            arrays["refined_from"] = self._refined_from
+        arrays.update(_retired_arrays(self._retired))
+        if self._current is not None:
+            # The ids of the current scene, to name the rebuilt scene's elements alike.
+            arrays["scene"] = np.frombuffer(scene_to_json(self._current.scene), dtype=np.uint8)
         buffer = io.BytesIO()
-        np.savez(buffer, **arrays)
+        np.savez(buffer, **arrays)  # type: ignore[arg-type]
         return buffer.getvalue()
 
     @classmethod
@@ -624,17 +922,50 @@ class MapState:
         intrinsics = Intrinsics(fx, fy, cx, cy, width, height)
         params = Parameters(**meta["params"])
         frame = arrays.pop("frame", None)
+        refined_from = arrays.pop("refined_from", None)
+        saved = arrays.pop("scene", None)
+        retired = _retired_from(arrays)
         voxels = VoxelMap.from_arrays(float(meta["cell"]), int(meta["frames"]), arrays)
         state = cls(intrinsics, params, voxels, frame, meta["next_ids"])
-        if voxels.frames:
-            try:
-                rec, _ = _map_reconstruction(voxels, params, "map", SequenceInfo(
-                    frames=voxels.frames, layout="frames", names=()), None, frame, None)
-                state._current = rec  # the saved frame's ids: matched against none
-                scene, state.next_ids = stable_ids(None, rec.scene, {})
-            except (ReconstructionFailed, InvalidInput):
-                pass
+        state._retired = retired
+        if saved is not None:
+            # The same voxels refined from the same frame give the same scene
+            # (the pipeline is deterministic); the saved one gives the ids.
+            previous = scene_from_dict(json.loads(saved.tobytes()))
+            rec, _ = _map_reconstruction(voxels, params, "map", SequenceInfo(
+                frames=voxels.frames, layout="frames", names=()), None, refined_from, None)
+            scene, state.next_ids = stable_ids(previous, rec.scene, state.next_ids, retired)
+            state._current = replace(rec, scene=scene)
+            state._refined_from = refined_from
         return state
+
+
+#: Retired elements a map remembers.
+MAX_RETIRED = 128
+
+
+def _retired_arrays(retired: Sequence[Element]) -> dict[str, NDArray[Any]]:
+    """Retired walls and objects as plain arrays: what matching needs of them."""
+    walls = [e for e in retired if isinstance(e, Wall)]
+    objects = [e for e in retired if isinstance(e, Cuboid)]
+    return {
+        "retired_walls": np.array([[_number(w.id, "wall_"), "xy".index(w.axis), w.offset,
+                                    w.start, w.end, w.inward] for w in walls],
+                                  dtype=np.float64).reshape(-1, 6),
+        "retired_objects": np.array([[_number(o.id, "object_"), *o.center, *o.size]
+                                     for o in objects], dtype=np.float64).reshape(-1, 7),
+    }
+
+
+def _retired_from(arrays: dict[str, NDArray[Any]]) -> list[Element]:
+    out: list[Element] = []
+    for n, axis, offset, start, end, inward in arrays.pop("retired_walls", np.zeros((0, 6))):
+        out.append(Wall(f"wall_{int(n)}", "x" if int(axis) == 0 else "y", float(offset),
+                        int(inward), float(start), float(end), 0.0, None))
+    for n, x, y, z, sx, sy, sz in arrays.pop("retired_objects", np.zeros((0, 7))):
+        out.append(Cuboid(f"object_{int(n)}", (float(x), float(y), float(z)),
+                          (float(sx), float(sy), float(sz))))
+    return out
 
 
 def _content(scene: Scene) -> tuple[Any, ...]:

@@ -147,8 +147,8 @@ class DepthSequence:
     @classmethod
     def of(cls, frames: Sequence[PosedFrame], source: str = "<frames>") -> DepthSequence:
         """A sequence of frames already in memory."""
-        refs = [FrameRef(f.name, check_pose(f.world_from_camera, f.name),
-                         (lambda d=f.depth: d)) for f in frames]
+        refs = [FrameRef(f.name, check_pose(f.world_from_camera, f.name), _constant(f.depth))
+                for f in frames]
         return cls(tuple(refs), source, "frames")
 
     def __iter__(self) -> Iterator[PosedFrame]:
@@ -157,6 +157,13 @@ class DepthSequence:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+
+def _constant(depth: DepthFrame) -> Callable[[], DepthFrame]:
+    def load() -> DepthFrame:
+        return depth
+
+    return load
 
 
 def camera_up_world(world_from_camera: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -29,7 +29,8 @@ def voxel_keys(points: NDArray[np.float64], cell: float) -> NDArray[np.int64]:
     """
     index = np.floor(points / cell).astype(np.int64) + KEY_OFFSET
     np.clip(index, 0, _KEY_MASK, out=index)
-    keys: NDArray[np.int64] = (index[:, 0] << (2 * KEY_BITS)) | (index[:, 1] << KEY_BITS) | index[:, 2]
+    keys: NDArray[np.int64] = ((index[:, 0] << (2 * KEY_BITS)) | (index[:, 1] << KEY_BITS)
+                               | index[:, 2])
     return keys
 
 
@@ -65,22 +66,32 @@ class ViewEvidence:
     initial_frame : (3, 3) float64 or None
         The map's frame so far (aligned_from_input): refined, not searched
         again.
+    map_from_input : (4, 4) float64 or None
+        The rigid transform from the input (world) frame to the frame the
+        free voxels are keyed in (the map's own, before its registration is
+        brought back to the poses' world); None: the same frame.
     """
 
     cameras_up: NDArray[np.float64]
     free_keys: NDArray[np.int64]
     free_cell: float
     initial_frame: NDArray[np.float64] | None = None
+    map_from_input: NDArray[np.float64] | None = None
 
     def free_at(self, points_aligned: NDArray[np.float64],
                 aligned_from_input: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Whether each aligned point lies in space a ray passed through, (N,) bool."""
-        points_input = points_aligned @ aligned_from_input  # r.T @ p, row-wise
-        return contains(self.free_keys, voxel_keys(points_input, self.free_cell))
+        points = points_aligned @ aligned_from_input  # r.T @ p, row-wise: input frame
+        if self.map_from_input is not None:
+            points = points @ self.map_from_input[:3, :3].T + self.map_from_input[:3, 3]
+        return contains(self.free_keys, voxel_keys(points, self.free_cell))
 
     def free_points(self, aligned_from_input: NDArray[np.float64]) -> NDArray[np.float64]:
         """The free voxels' centres in the aligned frame, (F, 3), m."""
         centres = voxel_centres(self.free_keys, self.free_cell)
+        if self.map_from_input is not None:
+            inverse = np.linalg.inv(self.map_from_input)
+            centres = centres @ inverse[:3, :3].T + inverse[:3, 3]
         out: NDArray[np.float64] = centres @ aligned_from_input.T
         return out
 

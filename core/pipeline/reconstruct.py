@@ -21,6 +21,7 @@ from manhattan_mesh.core.camera import fit_pinhole
 from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
 from manhattan_mesh.core.inputs import DepthFrame, InputData, PointCloud, up_vector
 from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.evidence import ViewEvidence
 from manhattan_mesh.core.pipeline.frame import (
     UpDecision,
     axis_inliers,
@@ -33,7 +34,6 @@ from manhattan_mesh.core.pipeline.frame import (
     validate_frame,
     with_up,
 )
-from manhattan_mesh.core.pipeline.evidence import ViewEvidence
 from manhattan_mesh.core.pipeline.objects import RoomBounds, find_objects
 from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from manhattan_mesh.core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
