@@ -24,6 +24,7 @@ Usage::
     python bench/sequence.py --cases 2 --frames 12 --paths turn  # a quick look
     python bench/sequence.py --only room=l_shaped --only index=3 # one case
     python bench/sequence.py --compare sequence.json --json new.json
+    python bench/sequence.py --tables sequence.json            # its tables again
     python bench/sequence.py --real --json kitchen.json         # the real kitchen
 
 It prints, per path, the fused map beside the best and the median single
@@ -413,13 +414,17 @@ CHECKS: dict[str, Callable[[Mapping[str, Any]], bool | None]] = {
     else _value(r["fused"], "f1_structure") >= STRUCTURE_F1_TARGET,
     "objects": lambda r: None if math.isnan(_gain(r)) else _gain(r) >= OBJECT_IOU_GAIN_TARGET,
 }
-#: (target label, check, rule, metric for the median, worst is high)
-TARGETS: tuple[tuple[str, str, str, str, bool], ...] = (
-    ("footprint IoU", "footprint", f">= {FOOTPRINT_IOU_TARGET}", "fp_iou", False),
-    ("wall recall", "walls", f">= {WALL_RECALL_TARGET} (seen walls)", "wall_recall", False),
-    ("structure F1", "structure", f">= {STRUCTURE_F1_TARGET}", "f1_structure", False),
-    ("object mIoU gain", "objects", f">= +{OBJECT_IOU_GAIN_TARGET} over the best frame",
-     "gain", False),
+#: (target label, check, rule, metric, its bound): the value is the median over the cases,
+#: but for wall recall, pooled over every wall the frames see (as the family benchmark pools).
+TARGETS: tuple[tuple[str, str, str, str, float], ...] = (
+    ("footprint IoU", "footprint", f"median >= {FOOTPRINT_IOU_TARGET}", "fp_iou",
+     FOOTPRINT_IOU_TARGET),
+    ("wall recall", "walls", f"pooled >= {WALL_RECALL_TARGET} (seen walls)", "wall_recall",
+     WALL_RECALL_TARGET),
+    ("structure F1", "structure", f"median >= {STRUCTURE_F1_TARGET}", "f1_structure",
+     STRUCTURE_F1_TARGET),
+    ("object mIoU gain", "objects", f"median >= +{OBJECT_IOU_GAIN_TARGET} over best frame",
+     "gain", OBJECT_IOU_GAIN_TARGET),
 )
 
 
@@ -473,20 +478,17 @@ def target_rows(results: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Each target over the cases with pose noise: median, cases that miss it, Wilson interval."""
     noisy = [r for r in results if _has_noise(r)]
     rows = []
-    for label, check, rule, metric, _ in TARGETS:
+    for label, check, rule, metric, bound in TARGETS:
         verdicts = [CHECKS[check](r) for r in noisy]
         applies = [v for v in verdicts if v is not None]
         missed = sum(1 for v in applies if not v)
-        median = _median(_case_metric(r, metric) for r in noisy
-                         if CHECKS[check](r) is not None)
-        if check == "objects":
-            ok = not math.isnan(median) and median >= OBJECT_IOU_GAIN_TARGET
-        elif check == "walls":
-            ok = not math.isnan(median) and median >= WALL_RECALL_TARGET
+        if check == "walls":
+            value = group_row(noisy)["recall"]
         else:
-            bound = FOOTPRINT_IOU_TARGET if check == "footprint" else STRUCTURE_F1_TARGET
-            ok = not math.isnan(median) and median >= bound
-        rows.append({"target": label, "rule": rule, "median": median, "n": len(applies),
+            value = _median(_case_metric(r, metric) for r in noisy
+                            if CHECKS[check](r) is not None)
+        ok = not math.isnan(value) and value >= bound
+        rows.append({"target": label, "rule": rule, "value": value, "n": len(applies),
                      "missed": missed, "missed_rate": missed / len(applies) if applies
                      else math.nan, "missed_ci": wilson_interval(missed, len(applies)),
                      "pass": ok and bool(applies)})
@@ -495,29 +497,31 @@ def target_rows(results: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             continue
         gains = [g for g in (_gain(r, how) for r in noisy) if not math.isnan(g)]
         missed = sum(1 for g in gains if g < OBJECT_IOU_GAIN_TARGET)
-        rows.append({"target": f"  gain, {how}", "rule": "(no target)", "median": _median(gains),
+        rows.append({"target": f"  gain, {how}", "rule": "median (no target)",
+                     "value": _median(gains),
                      "n": len(gains), "missed": missed,
                      "missed_rate": missed / len(gains) if gains else math.nan,
                      "missed_ci": wilson_interval(missed, len(gains)), "pass": None})
     errors = sum(1 for r in noisy if CHECKS["error"](r) is False)
-    rows.append({"target": "errors", "rule": "none", "median": math.nan, "n": len(noisy),
+    rows.append({"target": "errors", "rule": "none", "value": math.nan, "n": len(noisy),
                  "missed": errors, "missed_rate": errors / len(noisy) if noisy else math.nan,
                  "missed_ci": wilson_interval(errors, len(noisy)), "pass": errors == 0})
     return rows
 
 
 def targets_table(title: str, rows: Sequence[Mapping[str, Any]]) -> str:
-    head = (f"  {'target':<22}{'rule':<34}{'median':>8}{'missed':>9}{'%':>7}{'95% CI %':>14}")
+    head = (f"  {'target':<22}{'rule':<40}{'value':>8}{'missed':>9}{'%':>7}{'95% CI %':>14}")
     lines = [title, head]
     for r in rows:
         verdict = "" if r["pass"] is None else "PASS" if r["pass"] else "MISS"
-        lines.append(f"  {r['target']:<22}{r['rule']:<34}{_fmt(r['median'], '.3f', 8)}"
+        lines.append(f"  {r['target']:<22}{r['rule']:<40}{_fmt(r['value'], '.3f', 8)}"
                      f"{str(r['missed']) + '/' + str(r['n']):>9}{_pct(r['missed_rate']):>7}"
                      f"{_ci(r['missed_ci']):>14}  {verdict}")
-    lines.append("  medians over the cases with pose noise; PASS when the median meets the "
-                 "target; 'missed': cases that do not. Object gains: fused mean IoU minus the "
-                 "single frames'; the target's ('room'): every object of the room, against the "
-                 "frame that maps them best")
+    lines.append("  over the cases with pose noise; PASS when the value meets the target; "
+                 "'missed': cases that do not (each its own). Object gains: fused mean IoU minus "
+                 "the single frames'; the target's: every object of the room, against the frame "
+                 "that maps them best; 'best seen': each frame against what it sees; 'pooled "
+                 "seen': the same pooled over the frames")
     return "\n".join(lines)
 
 
@@ -989,6 +993,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="write every per-case metric with its attributes")
     parser.add_argument("--compare", type=Path, default=None, metavar="OLD",
                         help="print the cases whose checks changed against an older --json")
+    parser.add_argument("--tables", type=Path, default=None, metavar="REPORT",
+                        help="print the tables of a saved --json report instead of running")
     parser.add_argument("--worst", type=int, default=5, metavar="K", help="worst cases listed")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     args = parser.parse_args(argv)
@@ -1001,6 +1007,44 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"wrote {args.json}")
         return 0
 
+    if args.tables is not None:  # the tables of a saved report, without running anything
+        report = json.loads(args.tables.read_text())
+        print(f"manhattan-mesh sequence benchmark  seed={report['seed']}  cases "
+              f"v{report['cases_version']}  {len(report['cases'])} sequences of "
+              f"{report['n_frames']} frames ({report['size']}), from {args.tables}\n")
+    else:
+        report = run_cases(args)
+    results = report["cases"]
+    fused = any("fused" in r for r in results)
+    for path in report["paths"]:
+        rows = [r for r in results if r["path"] == path]
+        if not rows:
+            continue
+        title = "360-degree turns" if path == "turn" else "walks along the walls"
+        print(comparison_table(f"{title} ({len(rows)} cases): the fused map beside the single "
+                               "frames", rows) + "\n")
+        if fused:
+            targets = target_rows(rows)
+            report["targets"][path] = targets
+            print(targets_table(f"{title}: targets (the issue's, for 360-degree turns with pose "
+                                "noise)", targets) + "\n")
+            print(attribute_table(f"{title}: per attribute (fused; mIoU pooled, best1 = the best "
+                                  "frame's, gain = fused - best1, medians)", rows) + "\n")
+    if fused and not args.no_timing and args.tables is None:
+        report["timing"] = time_fusion(report["seed"])
+    print(timing_lines(results, report.get("timing", {})) + "\n")
+    if fused:
+        print(worst_cases(results, report["seed"], report["n_frames"], args.worst) + "\n")
+    if args.compare is not None:
+        print(compare(json.loads(args.compare.read_text()), report) + "\n")
+    if args.json is not None:
+        args.json.write_text(json.dumps(_jsonable(report), indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def run_cases(args: argparse.Namespace) -> dict[str, Any]:
+    """Make, run and score the cases the options select: the report without its tables."""
     paths = [p.strip() for p in args.paths.split(",") if p.strip()]
     unknown = [p for p in paths if p not in SEQUENCE_PATHS]
     if unknown:
@@ -1029,38 +1073,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = run_all(tasks, config, args.jobs, progress)
     print(f"  {len(results)} cases in {time.perf_counter() - start:.0f} s "
           f"(making them: {sum(r['gen_s'] for r in results):.0f} s)\n")
-    report: dict[str, Any] = {"seed": args.seed, "cases_version": CASES_VERSION,
-                              "n_cases": args.cases, "n_frames": args.frames, "size": size,
-                              "paths": paths, "only": sorted(args.only), "cases": results,
-                              "targets": {}}
-    for path in paths:
-        rows = [r for r in results if r["path"] == path]
-        if not rows:
-            continue
-        title = "360-degree turns" if path == "turn" else "walks along the walls"
-        print(comparison_table(f"{title} ({len(rows)} cases): the fused map beside the single "
-                               "frames", rows) + "\n")
-        if config.fused:
-            targets = target_rows(rows)
-            report["targets"][path] = targets
-            print(targets_table(f"{title}: targets (the issue's, for 360-degree turns with pose "
-                                "noise)", targets) + "\n")
-            print(attribute_table(f"{title}: per attribute (fused; mIoU pooled, best1 = the best "
-                                  "frame's, gain = fused - best1, medians)", rows) + "\n")
-    timing: dict[str, Any] = {}
-    if config.fused and not args.no_timing:
-        timing = time_fusion(args.seed)
-        report["timing"] = timing
-    print(timing_lines(results, timing) + "\n")
-    if config.fused:
-        print(worst_cases(results, args.seed, args.frames, args.worst) + "\n")
-    if args.compare is not None:
-        print(compare(json.loads(args.compare.read_text()), report) + "\n")
-    if args.json is not None:
-        args.json.write_text(json.dumps(_jsonable(report), indent=1) + "\n")
-        print(f"wrote {args.json}")
-    return 0
-
+    return {"seed": args.seed, "cases_version": CASES_VERSION, "n_cases": args.cases,
+            "n_frames": args.frames, "size": size, "paths": paths, "only": sorted(args.only),
+            "cases": results, "targets": {}}
 
 if __name__ == "__main__":
     sys.exit(main())

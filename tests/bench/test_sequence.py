@@ -140,6 +140,10 @@ def test_main_runs_a_tiny_benchmark(tmp_path: Path, capsys: pytest.CaptureFixtur
         assert len(case["frames"]) == 2 and "fp_iou" in case["single"]["best"]
         assert "frame_deg" in case["fused"] or "error" in case["fused"]
         assert all(rule(case) in (True, False, None) for rule in CHECKS.values())
+    # the tables come back from the report alone
+    assert main(["--tables", str(out)]) == 0
+    again = capsys.readouterr().out
+    assert "walks along the walls (1 cases)" in again and "from " + str(out) in again
     # a report against itself changes nothing; a case that lost its walls is a new failure
     assert "new failures: 0" in compare(report, report)
     worse = json.loads(out.read_text())
