@@ -697,9 +697,11 @@ FLOOR_LAYER_GAP_M = 0.03
 FLOOR_LAYER_SHARE = 0.15
 FLOOR_BAND_M = 0.15
 #: A table: a free-standing object (no wall it is attached to) whose top is this high
-#: above the floor, m, and at least this wide both ways, m.
+#: above the floor, m, at least this wide both ways, m, and this large, m^2 (a table seen
+#: from one side is a narrow box).
 TABLE_TOP_RANGE_M = (0.6, 0.95)
-TABLE_MIN_SIDE_M = 0.5
+TABLE_MIN_SIDE_M = 0.3
+TABLE_MIN_AREA_M2 = 0.25
 
 
 def load_kitchen(directory: Path = KITCHEN_DIR) -> tuple[DepthSequence, str]:
@@ -782,7 +784,8 @@ def _object_row(c: Any, floor: float) -> dict[str, Any]:
     lo, hi = c.lo, c.hi
     table = (c.label == "object" and c.attached_to is None
              and TABLE_TOP_RANGE_M[0] <= hi[2] - floor <= TABLE_TOP_RANGE_M[1]
-             and min(c.size[0], c.size[1]) >= TABLE_MIN_SIDE_M)
+             and min(c.size[0], c.size[1]) >= TABLE_MIN_SIDE_M
+             and c.size[0] * c.size[1] >= TABLE_MIN_AREA_M2)
     return {"id": c.id, "label": c.label, "size_m": [float(v) for v in c.size],
             "center_m": [float(v) for v in c.center], "top_above_floor_m": float(hi[2] - floor),
             "bottom_above_floor_m": float(lo[2] - floor), "attached_to": c.attached_to,
@@ -864,8 +867,8 @@ def run_real(quiet: bool = False, frames: int | None = None) -> tuple[str, dict[
                      f"{w['end_m']:>8.2f}{w['length_m']:>8.2f}{w['observed']:>6.2f}")
     tables = [o for o in fmap["objects"] if o["table_like"]]
     lines.append(f"  objects ({len(scene.objects)}; table-like: free-standing, top "
-                 f"{TABLE_TOP_RANGE_M[0]:g}-{TABLE_TOP_RANGE_M[1]:g} m, both sides >= "
-                 f"{TABLE_MIN_SIDE_M:g} m: {len(tables)}):")
+                 f"{TABLE_TOP_RANGE_M[0]:g}-{TABLE_TOP_RANGE_M[1]:g} m, sides >= "
+                 f"{TABLE_MIN_SIDE_M:g} m, >= {TABLE_MIN_AREA_M2:g} m^2: {len(tables)}):")
     lines.append(f"    {'id':<11}{'label':<8}{'size x y z':>20}{'centre x y':>16}{'top':>6}"
                  f"{'conf':>6}  attached / table")
     for o in sorted(fmap["objects"], key=lambda o: -float(np.prod(o["size_m"]))):
