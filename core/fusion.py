@@ -76,6 +76,10 @@ SEE_THROUGH_MARGIN = 0.1
 #: A voxel seen through by at least this many frames, and by as many as saw
 #: it, is free.
 CARVE_MIN_PASSES = 2
+#: A map session derives its scene again when its surface grew by this share
+#: since the last time, or after this many frames.
+MAP_UPDATE_SHARE = 0.02
+MAP_UPDATE_EVERY = 10
 #: Version of the bytes :meth:`MapState.to_bytes` writes.
 STATE_VERSION = 1
 
@@ -808,6 +812,9 @@ class MapUpdate:
     changed: bool
     reconstruction: Reconstruction | None
     warning: str | None = None
+    #: Whether the scene was derived again from the map (else the frame was
+    #: fused and the scene kept: the map changed too little, ``MAP_UPDATE_*``).
+    updated: bool = True
 
 
 class MapState:
@@ -832,6 +839,9 @@ class MapState:
         #: Walls and objects of earlier scenes that the current one lacks (most
         #: recent last): one that comes back gets its id back.
         self._retired: list[Element] = []
+        #: Voxels added, and frames fused, since the scene was derived.
+        self._grown = 0
+        self._stale = 0
 
     @classmethod
     def create(cls, intrinsics: Intrinsics, params: Parameters | None = None) -> MapState:
@@ -846,8 +856,15 @@ class MapState:
         return self._current
 
     def append(self, depth: DepthFrame, world_from_camera: object,
-               name: str | None = None) -> MapUpdate:
+               name: str | None = None, update: bool | None = None) -> MapUpdate:
         """Fuse one frame (camera frame depth, camera-to-world pose) and update the scene.
+
+        The frame is always fused. The scene is derived again from the map
+        when ``update`` is True; when it is None (the default), when the map
+        has no scene yet, or its surface grew by ``MAP_UPDATE_SHARE`` since
+        the scene was derived, or ``MAP_UPDATE_EVERY`` frames came since: a
+        robot's stream of frames of what the map already holds changes
+        nothing a client sees, and costs no update.
 
         Raises InvalidInput for a malformed pose (naming the frame) or a frame
         whose size differs from the map's intrinsics'. When the map does not
@@ -858,7 +875,16 @@ class MapState:
         self.intrinsics.check_image(*depth.shape)
         frame = depth if depth.intrinsics == self.intrinsics else DepthFrame(
             depth.depth_m, self.intrinsics, source=depth.source)
+        before = len(self.voxels.keys)
         self.voxels.add(frame, pose, self.params)
+        self._grown += len(self.voxels.keys) - before
+        self._stale += 1
+        if update is None:
+            update = (self._current is None or self._stale >= MAP_UPDATE_EVERY
+                      or self._grown >= MAP_UPDATE_SHARE * len(self.voxels.keys))
+        if not update:
+            return MapUpdate(self.frames, False, self._current, None, updated=False)
+        self._grown = self._stale = 0
         info = SequenceInfo(frames=self.frames, layout="frames", names=())
         initial = self.frame
         try:
@@ -891,7 +917,8 @@ class MapState:
                 "intrinsics": [self.intrinsics.fx, self.intrinsics.fy, self.intrinsics.cx,
                                self.intrinsics.cy, self.intrinsics.width,
                                self.intrinsics.height],
-                "params": self.params.to_dict(), "next_ids": self.next_ids}
+                "params": self.params.to_dict(), "next_ids": self.next_ids,
+                "since_update": [self._grown, self._stale]}
         arrays = dict(self.voxels.arrays())
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
         if self.frame is not None:
@@ -928,6 +955,7 @@ class MapState:
         voxels = VoxelMap.from_arrays(float(meta["cell"]), int(meta["frames"]), arrays)
         state = cls(intrinsics, params, voxels, frame, meta["next_ids"])
         state._retired = retired
+        state._grown, state._stale = meta.get("since_update", [0, 0])
         if saved is not None:
             # The same voxels refined from the same frame give the same scene
             # (the pipeline is deterministic); the saved one gives the ids.

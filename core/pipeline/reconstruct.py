@@ -231,7 +231,9 @@ def estimate_frame(
         cameras_up=None if evidence is None else evidence.cameras_up[None, :],
     )
     r = canonical_horizontal(with_up(r, up))
-    for _ in range(2):
+    # A map's frame refined from the last one moves little: one pass of the planes.
+    refining = evidence is not None and evidence.initial_frame is not None
+    for _ in range(1 if refining else 2):
         planes = _planes(r, samples, params, tolerance)
         r = refine_with_planes(
             r, samples.points_input, samples.normals_input, planes,
