@@ -28,6 +28,7 @@ from manhattan_mesh.core.synthetic import (
     QUICK_INTRINSICS,
     CameraPose,
     GroundTruth,
+    Room,
     make_room,
     render_depth,
 )
@@ -51,7 +52,7 @@ def _world_from_room(seed: int) -> np.ndarray:
 
 @cache
 def _turn(seed: int, n_frames: int = 24, noisy: bool = True
-          ) -> tuple[DepthSequence, tuple[GroundTruth, ...], np.ndarray, object]:
+          ) -> tuple[DepthSequence, tuple[GroundTruth, ...], np.ndarray, Room]:
     """A camera turning 360 degrees in the middle of a furnished room, poses in a tilted
     world with per-frame errors. Returns the sequence, each frame's truth, world_from_room
     and the room."""
