@@ -130,6 +130,26 @@ class Settings(BaseSettings):
         default_factory=list, description="Host header values accepted, comma-separated "
         "(a leading *. matches subdomains); others get 400. Empty: any.",
     )
+    map_max_frames: int = Field(
+        10_000, ge=1, description="Most frames one map session takes; one more append is "
+        "refused (409 map_frame_limit).",
+    )
+    map_idle_lifetime: float = Field(
+        86_400.0, gt=0, description="A map not appended to or read for this many seconds "
+        "is removed (its row and its files).",
+    )
+    max_maps: int = Field(
+        100, ge=1, description="Most maps one caller (API key) may hold open; one more is "
+        "refused (409 map_limit).",
+    )
+    map_cache: int = Field(
+        8, ge=0, le=1024, description="Map states each API process keeps in memory between "
+        "appends (the rest are read from DATA_DIR/maps when next appended to).",
+    )
+    map_lock_timeout: float = Field(
+        30.0, gt=0, description="Longest an append or an export waits for another request "
+        "on the same map to finish, s; then 503 map_busy.",
+    )
     docs: bool = Field(True, description="Serve /docs and /redoc (the OpenAPI document "
                        "itself is always served).")
 

@@ -17,6 +17,7 @@ reported failed, and never runs twice at once.
 
 from __future__ import annotations
 
+import builtins
 import json
 import os
 import re
@@ -63,6 +64,20 @@ CREATE UNIQUE INDEX IF NOT EXISTS jobs_idempotency ON jobs (owner, idempotency_k
     WHERE idempotency_key IS NOT NULL;
 CREATE INDEX IF NOT EXISTS jobs_owner ON jobs (owner, seq);
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs (status, seq);
+CREATE TABLE IF NOT EXISTS maps (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    owner TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    updated_at REAL NOT NULL,
+    used_at REAL NOT NULL,
+    frames INTEGER NOT NULL DEFAULT 0,
+    revision INTEGER NOT NULL DEFAULT 0,
+    request_json TEXT NOT NULL,
+    summary_json TEXT
+);
+CREATE INDEX IF NOT EXISTS maps_owner ON maps (owner, seq);
+CREATE INDEX IF NOT EXISTS maps_used ON maps (used_at);
 """
 
 #: Every column but seq, in table order.
@@ -122,6 +137,40 @@ def _record(row: Any) -> JobRecord:
     )
 
 
+@dataclass(frozen=True, slots=True)
+class MapRecord:
+    """One row of the maps table (a map session; its state is a file, ``maps/<id>/``).
+
+    ``frames`` counts the frames fused; ``revision`` counts the times the scene
+    changed (0: no structure found yet); ``used_at`` is the last append or read,
+    from which the idle lifetime runs. ``request`` holds the reading options
+    and parameters the map was opened with (``service.forms``); ``summary``
+    the scene's counts and ids after the last change.
+    """
+
+    id: str
+    owner: str
+    created_at: float
+    updated_at: float
+    used_at: float
+    request: dict[str, Any]
+    frames: int = 0
+    revision: int = 0
+    summary: dict[str, Any] | None = None
+    seq: int = 0
+
+
+def _map_record(row: Any) -> MapRecord:
+    return MapRecord(
+        id=row["id"], owner=row["owner"], created_at=row["created_at"],
+        updated_at=row["updated_at"], used_at=row["used_at"],
+        request=json.loads(row["request_json"]), frames=row["frames"],
+        revision=row["revision"],
+        summary=json.loads(row["summary_json"]) if row["summary_json"] else None,
+        seq=row["seq"],
+    )
+
+
 def _retries_exhausted(max_attempts: int) -> dict[str, Any]:
     """The problem of a job whose worker stopped ``max_attempts`` times."""
     return problem(
@@ -165,6 +214,7 @@ class SqlJobStore:
         self.locator = locator
         self.data_dir = Path(data_dir)
         self.jobs_dir = self.data_dir / "jobs"
+        self.maps_dir = self.data_dir / "maps"
 
     def _connect(self) -> AbstractContextManager[Any]:
         raise NotImplementedError
@@ -178,6 +228,7 @@ class SqlJobStore:
     def initialise(self) -> None:
         """Create the folders and the table (idempotent)."""
         self.jobs_dir.mkdir(parents=True, exist_ok=True)
+        self.maps_dir.mkdir(parents=True, exist_ok=True)
         with self._connect() as db:
             self._create_schema(db)
 
@@ -427,6 +478,93 @@ class SqlJobStore:
             rows = db.execute("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status").fetchall()
         found = {row["status"]: int(row["n"]) for row in rows}
         return {s: found.get(s, 0) for s in ("queued", "running", "succeeded", "failed")}
+
+
+    # --- maps ------------------------------------------------------------------------
+
+    def create_map(self, record: MapRecord, max_maps: int) -> MapRecord | None:
+        """Insert a map unless its owner holds ``max_maps`` already (then None)."""
+        values = (record.id, record.owner, record.created_at, record.updated_at,
+                  record.used_at, json.dumps(record.request, sort_keys=True), record.owner,
+                  max_maps)
+        with self._connect() as db:
+            # One statement: the count and the insert see the same table.
+            row = db.execute(
+                "INSERT INTO maps (id, owner, created_at, updated_at, used_at, frames, "
+                "revision, request_json) SELECT ?, ?, ?, ?, ?, 0, 0, ? "
+                "WHERE (SELECT COUNT(*) FROM maps WHERE owner = ?) < ? RETURNING *",
+                values,
+            ).fetchone()
+        return _map_record(row) if row is not None else None
+
+    def get_map(self, map_id: str, owner: str | None = None,
+                touch: float | None = None) -> MapRecord | None:
+        """The map, or None (also another owner's); with ``touch``, ``used_at`` set to it."""
+        with self._connect() as db:
+            if touch is None:
+                row = db.execute("SELECT * FROM maps WHERE id = ?", (map_id,)).fetchone()
+            else:
+                row = db.execute("UPDATE maps SET used_at = ? WHERE id = ? AND owner = ? "
+                                 "RETURNING *", (touch, map_id, owner)).fetchone()
+        if row is None or (owner is not None and row["owner"] != owner):
+            return None
+        return _map_record(row)
+
+    def update_map(self, map_id: str, frames: int, revision: int,
+                   summary: dict[str, Any] | None, now: float) -> MapRecord | None:
+        """Record an append; None when the map is gone (deleted meanwhile)."""
+        with self._connect() as db:
+            row = db.execute(
+                "UPDATE maps SET frames = ?, revision = ?, summary_json = ?, updated_at = ?, "
+                "used_at = ? WHERE id = ? RETURNING *",
+                (frames, revision, json.dumps(summary, sort_keys=True) if summary else None,
+                 now, now, map_id),
+            ).fetchone()
+        return _map_record(row) if row is not None else None
+
+    def list_maps(self, owner: str, limit: int, after: int = 0) -> builtins.list[MapRecord]:
+        """The owner's maps, oldest first, after sequence number ``after``."""
+        with self._connect() as db:
+            rows = db.execute(
+                "SELECT * FROM maps WHERE owner = ? AND seq > ? ORDER BY seq LIMIT ?",
+                (owner, after, limit),
+            ).fetchall()
+        return [_map_record(row) for row in rows]
+
+    def count_maps(self, owner: str) -> int:
+        with self._connect() as db:
+            return int(db.execute("SELECT COUNT(*) AS n FROM maps WHERE owner = ?", (owner,))
+                       .fetchone()["n"])
+
+    def delete_map(self, map_id: str, owner: str | None = None) -> bool:
+        """Delete the map's row (only the owner's, with ``owner``); whether there was one.
+
+        Its files are the caller's to remove (under the map's lock).
+        """
+        with self._connect() as db:
+            cursor = db.execute(
+                "DELETE FROM maps WHERE id = ? AND (CAST(? AS TEXT) IS NULL OR owner = ?)",
+                (map_id, owner, owner))
+            return cursor.rowcount == 1
+
+    def expire_maps(self, used_before: float) -> builtins.list[str]:
+        """Delete the maps last used before ``used_before``; their ids."""
+        with self._connect() as db:
+            rows = db.execute("DELETE FROM maps WHERE used_at < ? RETURNING id",
+                              (used_before,)).fetchall()
+        return [row["id"] for row in rows]
+
+    def map_ids(self, map_ids: Iterable[str]) -> set[str]:
+        """Which of ``map_ids`` have a row."""
+        ids, found = list(map_ids), set()
+        for start in range(0, len(ids), 500):
+            chunk = ids[start:start + 500]
+            with self._connect() as db:
+                rows = db.execute(
+                    f"SELECT id FROM maps WHERE id IN ({', '.join('?' * len(chunk))})",
+                    tuple(chunk)).fetchall()
+            found |= {row["id"] for row in rows}
+        return found
 
 
 class JobStore(SqlJobStore):
