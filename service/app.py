@@ -20,10 +20,11 @@ from fastapi.middleware.cors import CORSMiddleware
 from manhattan_mesh.service import errors
 from manhattan_mesh.service.jobs import EmbeddedExecutor, Executor, Jobs, LocalArtifacts
 from manhattan_mesh.service.limits import BodyLimit
+from manhattan_mesh.service.maps import Maps
 from manhattan_mesh.service.observability import Metrics, request_middleware
 from manhattan_mesh.service.openapi import build_openapi
 from manhattan_mesh.service.problems import problem
-from manhattan_mesh.service.routers import assets, meta, reconstructions
+from manhattan_mesh.service.routers import assets, maps, meta, reconstructions
 from manhattan_mesh.service.runner import Decoders, Dispatcher, job_limits
 from manhattan_mesh.service.schemas import Problem
 from manhattan_mesh.service.settings import Settings, get_settings
@@ -35,7 +36,9 @@ logger = logging.getLogger(__name__)
 DESCRIPTION = """\
 Upload a depth map or a point cloud of a room; get back its Manhattan frame,
 floor, walls, ceiling and objects (the scene contract, `scene.json`) and
-download them as watertight, labelled OBJ, glTF, USD or PLY.
+download them as watertight, labelled OBJ, glTF, USD or PLY. Or open a map
+and stream posed depth frames into it: the scene grows as frames come, and
+its element ids stay put.
 
 Every error is RFC 9457 `application/problem+json`. When the service has API
 keys, send one as `Authorization: Bearer <key>` or `X-API-Key: <key>`;
@@ -44,6 +47,8 @@ each key sees only its own jobs.
 
 TAGS = [
     {"name": "reconstructions", "description": "Jobs: upload, poll, download, delete."},
+    {"name": "maps", "description": "Map sessions: open a map, append posed depth frames as "
+                                    "a robot moves, read and download the growing scene."},
     {"name": "formats", "description": "What can be uploaded and downloaded."},
     {"name": "operations", "description": "Health, readiness and metrics (no key needed)."},
 ]
@@ -120,12 +125,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     dispatcher.on_finish = _both(metrics.job_finished, jobs.finish)
     if celery is not None:
         celery.on_finish = dispatcher.on_finish
-    state = ServiceState(settings, store, dispatcher, metrics, decoders, jobs)
+    map_layer = Maps(settings, store, executor)
+    state = ServiceState(settings, store, dispatcher, metrics, decoders, jobs, map_layer)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store.initialise()
         executor.start()
+        map_layer.start()
         logger.info("serving jobs from %s (%d workers, queue %d)", settings.data_dir,
                     settings.workers, settings.queue_size)
         if not settings.auth_required:
@@ -134,6 +141,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            map_layer.stop()
             executor.stop()
             store.close()
 
@@ -163,6 +171,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             "Retry-After", "Preference-Applied"],
         )
     app.include_router(reconstructions.router)
+    app.include_router(maps.router)
     app.include_router(meta.router)
     app.include_router(assets.router)
 

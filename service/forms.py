@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
@@ -27,6 +27,7 @@ from manhattan_mesh.core.options import (
     DEFAULT_ROBOT_MAX_HEIGHT,
     DEFAULT_ROBOT_MIN_HEIGHT,
     DEFAULT_THICKNESS,
+    FRAMES,
     MAX_MAP_RESOLUTION,
     MAX_ROBOT_HEIGHT,
     MAX_THICKNESS,
@@ -146,3 +147,22 @@ class ExportQuery(BaseModel):
 
     def options(self) -> ExportOptions:
         return ExportOptions(**self.model_dump())
+
+
+#: Frames a map's export may be in: ``world`` (the poses' world, the default) is a map's
+#: input frame; the core's own frames as for any export.
+MAP_FRAMES: tuple[str, ...] = tuple(dict.fromkeys(("world", *FRAMES)))
+
+
+class MapExportQuery(ExportQuery):
+    """The query of a map's export: as a job's, with the world frame as the default."""
+
+    frame: Literal[MAP_FRAMES] = Field(  # type: ignore[valid-type]
+        "world", description="world (the poses' frame, the map's input frame; the "
+        "default), input (the same for a map) or aligned (the Manhattan frame, z up)")
+
+    def options(self) -> ExportOptions:
+        values = self.model_dump()
+        if values["frame"] == "world" and "world" not in FRAMES:
+            values["frame"] = "input"  # a map's input frame is the world of its poses
+        return ExportOptions(**values)

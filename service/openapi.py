@@ -38,6 +38,9 @@ from manhattan_mesh.core.readers import DEPTH_ENCODINGS, list_formats
 from manhattan_mesh.service.routers.common import PROBLEMS
 
 UPLOAD_SCHEMA = "ReconstructionUpload"
+MAP_FRAME_SCHEMA = "MapFrameUpload"
+#: The operations that download an export (their 200 lists every exporter's media type).
+EXPORT_OPERATIONS = ("get_export", "get_map_export")
 #: The media type of any bytes: first in the content of a binary download.
 BINARY_MEDIA_TYPE = "application/octet-stream"
 
@@ -135,6 +138,55 @@ def upload_schema() -> dict[str, Any]:
         # A real upload, so that the example is one the service accepts (a test sends it).
         "examples": [{"file": example_cloud(), "input_format": "xyz", "cell_size": 0.1}],
     }
+
+
+def map_frame_schema() -> dict[str, Any]:
+    """The multipart form of an append to a map: the depth file and its pose."""
+    return {
+        "type": "object",
+        "title": MAP_FRAME_SCHEMA,
+        "description": "One depth frame and where the camera was when it was taken.",
+        "required": ["file", "pose"],
+        "properties": {
+            "file": {"type": "string", "format": "binary",
+                     "description": "The depth frame: any depth format of GET /v1/formats "
+                                    "(png, pgm, tiff, an (H, W) npy), read with the map's "
+                                    "intrinsics and encoding."},
+            "pose": {"type": "string",
+                     "examples": ["1 0 0 0  0 1 0 0  0 0 1 0  0 0 0 1"],
+                     "description": "The camera-to-world transform as 16 numbers, row-major "
+                                    "(separated by spaces or commas, or a JSON array), "
+                                    "metres: p_world = R p_camera + t, the camera frame x "
+                                    "right, y down, z forward. A 7-Scenes .pose.txt as it "
+                                    "is."},
+            "name": {"type": "string", "maxLength": 255,
+                     "description": "The frame's name in messages (default: the file's)."},
+        },
+        # A real frame, so that the example is one a map of the `7scenes` camera accepts.
+        "examples": [{"file": example_frame(), "pose": "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"}],
+    }
+
+
+#: The example frame: 1/8 of the 7scenes camera's 640x480, so its preset scales to it.
+EXAMPLE_FRAME_SIZE = (80, 60)
+#: Its preset's intrinsics at that size, px: 585 / 8, and the centre.
+EXAMPLE_FRAME_K = (73.125, 40.0, 30.0)
+
+
+def example_frame() -> str:
+    """The append of the OpenAPI example: a depth frame as a 16-bit ascii PGM (P2), mm.
+
+    A camera 1.2 m above a floor, facing a wall 3 m away (camera frame: y down),
+    80 x 60 px: text, so it fits a JSON example, and a frame a map reads.
+    """
+    width, height = EXAMPLE_FRAME_SIZE
+    f, _, cy = EXAMPLE_FRAME_K  # a frontal wall and a level floor: depth varies with v only
+    rows = []
+    for v in range(height):
+        dy = (v - cy) / f
+        depth_m = min(3.0, 1.2 / dy) if dy > 0 else 3.0
+        rows.append(" ".join([str(round(depth_m * 1000))] * width))
+    return f"P2\n{width} {height}\n65535\n" + "\n".join(rows) + "\n"
 
 
 def example_cloud() -> str:
@@ -257,7 +309,7 @@ def build_openapi(app: FastAPI, auth_required: bool = False) -> dict[str, Any]:
                 responses.setdefault(str(status), entry)
             if "422" in responses:
                 responses["422"] = problem_422
-            if operation.get("operationId") == "get_export" and "200" in responses:
+            if operation.get("operationId") in EXPORT_OPERATIONS and "200" in responses:
                 # The registry is the one list of formats: plugins' media types included.
                 responses["200"]["content"] = {
                     t: {"schema": {"type": "string", "format": "binary"}}
@@ -283,6 +335,7 @@ def build_openapi(app: FastAPI, auth_required: bool = False) -> dict[str, Any]:
         components.pop(name, None)
     components.update(scene_components())
     components[UPLOAD_SCHEMA] = upload_schema()
+    components[MAP_FRAME_SCHEMA] = map_frame_schema()
     _name_enums(components)
     schemes = document["components"].setdefault("securitySchemes", {})
     schemes["bearer"] = {"type": "http", "scheme": "bearer",

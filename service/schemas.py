@@ -13,11 +13,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, create_model
 
 from manhattan_mesh.core.camera import CameraPreset
 from manhattan_mesh.exporters.registry import ExporterInfo
-from manhattan_mesh.service.store import JobRecord
+from manhattan_mesh.service.store import JobRecord, MapRecord
 
 SCENE_REF = {"$ref": "#/components/schemas/Scene"}
 PROBLEM_REF = {"$ref": "#/components/schemas/Problem"}
@@ -244,3 +244,199 @@ class Readiness(BaseModel):
     checks: dict[str, str] = Field(description="Check name -> 'ok' or what is wrong.")
     queued: int
     running: int
+
+
+# --- map sessions -----------------------------------------------------------------------
+
+#: An example map, as the OpenAPI document shows it.
+EXAMPLE_MAP_ID = "5c1d9e2f7a3b4c6d8e0f1a2b3c4d5e6f"
+#: ``"fx,fy,cx,cy"``, pixels (the upload form's pattern).
+INTRINSICS_PATTERN = r"^\s*[^,]+(,[^,]+){3}\s*$"
+
+
+def _parameter_fields() -> dict[str, Any]:
+    """Every core parameter as an optional model field (its default documented)."""
+    from manhattan_mesh.core.params import Parameters
+
+    docs, defaults = Parameters.docs(), Parameters()
+    return {name: (kind, Field(getattr(defaults, name), description=docs.get(name, "")))
+            for name, kind in Parameters.types().items()}
+
+
+def _depth_readers() -> tuple[str, ...]:
+    from manhattan_mesh.core.readers import list_formats
+
+    # npy holds depth maps too ((H, W) arrays), though it is listed by its usual points.
+    return tuple(sorted(i.name for i in list_formats() if i.kind == "depth" or i.name == "npy"))
+
+
+def _camera_names() -> tuple[str, ...]:
+    from manhattan_mesh.core.camera import CAMERA_PRESETS
+
+    return tuple(sorted(CAMERA_PRESETS))
+
+
+def _encodings() -> tuple[str, ...]:
+    from manhattan_mesh.core.readers import DEPTH_ENCODINGS
+
+    return DEPTH_ENCODINGS
+
+
+def _one_of(values: tuple[str, ...]) -> Any:
+    """``Literal[values]`` of values known only at run time (camera presets, readers)."""
+    return Literal[values]
+
+
+_STRICT = ConfigDict(strict=True, extra="forbid")
+
+#: The core parameters of a map, as one JSON object (``params``).
+MapParameters = create_model(
+    "MapParameters", __config__=_STRICT,
+    __doc__="Core parameters (named as the command line's --param), each optional.",
+    **_parameter_fields(),
+)
+
+#: The body of ``POST /v1/maps``: the camera, how its depth is encoded, parameters.
+MapCreate = create_model(
+    "MapCreate",
+    __config__=ConfigDict(strict=True, extra="forbid", json_schema_extra={"examples": [
+        {"camera": "7scenes"},
+        {"intrinsics": "585,585,320,240", "depth_scale": 1000, "params": {"cell_size": 0.05}},
+    ]}),
+    __doc__="A map's camera (intrinsics or a preset; one of them is needed), the encoding "
+            "of its depth frames, and core parameters: top-level by name as the upload "
+            "form takes them, or as one `params` object.",
+    intrinsics=(Annotated[str, Field(pattern=INTRINSICS_PATTERN)]
+                | Annotated[list[float], Field(min_length=4, max_length=4)] | None,
+                Field(None, description="Pinhole intrinsics of the depth frames, fx,fy,cx,cy "
+                      "in pixels (a string, or four numbers); they win over the preset's.",
+                      examples=["585,585,320,240"])),
+    camera=(_one_of(_camera_names()) | None,
+            Field(None, description="A camera preset (GET /v1/cameras): intrinsics, depth "
+                  "scale and encoding.")),
+    depth_scale=(Annotated[float, Field(gt=0)] | None,
+                 Field(None, description="Raw depth units per metre: 1000 for millimetre "
+                       "PNGs, 5000 for TUM.")),
+    depth_encoding=(_one_of(_encodings()) | None,
+                    Field(None, description="How raw depth values encode distance.")),
+    input_format=(_one_of(_depth_readers()) | None,
+                  Field(None, description="Read every frame as this format instead of "
+                        "guessing from its bytes and name.")),
+    params=(MapParameters | None, Field(None, description="The core parameters as one "
+                                        "object; a top-level field of the same name wins.")),
+    **_parameter_fields(),
+)
+
+
+class MapReadOptions(BaseModel):
+    """How a map's frames are read (what it was opened with)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"intrinsics": "585,585,320,240", "depth_scale": 1000.0}]})
+
+    intrinsics: str | None = Field(None, description="fx,fy,cx,cy, pixels.")
+    camera: str | None = Field(None, description="The camera preset.")
+    depth_scale: float | None = Field(None, description="Raw depth units per metre.")
+    depth_encoding: str | None = None
+    input_format: str | None = None
+
+
+class MapSummary(BaseModel):
+    """The map's scene in a few numbers: what grew, and the ids that stay."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "walls": 2, "objects": 3, "wall_ids": ["wall-0", "wall-1"],
+        "object_ids": ["object-0", "object-1", "object-2"], "floor_height": -1.395,
+        "ceiling_height": None, "warnings": []}]})
+
+    walls: int = Field(description="Walls (axis-aligned and oblique).")
+    objects: int = Field(description="Objects.")
+    wall_ids: list[str] = Field(description="The walls' element ids; stable across appends.")
+    object_ids: list[str] = Field(description="The objects' element ids; stable across appends.")
+    floor_height: float = Field(description="Aligned z of the floor, m.")
+    ceiling_height: float | None = Field(description="Aligned z of the ceiling, m; null when "
+                                                     "none was found.")
+    warnings: list[str] = Field(description="The scene's warnings.")
+
+
+class MapLinks(BaseModel):
+    """Where to go from a map."""
+
+    model_config = ConfigDict(populate_by_name=True, json_schema_extra={"examples": [{
+        "self": f"/v1/maps/{EXAMPLE_MAP_ID}", "frames": f"/v1/maps/{EXAMPLE_MAP_ID}/frames",
+        "exports": {"glb": f"/v1/maps/{EXAMPLE_MAP_ID}/exports/glb"}}]})
+
+    self_: str = Field(alias="self", description="This map.")
+    frames: str = Field(description="POST a frame here.")
+    exports: dict[str, str] = Field(
+        description="Format name -> URL of that export (ready once structure is found).")
+
+
+class Map(BaseModel):
+    """A map session: frames fused so far, the scene's revision and summary, links."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": EXAMPLE_MAP_ID, "frames": 12, "revision": 7,
+        "created_at": "2026-12-13T09:00:00Z", "updated_at": "2026-12-13T09:00:04.2Z",
+        "expires_at": "2026-12-14T09:00:04.2Z",
+        "read": {"intrinsics": "585,585,320,240", "depth_scale": 1000.0},
+        "params": {},
+        "summary": {"walls": 2, "objects": 3, "wall_ids": ["wall-0", "wall-1"],
+                    "object_ids": ["object-0", "object-1", "object-2"],
+                    "floor_height": -1.395, "ceiling_height": None, "warnings": []},
+        "scene": None,
+        "links": {"self": f"/v1/maps/{EXAMPLE_MAP_ID}",
+                  "frames": f"/v1/maps/{EXAMPLE_MAP_ID}/frames",
+                  "exports": {"glb": f"/v1/maps/{EXAMPLE_MAP_ID}/exports/glb"}},
+    }]})
+
+    id: str = Field(description="The map's id.")
+    frames: int = Field(ge=0, description="Frames fused so far.")
+    revision: int = Field(ge=0, description="How many times the scene changed; 0 until "
+                                            "structure is found.")
+    created_at: datetime
+    updated_at: datetime = Field(description="The last append.")
+    expires_at: datetime = Field(description="When the map is removed unless appended to or "
+                                             "read before (MANHATTAN_MESH_MAP_IDLE_LIFETIME).")
+    read: MapReadOptions
+    params: dict[str, float] = Field(description="The core parameters set (others default).")
+    summary: MapSummary | None = Field(description="The scene in numbers; null until structure "
+                                                   "is found.")
+    scene: Annotated[
+        dict[str, Any] | None,
+        WithJsonSchema({"anyOf": [SCENE_REF, {"type": "null"}],
+                        "description": "The scene contract (scene.json) in the world frame "
+                                       "of the poses: in GET /v1/maps/{map_id}, once "
+                                       "structure is found; null elsewhere."}),
+    ] = None
+    links: MapLinks
+
+    @classmethod
+    def from_record(cls, record: MapRecord, base: str, formats: list[str], expires_at: float,
+                    scene: dict[str, Any] | None = None) -> Map:
+        """The API view of a stored map (``scene`` given by GET only)."""
+        url = f"{base}/v1/maps/{record.id}"
+        created, updated, expires = (_iso(record.created_at), _iso(record.updated_at),
+                                     _iso(expires_at))
+        assert created is not None and updated is not None and expires is not None
+        return cls(
+            id=record.id, frames=record.frames, revision=record.revision,
+            created_at=created, updated_at=updated, expires_at=expires,
+            read=MapReadOptions(**record.request.get("read", {})),
+            params=record.request.get("params", {}),
+            summary=MapSummary(**record.summary) if record.summary else None,
+            scene=scene,
+            links=MapLinks(self_=url, frames=f"{url}/frames",
+                           exports={f: f"{url}/exports/{f}" for f in formats}),
+        )
+
+
+class MapList(BaseModel):
+    """A page of the caller's maps, oldest first (without their scenes)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "items": [], "total": 3, "next": "/v1/maps?limit=2&cursor=2"}]})
+
+    items: list[Map]
+    total: int = Field(description="How many maps the caller has.")
+    next: str | None = Field(description="URL of the next page, or null on the last one.")

@@ -1,4 +1,4 @@
-"""What one running app holds: settings, the job layer and what it runs on, the metrics."""
+"""What one running app holds: settings, the job and map layers, what they run on, metrics."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from fastapi import Request
 
 from manhattan_mesh.service.jobs import Jobs
+from manhattan_mesh.service.maps import Maps
 from manhattan_mesh.service.observability import Metrics
 from manhattan_mesh.service.runner import Decoders, Dispatcher
 from manhattan_mesh.service.settings import Settings
@@ -21,6 +22,7 @@ class ServiceState:
     metrics: Metrics
     decoders: Decoders
     jobs: Jobs
+    maps: Maps
 
 
 def get_state(request: Request) -> ServiceState:

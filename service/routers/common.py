@@ -15,15 +15,16 @@ _DESCRIPTIONS = {
     400: "A Host header the service does not answer to (MANHATTAN_MESH_ALLOWED_HOSTS), or a "
          "body that is not the multipart form it claims to be.",
     401: "No API key, or an unknown one.",
-    404: "No such job (or another caller's), or no such export format.",
-    409: "The job has not succeeded (yet).",
+    404: "No such job or map (or another caller's), or no such export format.",
+    409: "The job has not succeeded (yet); or a map's limit (frames, maps per key) is "
+         "reached, or the map has no structure to export yet.",
     408: "The request body stopped arriving before it was complete.",
     413: "The upload exceeds a size limit (bytes, points or pixels).",
     415: "The upload is in no format the readers know, or not multipart/form-data.",
     422: "Invalid parameters or data.",
     500: "An unexpected error (a bug in the service), as a problem document.",
-    503: "The queue is full, every decoder or worker is busy, or the job database does not "
-         "answer; retry after the Retry-After "
+    503: "The queue is full, every decoder or worker is busy, a map is kept by another "
+         "request, or the job database does not answer; retry after the Retry-After "
          "header's seconds.",
     504: "The export took longer than its time limit.",
 }
