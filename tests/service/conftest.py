@@ -146,6 +146,53 @@ def kitchen_upload() -> Upload:
                   {"intrinsics": KITCHEN_INTRINSICS, "depth_scale": "1000"})
 
 
+@dataclass(frozen=True)
+class PosedUpload:
+    """One depth frame of a map session and its pose (16 numbers, row-major, as text)."""
+
+    name: str
+    content: bytes
+    pose: str
+
+    def files(self) -> dict[str, tuple[str, bytes, str]]:
+        return {"file": (self.name, self.content, "application/octet-stream")}
+
+
+def pose_text(world_from_camera: np.ndarray) -> str:
+    """A 4x4 pose as the ``pose`` field: 16 numbers, row-major."""
+    return " ".join(f"{v:.9g}" for v in np.asarray(world_from_camera).ravel())
+
+
+#: Yaws of the synthetic map session's camera, degrees: a turn on the spot.
+SESSION_YAWS = (0.0, 40.0, 80.0, 120.0, 160.0, 200.0)
+
+
+@pytest.fixture(scope="session")
+def posed_frames() -> list[PosedUpload]:
+    """A camera turning on the spot in a furnished synthetic room, 320x240 frames
+    (millimetre PNGs) with their camera-to-world poses (the generator's world, z up)."""
+    from manhattan_mesh.core.synthetic import CameraPose
+
+    room = make_room("rectangular", rng=2)
+    centre = np.mean(np.array(room.footprint), axis=0)
+    frames = []
+    for i, yaw in enumerate(SESSION_YAWS):
+        camera = CameraPose((float(centre[0]), float(centre[1]), 1.3), yaw, -20.0)
+        frame, _ = render_depth(room, rng=i, camera=camera, intrinsics=QUICK_INTRINSICS)
+        pose = np.eye(4)
+        pose[:3, :3] = camera.world_from_cam()
+        pose[:3, 3] = camera.position
+        frames.append(PosedUpload(f"frame-{i:06d}.png", depth_png(frame.depth_m),
+                                  pose_text(pose)))
+    return frames
+
+
+#: The map-opening body of the synthetic session (its camera, millimetre PNGs).
+SESSION_MAP = {"intrinsics": f"{QUICK_INTRINSICS.fx},{QUICK_INTRINSICS.fy},"
+                             f"{QUICK_INTRINSICS.cx},{QUICK_INTRINSICS.cy}",
+               "depth_scale": 1000}
+
+
 # --- checks ---------------------------------------------------------------------------
 
 
@@ -221,6 +268,21 @@ class Api:
         """POST the upload with its own fields plus ``fields``."""
         return self.post("/v1/reconstructions", headers=headers,
                          files=upload.files(name, content), data={**upload.fields, **fields})
+
+    def open_map(self, body: dict[str, Any] | None = None,
+                 headers: dict[str, str] | None = None) -> dict[str, Any]:
+        """POST /v1/maps (default: the synthetic session's camera); the new map."""
+        response = self.post("/v1/maps", headers=headers,
+                             json=SESSION_MAP if body is None else body)
+        assert response.status_code == 201, response.text
+        opened: dict[str, Any] = response.json()
+        return opened
+
+    def append(self, map_id: str, frame: PosedUpload, headers: dict[str, str] | None = None,
+               **fields: str) -> Any:
+        """POST one posed frame to the map."""
+        return self.post(f"/v1/maps/{map_id}/frames", headers=headers, files=frame.files(),
+                         data={"pose": frame.pose, **fields})
 
     def job(self, job_id: str) -> dict[str, Any]:
         response = self.get(f"/v1/reconstructions/{job_id}")
