@@ -246,7 +246,6 @@ def _load_map_state(data: bytes) -> MapState:
 
 def _new_map_state(intrinsics: Intrinsics, request: dict[str, Any]) -> MapState:
     from manhattan_mesh.core.fusion import MapState
-
     from manhattan_mesh.core.params import Parameters
 
     return MapState.create(intrinsics, Parameters.from_mapping(request.get("params", {})))
@@ -278,6 +277,7 @@ class Appended:
 
     record: MapRecord
     changed: bool
+    warning: str | None  # why the scene stayed as it was (no room in the frames yet, ...)
     timings_ms: dict[str, float]
 
 
@@ -467,7 +467,7 @@ class Maps:
                 raise MapFrameLimit(map_id, self.settings.map_max_frames)
             state = self._state(locked)
             try:
-                update = state.append(depth, pose)
+                update = state.append(depth, pose, name=frame)
             except BaseException:
                 self._forget(map_id)  # half-fused, maybe: read the file again next time
                 raise
@@ -494,7 +494,7 @@ class Maps:
         timings.update(wait_ms=1000 * (waited - started) - timings["decode_ms"],
                        fuse_ms=1000 * (fused - waited), save_ms=1000 * (saved - fused),
                        total_ms=1000 * (saved - started))
-        return Appended(updated, bool(update.changed),
+        return Appended(updated, bool(update.changed), getattr(update, "warning", None),
                         {k: round(v, 2) for k, v in timings.items()})
 
     # --- export ------------------------------------------------------------------------

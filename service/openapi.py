@@ -162,14 +162,14 @@ def map_frame_schema() -> dict[str, Any]:
             "name": {"type": "string", "maxLength": 255,
                      "description": "The frame's name in messages (default: the file's)."},
         },
-        # A real frame, so that the example is one a map of the `7scenes` camera accepts.
+        # A real frame, so that the example is one a map accepts (MapCreate's first example).
         "examples": [{"file": example_frame(), "pose": "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"}],
     }
 
 
-#: The example frame: 1/8 of the 7scenes camera's 640x480, so its preset scales to it.
+#: The example frame's size, px: 1/8 of the 7scenes camera's 640x480.
 EXAMPLE_FRAME_SIZE = (80, 60)
-#: Its preset's intrinsics at that size, px: 585 / 8, and the centre.
+#: Its intrinsics, px (MapCreate's first example): 585 / 8, and the centre.
 EXAMPLE_FRAME_K = (73.125, 40.0, 30.0)
 
 

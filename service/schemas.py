@@ -287,11 +287,11 @@ def _one_of(values: tuple[str, ...]) -> Any:
     return Literal[values]
 
 
-_STRICT = ConfigDict(strict=True, extra="forbid")
-
 #: The core parameters of a map, as one JSON object (``params``).
 MapParameters = create_model(
-    "MapParameters", __config__=_STRICT,
+    "MapParameters",
+    __config__=ConfigDict(strict=True, extra="forbid", json_schema_extra={"examples": [
+        {"cell_size": 0.05, "seed": 1}]}),
     __doc__="Core parameters (named as the command line's --param), each optional.",
     **_parameter_fields(),
 )
@@ -300,6 +300,8 @@ MapParameters = create_model(
 MapCreate = create_model(
     "MapCreate",
     __config__=ConfigDict(strict=True, extra="forbid", json_schema_extra={"examples": [
+        # The camera of the example frame (MapFrameUpload): 80 x 60 px.
+        {"intrinsics": "73.125,73.125,40,30", "depth_scale": 1000},
         {"camera": "7scenes"},
         {"intrinsics": "585,585,320,240", "depth_scale": 1000, "params": {"cell_size": 0.05}},
     ]}),
@@ -345,8 +347,8 @@ class MapSummary(BaseModel):
     """The map's scene in a few numbers: what grew, and the ids that stay."""
 
     model_config = ConfigDict(json_schema_extra={"examples": [{
-        "walls": 2, "objects": 3, "wall_ids": ["wall-0", "wall-1"],
-        "object_ids": ["object-0", "object-1", "object-2"], "floor_height": -1.395,
+        "walls": 2, "objects": 3, "wall_ids": ["wall_0", "wall_1"],
+        "object_ids": ["object_0", "object_1", "object_2"], "floor_height": -1.395,
         "ceiling_height": None, "warnings": []}]})
 
     walls: int = Field(description="Walls (axis-aligned and oblique).")
@@ -354,8 +356,8 @@ class MapSummary(BaseModel):
     wall_ids: list[str] = Field(description="The walls' element ids; stable across appends.")
     object_ids: list[str] = Field(description="The objects' element ids; stable across appends.")
     floor_height: float = Field(description="Aligned z of the floor, m.")
-    ceiling_height: float | None = Field(description="Aligned z of the ceiling, m; null when "
-                                                     "none was found.")
+    ceiling_height: float | None = Field(None, description="Aligned z of the ceiling, m; "
+                                                           "null when none was found.")
     warnings: list[str] = Field(description="The scene's warnings.")
 
 
@@ -381,10 +383,10 @@ class Map(BaseModel):
         "expires_at": "2026-12-14T09:00:04.2Z",
         "read": {"intrinsics": "585,585,320,240", "depth_scale": 1000.0},
         "params": {},
-        "summary": {"walls": 2, "objects": 3, "wall_ids": ["wall-0", "wall-1"],
-                    "object_ids": ["object-0", "object-1", "object-2"],
+        "summary": {"walls": 2, "objects": 3, "wall_ids": ["wall_0", "wall_1"],
+                    "object_ids": ["object_0", "object_1", "object_2"],
                     "floor_height": -1.395, "ceiling_height": None, "warnings": []},
-        "scene": None,
+        "scene": None, "warning": None,
         "links": {"self": f"/v1/maps/{EXAMPLE_MAP_ID}",
                   "frames": f"/v1/maps/{EXAMPLE_MAP_ID}/frames",
                   "exports": {"glb": f"/v1/maps/{EXAMPLE_MAP_ID}/exports/glb"}},
@@ -409,11 +411,14 @@ class Map(BaseModel):
                                        "of the poses: in GET /v1/maps/{map_id}, once "
                                        "structure is found; null elsewhere."}),
     ] = None
+    warning: str | None = Field(None, description="In an append's answer: why the scene "
+                                "stayed as it was (no room found in the frames yet, say); "
+                                "null otherwise.")
     links: MapLinks
 
     @classmethod
     def from_record(cls, record: MapRecord, base: str, formats: list[str], expires_at: float,
-                    scene: dict[str, Any] | None = None) -> Map:
+                    scene: dict[str, Any] | None = None, warning: str | None = None) -> Map:
         """The API view of a stored map (``scene`` given by GET only)."""
         url = f"{base}/v1/maps/{record.id}"
         created, updated, expires = (_iso(record.created_at), _iso(record.updated_at),
@@ -425,7 +430,7 @@ class Map(BaseModel):
             read=MapReadOptions(**record.request.get("read", {})),
             params=record.request.get("params", {}),
             summary=MapSummary(**record.summary) if record.summary else None,
-            scene=scene,
+            scene=scene, warning=warning,
             links=MapLinks(self_=url, frames=f"{url}/frames",
                            exports={f: f"{url}/exports/{f}" for f in formats}),
         )

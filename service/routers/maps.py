@@ -51,10 +51,11 @@ def _maps(state: ServiceState) -> Maps:
     return maps
 
 
-def _map(state: ServiceState, record: MapRecord, scene: dict[str, Any] | None = None) -> Map:
+def _map(state: ServiceState, record: MapRecord, scene: dict[str, Any] | None = None,
+         warning: str | None = None) -> Map:
     maps = _maps(state)
     return Map.from_record(record, state.settings.public_url or "", state.jobs.formats(),
-                           maps.expires_at(record), scene)
+                           maps.expires_at(record), scene, warning)
 
 
 def _problem(exc: Exception) -> ApiProblem:
@@ -242,8 +243,8 @@ async def append_map_frame(map_id: str, request: Request, state: State,
     finally:
         await form.close()
     headers = {"Server-Timing": server_timing(appended.timings_ms)}
-    return JSONResponse(_map(state, appended.record).model_dump(mode="json", by_alias=True),
-                        headers=headers)
+    body = _map(state, appended.record, warning=appended.warning)
+    return JSONResponse(body.model_dump(mode="json", by_alias=True), headers=headers)
 
 
 @router.get("/{map_id}/exports/{format}", summary="Download an export of a map",

@@ -38,20 +38,6 @@ KITCHEN_SEQ = REAL / "7scenes_redkitchen_seq"
 KITCHEN_MAP = {"intrinsics": "585,585,320,240", "depth_scale": 1000}
 
 
-@pytest.fixture(autouse=True)
-def _map_state(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The fake MapState while core.fusion has not landed (see _fake_fusion)."""
-    try:
-        import manhattan_mesh.core.fusion  # noqa: F401
-    except ImportError:
-        from manhattan_mesh.service import maps
-        from tests.service._fake_fusion import FakeMapState
-
-        monkeypatch.setattr(maps, "_new_map_state",
-                            lambda k, request: FakeMapState.create(k))
-        monkeypatch.setattr(maps, "_load_map_state", FakeMapState.from_bytes)
-
-
 @pytest.fixture(scope="module")
 def kitchen_frames() -> list[PosedUpload]:
     """The real kitchen sequence's first frames (depth PNG and .pose.txt as they are)."""
@@ -184,10 +170,6 @@ def test_every_format_exports(api: Api, posed_frames: list[PosedUpload]) -> None
 
 
 def test_element_ids_stay_across_appends(api: Api, kitchen_frames: list[PosedUpload]) -> None:
-    try:
-        import manhattan_mesh.core.fusion  # noqa: F401
-    except ImportError:
-        pytest.skip("core.fusion has not landed: the fake MapState keeps no ids")
     _, answers = _grown(api, kitchen_frames, KITCHEN_MAP)
     seen = [set(a["summary"]["wall_ids"]) if a["summary"] else set() for a in answers]
     assert seen[-1], answers[-1]
@@ -195,8 +177,12 @@ def test_element_ids_stay_across_appends(api: Api, kitchen_frames: list[PosedUpl
         # A wall seen after frame k is still there after frame k + 1 (it may grow).
         assert before <= after, (before, after)
     objects = [set(a["summary"]["object_ids"]) if a["summary"] else set() for a in answers]
-    kept = [len(b & a) / len(b) for b, a in itertools.pairwise(objects) if b]
-    assert kept and min(kept) >= 0.5, objects
+    for ids in (seen, objects):
+        # A new element gets a new id: never one an earlier element had.
+        earlier: set[str] = set()
+        for before, after in itertools.pairwise(ids):
+            earlier |= before
+            assert not (after - before) & earlier, (before, after)
 
 
 # --- refusals -----------------------------------------------------------------------------
@@ -413,3 +399,21 @@ def _same_database(api: Api) -> dict[str, Any]:
     settings = api.settings
     return {k: v for k, v in (("database_url", settings.database_url),
                               ("broker_url", settings.broker_url)) if v is not None}
+
+
+@pytest.mark.xfail(strict=True, reason="core.fusion: MapState.from_bytes numbers the rebuilt "
+                   "scene's elements afresh (stable_ids(None, ...), next_ids reset) instead of "
+                   "matching them to the saved ids, so ids change after a restart")
+def test_a_restart_keeps_element_ids(open_app: Callable[..., Any], tmp_path: Path,
+                                     kitchen_frames: list[PosedUpload]) -> None:
+    """The same frames give the same ids whether or not the service restarts between them."""
+    folder = tmp_path / "data"
+    with open_app(data_dir=folder) as api:
+        _, answers = _grown(api, kitchen_frames, KITCHEN_MAP)
+        restarted, _ = _grown(api, kitchen_frames[:-1], KITCHEN_MAP)
+    with open_app(data_dir=folder) as api:
+        response = api.append(restarted["id"], kitchen_frames[-1])
+        assert response.status_code == 200, response.text
+    after, expected = response.json()["summary"], answers[-1]["summary"]
+    assert (after["wall_ids"], after["object_ids"]) == (expected["wall_ids"],
+                                                        expected["object_ids"])

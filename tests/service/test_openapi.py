@@ -154,6 +154,8 @@ def test_operation_ids_are_the_route_names(document: dict[str, Any]) -> None:
         "create_reconstruction", "list_reconstructions", "get_reconstruction",
         "delete_reconstruction", "get_export", "get_viewer", "get_formats", "get_cameras",
         "healthz", "readyz", "metrics",
+        "create_map", "list_maps", "get_map", "delete_map", "append_map_frame",
+        "get_map_export",
     ])
 
 
@@ -203,6 +205,53 @@ def test_upload_is_multipart_with_the_cli_options_and_every_parameter(
         assert properties[name]["default"] == getattr(Parameters(), name)
         assert properties[name]["description"]
     assert set(properties) == {"file", *READ_FIELDS, "gravity", "params", *Parameters.names()}
+
+
+def test_maps_are_documented(document: dict[str, Any], schemas: dict[str, Any]) -> None:
+    """Open (JSON), append (multipart: the file and its pose), read, export, list, delete."""
+    create = operation(document, "create_map")
+    assert create["requestBody"]["content"]["application/json"]["schema"] == {
+        "$ref": f"{SCHEMAS}MapCreate"}
+    assert {"201", "401", "409", "415", "422"} <= set(create["responses"])
+    assert set(create["responses"]["201"]["links"]) == {
+        "GetMap", "AppendMapFrame", "GetMapExport", "DeleteMap"}
+    properties = schemas["MapCreate"]["properties"]
+    assert {*READ_FIELDS, "params", *Parameters.names()} == set(properties)
+    assert schemas["MapCreate"]["additionalProperties"] is False
+
+    append = operation(document, "append_map_frame")
+    form = append["requestBody"]["content"]["multipart/form-data"]
+    assert form["schema"] == {"$ref": f"{SCHEMAS}MapFrameUpload"}
+    frame = schemas["MapFrameUpload"]
+    assert frame["required"] == ["file", "pose"]
+    assert frame["properties"]["file"]["format"] == "binary"
+    assert "16 numbers, row-major" in frame["properties"]["pose"]["description"]
+    assert {"200", "404", "409", "413", "415", "422", "503"} <= set(append["responses"])
+    assert "Server-Timing" in append["responses"]["200"]["headers"]
+    for operation_id in ("create_map", "list_maps", "get_map", "delete_map",
+                         "append_map_frame", "get_map_export"):
+        found = operation(document, operation_id)
+        assert found["summary"] and found["description"] and found["tags"] == ["maps"]
+        assert "404" in found["responses"] or operation_id in ("create_map", "list_maps")
+
+    export, job_export = operation(document, "get_map_export"), operation(document, "get_export")
+    assert export["responses"]["200"]["content"] == job_export["responses"]["200"]["content"]
+    parameters = {p["name"]: p for p in export["parameters"]}
+    assert {p["name"] for p in job_export["parameters"]} - {"job_id"} <= set(parameters)
+    assert parameters["frame"]["schema"]["default"] == "world"
+    assert "world" in parameters["frame"]["schema"]["enum"]
+
+
+def test_the_example_frame_is_a_frame_a_map_reads(schemas: dict[str, Any]) -> None:
+    from manhattan_mesh.core.inputs import DepthFrame
+    from manhattan_mesh.core.readers import read_input
+
+    example = schemas["MapFrameUpload"]["examples"][0]
+    camera = schemas["MapCreate"]["examples"][0]
+    frame = read_input(example["file"].encode(), name="example.pgm",
+                       intrinsics=camera["intrinsics"], depth_scale=camera["depth_scale"])
+    assert isinstance(frame, DepthFrame) and frame.shape == (60, 80)
+    frame.intrinsics.check_image(*frame.shape)
 
 
 def _subcommand(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
@@ -282,6 +331,17 @@ def test_responses_validate_against_their_components(
             ("Problem", client.get(f"{finished_job['links']['self']}/exports/nope").json()),
         ]
         cameras = client.get("/v1/cameras").json()
+        opened = client.post("/v1/maps", json={"camera": "7scenes"})
+        assert opened.status_code == 201, opened.text
+        map_id = opened.json()["id"]
+        checks += [
+            ("Map", opened.json()),
+            ("Map", client.get(f"/v1/maps/{map_id}").json()),
+            ("MapList", client.get("/v1/maps").json()),
+            ("Problem", client.get("/v1/maps/nope").json()),
+            ("Problem", client.get(f"/v1/maps/{map_id}/exports/glb").json()),
+        ]
+        assert client.delete(f"/v1/maps/{map_id}").status_code == 204
     for component, body in checks:
         validator_for(document, component).validate(body)
     for camera in cameras:
@@ -291,9 +351,9 @@ def test_responses_validate_against_their_components(
 def test_schemas_carry_valid_examples(document: dict[str, Any], schemas: dict[str, Any]) -> None:
     ours = [n for n in schemas if not n.startswith(WITHOUT_EXAMPLES_PREFIX)]
     assert {"Job", "JobList", "Problem", "FormatInfo", "CameraInfo", "Formats",
-            "ReconstructionUpload"} <= set(ours)
+            "ReconstructionUpload", "Map", "MapList", "MapCreate", "MapFrameUpload"} <= set(ours)
     for name in ours:
-        if name == "ReconstructionUpload":
+        if name in ("ReconstructionUpload", "MapFrameUpload"):
             assert schemas[name].get("examples"), name
             continue
         examples = schemas[name].get("examples")
@@ -417,3 +477,56 @@ def test_a_generated_client_reconstructs_a_real_frame(client_package: Any,
         with zipfile.ZipFile(io.BytesIO(usdz_bytes)) as archive:
             assert archive.testzip() is None
             assert archive.namelist()[0].endswith((".usdc", ".usda"))
+
+
+KITCHEN_SEQ = REAL / "7scenes_redkitchen_seq"
+
+
+def test_a_generated_client_streams_frames_into_a_map(client_package: Any,
+                                                      server: LiveServer) -> None:
+    if not KITCHEN_SEQ.is_dir():
+        pytest.skip(f"no real sequence at {KITCHEN_SEQ}")
+
+    def load(name: str) -> Any:
+        return importlib.import_module(f"{CLIENT_PACKAGE}.{name}")
+
+    create, append = load("api.maps.create_map"), load("api.maps.append_map_frame")
+    get, export = load("api.maps.get_map"), load("api.maps.get_map_export")
+    delete = load("api.maps.delete_map")
+    models, types = load("models"), load("types")
+    frames = sorted(KITCHEN_SEQ.glob("frame-*.depth.png"))[:3]
+    with client_package.Client(base_url=server.base_url, raise_on_unexpected_status=True,
+                               timeout=httpx.Timeout(60.0)) as client:
+        opened = create.sync_detailed(client=client, body=models.MapCreate(
+            intrinsics=KITCHEN_FIELDS["intrinsics"],
+            depth_scale=float(KITCHEN_FIELDS["depth_scale"])))
+        assert opened.status_code == 201, opened.content
+        map_ = opened.parsed
+        assert isinstance(map_, models.Map) and map_.frames == 0
+        for n, depth in enumerate(frames, start=1):
+            pose = depth.with_name(depth.name.replace(".depth.png", ".pose.txt")).read_text()
+            with open(depth, "rb") as file:
+                body = models.MapFrameUpload(
+                    file=types.File(payload=file, file_name=depth.name, mime_type="image/png"),
+                    pose=pose)
+                answer = append.sync_detailed(map_.id, client=client, body=body)
+            assert answer.status_code == 200, answer.content
+            assert isinstance(answer.parsed, models.Map) and answer.parsed.frames == n
+        got = get.sync(map_.id, client=client)
+        assert isinstance(got, models.Map) and got.frames == len(frames)
+        assert isinstance(got.summary, models.MapSummary) and got.summary.walls >= 1
+        # The scene comes back typed, through the Scene component, as a job's does.
+        assert isinstance(got.scene, models.Scene)
+        assert [w.id for w in got.scene.walls] == got.summary.wall_ids[:len(got.scene.walls)]
+
+        glb = export.sync_detailed(map_.id, "glb", client=client)
+        assert glb.status_code == 200
+        assert glb.parsed.payload.read()[:4] == b"glTF"
+        bad = append.sync_detailed(map_.id, client=client, body=models.MapFrameUpload(
+            file=types.File(payload=io.BytesIO(frames[0].read_bytes()),
+                            file_name=frames[0].name), pose="1 2 3"))
+        assert bad.status_code == 422 and isinstance(bad.parsed, models.Problem)
+        assert f"frame {len(frames) + 1}" in bad.parsed.detail
+        assert delete.sync_detailed(map_.id, client=client).status_code == 204
+        missing = get.sync_detailed(map_.id, client=client)
+        assert missing.status_code == 404 and isinstance(missing.parsed, models.Problem)
