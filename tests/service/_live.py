@@ -305,3 +305,25 @@ def wait_for_job(client: httpx.Client, job_id: str, timeout: float = 120.0,
         if time.monotonic() > deadline:
             raise AssertionError(f"job {job_id} still {job['status']} after {timeout:g} s")
         time.sleep(interval)
+
+
+# --- map sessions ----------------------------------------------------------------------
+
+#: The real kitchen sequence: 49 frames, depth PNGs (mm) and 7-Scenes .pose.txt files.
+KITCHEN_SEQ = REAL / "7scenes_redkitchen_seq"
+#: The map-opening body of that sequence's camera.
+KITCHEN_MAP = {"intrinsics": "585,585,320,240", "depth_scale": 1000}
+
+
+def kitchen_sequence(n: int | None = None) -> list[tuple[Path, str]]:
+    """The first ``n`` frames of the real sequence: (depth PNG, pose text)."""
+    depths = sorted(KITCHEN_SEQ.glob("frame-*.depth.png"))[:n]
+    return [(d, d.with_name(d.name.replace(".depth.png", ".pose.txt")).read_text())
+            for d in depths]
+
+
+def append_frame(client: httpx.Client, map_id: str, depth: Path, pose: str) -> httpx.Response:
+    """POST one posed depth frame to a map."""
+    with open(depth, "rb") as file:
+        return client.post(f"/v1/maps/{map_id}/frames", files={"file": (depth.name, file)},
+                           data={"pose": pose})

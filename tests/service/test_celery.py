@@ -22,8 +22,12 @@ import pytest
 from tests.service._live import (
     KITCHEN,
     KITCHEN_FIELDS,
+    KITCHEN_MAP,
+    KITCHEN_SEQ,
     LiveServer,
     Worker,
+    append_frame,
+    kitchen_sequence,
     start_server,
     start_worker,
     upload,
@@ -165,3 +169,36 @@ def test_a_database_restart_makes_the_service_unready_then_recover(
         postgres.restart_under(client)
         job = wait_for_job(client, upload(client, KITCHEN, KITCHEN_FIELDS).json()["id"])
         assert job["status"] == "succeeded", job["error"]
+
+
+def test_a_map_is_served_by_either_api_and_survives_their_restart(cluster: Cluster) -> None:
+    """Appends run on the API processes (no worker), exports too; the map is in PostgreSQL
+    and the shared data folder, so both APIs restarted still serve it."""
+    if not KITCHEN_SEQ.is_dir():
+        pytest.skip(f"no real sequence at {KITCHEN_SEQ}")
+    frames = kitchen_sequence(4)
+    a, b = cluster.apis
+    with a.client() as client_a, b.client() as client_b:
+        opened = client_a.post("/v1/maps", json=KITCHEN_MAP)
+        assert opened.status_code == 201, opened.text
+        map_id = opened.json()["id"]
+        assert append_frame(client_a, map_id, *frames[0]).status_code == 200
+        answer = append_frame(client_b, map_id, *frames[1])
+        assert answer.status_code == 200, answer.text
+        assert answer.json()["frames"] == 2
+        before = client_a.get(f"/v1/maps/{map_id}").json()
+        assert before["frames"] == 2 and before["scene"]["walls"]
+    for api in cluster.apis:
+        api.stop()
+    data = Path(cluster.env["MANHATTAN_MESH_DATA_DIR"])
+    again = [start_server(data, workers=1, env=cluster.env) for _ in range(2)]
+    cluster.apis += again  # stopped with the cluster
+    with again[0].client() as client_a, again[1].client() as client_b:
+        after = client_b.get(f"/v1/maps/{map_id}").json()
+        assert (after["frames"], after["scene"]) == (2, before["scene"])
+        answer = append_frame(client_a, map_id, *frames[2])
+        assert answer.status_code == 200 and answer.json()["frames"] == 3, answer.text
+        glb = client_b.get(f"/v1/maps/{map_id}/exports/glb")
+        assert glb.status_code == 200 and glb.content[:4] == b"glTF"
+    for worker in cluster.workers:  # maps never reach the workers
+        assert map_id not in worker.log()

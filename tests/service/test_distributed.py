@@ -9,6 +9,7 @@ real kitchen frame.
 
 from __future__ import annotations
 
+import concurrent.futures
 import signal
 import time
 from collections.abc import Iterator
@@ -19,7 +20,11 @@ import pytest
 from tests.service._live import (
     KITCHEN,
     KITCHEN_FIELDS,
+    KITCHEN_MAP,
+    KITCHEN_SEQ,
     LiveServer,
+    append_frame,
+    kitchen_sequence,
     start_server,
     upload,
     wait_for_job,
@@ -130,3 +135,56 @@ def test_processes_share_the_queue(pair: tuple[LiveServer, LiveServer]) -> None:
               for name, server in (("a", a), ("b", b))}
     assert set(ids) == ran_on["a"] | ran_on["b"]
     assert ran_on["a"] and ran_on["b"], ran_on
+
+
+def test_a_map_is_shared_by_both_processes_and_survives_their_restart(
+        postgres: PostgresServer, tmp_path: Path) -> None:
+    """Appends on A and on B (at once, too: one at a time across processes), both
+    restarted, the map still there and growing."""
+    if not KITCHEN_SEQ.is_dir():
+        pytest.skip(f"no real sequence at {KITCHEN_SEQ}")
+    frames = kitchen_sequence(7)
+    env = {"MANHATTAN_MESH_DATABASE_URL": postgres.database()}
+    data = tmp_path / "shared-data"
+    a, b = start_server(data, workers=1, env=env), start_server(data, workers=1, env=env)
+    try:
+        with a.client() as client_a, b.client() as client_b:
+            opened = client_a.post("/v1/maps", json=KITCHEN_MAP)
+            assert opened.status_code == 201, opened.text
+            map_id = opened.json()["id"]
+            for depth, pose in frames[:2]:
+                assert append_frame(client_a, map_id, depth, pose).status_code == 200
+            seen = client_b.get(f"/v1/maps/{map_id}").json()
+            assert seen["frames"] == 2 and seen["scene"]["walls"], seen
+            answer = append_frame(client_b, map_id, *frames[2])
+            assert answer.status_code == 200, answer.text
+            assert answer.json()["frames"] == 3
+            assert client_a.get(f"/v1/maps/{map_id}").json()["frames"] == 3
+            with concurrent.futures.ThreadPoolExecutor(2) as pool:
+                both = list(pool.map(lambda c, f: append_frame(c, map_id, *f),
+                                     (client_a, client_b), frames[3:5]))
+            assert [r.status_code for r in both] == [200, 200], [r.text for r in both]
+            assert sorted(r.json()["frames"] for r in both) == [4, 5]
+            before = client_b.get(f"/v1/maps/{map_id}").json()
+    finally:
+        b.stop()
+        a.stop()
+    a, b = start_server(data, workers=1, env=env), start_server(data, workers=1, env=env)
+    try:
+        with a.client() as client_a, b.client() as client_b:
+            after = client_a.get(f"/v1/maps/{map_id}").json()
+            assert (after["frames"], after["revision"], after["scene"]) == (
+                5, before["revision"], before["scene"])
+            answer = append_frame(client_b, map_id, *frames[5])
+            assert answer.status_code == 200, answer.text
+            assert answer.json()["frames"] == 6
+            glb = client_a.get(f"/v1/maps/{map_id}/exports/glb")
+            assert glb.status_code == 200 and glb.content[:4] == b"glTF"
+            assert client_b.get(f"/v1/maps/{map_id}/exports/glb").headers["etag"] == \
+                glb.headers["etag"]
+            assert client_b.delete(f"/v1/maps/{map_id}").status_code == 204
+            assert client_a.get(f"/v1/maps/{map_id}").status_code == 404
+            assert not (data / "maps" / map_id).exists()
+    finally:
+        b.stop()
+        a.stop()
