@@ -209,6 +209,9 @@ class SqlJobStore:
     CLAIM_LOCK = ""
     #: Errors a unique index raises.
     INTEGRITY_ERRORS: tuple[type[BaseException], ...] = ()
+    #: Statements around a commit that need not wait for the disk (:meth:`update_map`).
+    RELAXED_BEGIN: tuple[str, ...] = ()
+    RELAXED_END: tuple[str, ...] = ()
 
     def __init__(self, locator: str, data_dir: Path) -> None:
         self.locator = locator
@@ -499,27 +502,44 @@ class SqlJobStore:
 
     def get_map(self, map_id: str, owner: str | None = None,
                 touch: float | None = None) -> MapRecord | None:
-        """The map, or None (also another owner's); with ``touch``, ``used_at`` set to it."""
+        """The map, or None (also another owner's); with ``touch``, ``used_at`` set to it
+        (committed without waiting for the disk, as :meth:`update_map`'s)."""
         with self._connect() as db:
             if touch is None:
                 row = db.execute("SELECT * FROM maps WHERE id = ?", (map_id,)).fetchone()
             else:
+                for statement in self.RELAXED_BEGIN:
+                    db.execute(statement)
                 row = db.execute("UPDATE maps SET used_at = ? WHERE id = ? AND owner = ? "
                                  "RETURNING *", (touch, map_id, owner)).fetchone()
+                for statement in self.RELAXED_END:
+                    db.execute(statement)
         if row is None or (owner is not None and row["owner"] != owner):
             return None
         return _map_record(row)
 
     def update_map(self, map_id: str, frames: int, revision: int,
                    summary: dict[str, Any] | None, now: float) -> MapRecord | None:
-        """Record an append; None when the map is gone (deleted meanwhile)."""
+        """Record an append; None when the map is gone (deleted meanwhile).
+
+        The commit does not wait for the disk (SQLite ``synchronous = NORMAL``
+        in WAL mode, PostgreSQL ``synchronous_commit = off``): waiting was 24 ms
+        of an append's median and 400 ms at worst. A power cut may lose the
+        last appends' rows, never the database; the map's state file, which
+        holds its frame count too, is then ahead, and the next append records
+        the state's count.
+        """
         with self._connect() as db:
+            for statement in self.RELAXED_BEGIN:
+                db.execute(statement)
             row = db.execute(
                 "UPDATE maps SET frames = ?, revision = ?, summary_json = ?, updated_at = ?, "
                 "used_at = ? WHERE id = ? RETURNING *",
                 (frames, revision, json.dumps(summary, sort_keys=True) if summary else None,
                  now, now, map_id),
             ).fetchone()
+            for statement in self.RELAXED_END:
+                db.execute(statement)
         return _map_record(row) if row is not None else None
 
     def list_maps(self, owner: str, limit: int, after: int = 0) -> builtins.list[MapRecord]:
@@ -573,10 +593,27 @@ class JobStore(SqlJobStore):
     BEGIN = "BEGIN IMMEDIATE"
     GREATEST = "MAX"
     INTEGRITY_ERRORS = (sqlite3.IntegrityError,)
+    # For this connection only (each statement opens its own).
+    RELAXED_BEGIN = ("PRAGMA synchronous = NORMAL",)
 
     def __init__(self, database: Path, data_dir: Path) -> None:
         super().__init__(str(database), data_dir)
         self.database = Path(database)
+        self._keeper: sqlite3.Connection | None = None
+
+    def initialise(self) -> None:
+        super().initialise()
+        # One connection held open while the store is: each statement's own connection
+        # is then never the last to close, and closing the last one checkpoints the WAL
+        # and waits for the disk (20 ms a statement here; 0.2 ms with this one open).
+        if self._keeper is None:
+            self._keeper = sqlite3.connect(self.database, check_same_thread=False)
+            self._keeper.execute("SELECT 1 FROM jobs LIMIT 1").fetchall()  # opens the WAL
+
+    def close(self) -> None:
+        if self._keeper is not None:
+            self._keeper.close()
+            self._keeper = None
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -633,6 +670,9 @@ class PostgresJobStore(SqlJobStore):
     """
 
     CLAIM_LOCK = " FOR UPDATE SKIP LOCKED"
+    # SET LOCAL: for this transaction only, not the pooled connection's next ones.
+    RELAXED_BEGIN = ("BEGIN", "SET LOCAL synchronous_commit = off")
+    RELAXED_END = ("COMMIT",)
     #: Idle connections kept for the next statement. Opening one costs the server a
     #: new backend process (~10 ms of its CPU): a new connection per statement was
     #: a third of a job's CPU in the distributed mode.
