@@ -172,3 +172,52 @@ def test_map_server_watch(server: str, tmp_path: Path) -> None:
     index_after = {m["name"]: m for m in json.loads((maps / "index.json").read_text())["maps"]}
     assert index_after[stems[KITCHEN.name]]["job_id"] == kitchen_job
     assert (incoming / "done" / KITCHEN.name).exists() and not (incoming / KITCHEN.name).exists()
+
+
+# --- stream_map.py ------------------------------------------------------------------
+
+KITCHEN_SEQ = REAL / "7scenes_redkitchen_seq"
+#: Frames the example streams in its test (of 49): enough for walls and objects.
+STREAMED_FRAMES = 8
+
+
+def _stream(server: str, folder: Path, out: Path, *extra: str
+            ) -> subprocess.CompletedProcess[str]:
+    return _run([sys.executable, str(EXAMPLES / "stream_map.py"), "--url", server,
+                 str(folder), "--intrinsics", KITCHEN_INTRINSICS,
+                 "--depth-scale", KITCHEN_DEPTH_SCALE, "--out", str(out), *extra])
+
+
+@pytest.mark.skipif(not KITCHEN_SEQ.is_dir(), reason=f"no real sequence at {KITCHEN_SEQ}")
+def test_stream_map_streams_the_kitchen_sequence(server: str, tmp_path: Path) -> None:
+    done = _stream(server, KITCHEN_SEQ, tmp_path / "out", "--limit", str(STREAMED_FRAMES))
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    map_id = lines[0].removeprefix("opened map ")
+    appends = [line for line in lines if line.startswith("frame-")]
+    assert [int(line.split()[2]) for line in appends] == list(range(1, STREAMED_FRAMES + 1))
+    assert all(" ms " in line and "walls" in line and "objects" in line for line in appends)
+    assert "+wall_0" in done.stdout  # ids as they come
+    assert f"{STREAMED_FRAMES} appends: median" in done.stdout
+    _assert_glb(tmp_path / "out" / "scene.glb")
+    state = httpx.get(f"{server}/v1/maps/{map_id}").json()
+    assert state["frames"] == STREAMED_FRAMES
+    walls = next(line for line in lines if line.startswith("walls:"))
+    assert walls == f"walls:   {', '.join(state['summary']['wall_ids'])}"
+
+
+@pytest.mark.skipif(not KITCHEN_SEQ.is_dir(), reason=f"no real sequence at {KITCHEN_SEQ}")
+def test_stream_map_stops_at_a_bad_pose_naming_the_frame(server: str, tmp_path: Path) -> None:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for depth in sorted(KITCHEN_SEQ.glob("frame-*.depth.png"))[:2]:
+        shutil.copy(depth, folder)
+        shutil.copy(depth.with_name(depth.name.replace(".depth.png", ".pose.txt")), folder)
+    second = sorted(folder.glob("*.pose.txt"))[1]
+    second.write_text("2 0 0 0\n0 2 0 0\n0 0 2 0\n0 0 0 1\n")  # scaled: no rigid motion
+    done = _stream(server, folder, tmp_path / "out")
+    assert done.returncode == 1
+    assert "frames   1" in done.stdout
+    name = second.name.removesuffix(".pose.txt")
+    assert f"{name} was refused" in done.stderr
+    assert f"pose of frame 2 ({name}.depth.png)" in done.stderr, done.stderr
