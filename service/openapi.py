@@ -3,6 +3,9 @@
 - ``ReconstructionUpload`` is the multipart form of ``POST /v1/reconstructions``:
   the file, the reading options and every core parameter, named as on the
   command line (``manhattan_mesh.cli``) and described from ``core.params``.
+- ``MapFrameUpload`` is the multipart form of ``POST /v1/maps/{map_id}/frames``:
+  the depth file and its ``pose`` (16 numbers, row-major); its example is a
+  real frame (an ascii PGM) that a map of ``MapCreate``'s first example reads.
 - ``Scene`` is the contract's JSON Schema (``core/schema/scene-v1.schema.json``),
   its ``$defs`` hoisted into components named ``Scene<Name>``, so the
   document has one source of truth for the scene. Each component's ``title``
