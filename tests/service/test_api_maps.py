@@ -30,8 +30,10 @@ from tests.service.conftest import (
     Api,
     PosedUpload,
     assert_problem,
+    depth_png,
     ply_bytes,
 )
+from tests.service.hostile import _png_declaring, _png_zip_bomb
 
 KITCHEN_SEQ = REAL / "7scenes_redkitchen_seq"
 #: The 7-Scenes depth camera, px, and its millimetre depth.
@@ -237,6 +239,25 @@ def test_a_frame_that_is_no_depth_map_is_refused(api: Api,
     assert_problem(api.post(url, data=pose), 415, "unsupported_media_type")
     assert_problem(api.post(url, json={"pose": "1"}), 415, "unsupported_media_type")
     assert api.get(f"/v1/maps/{opened['id']}").json()["frames"] == 0
+
+
+def test_a_frame_is_checked_before_it_is_decoded(open_app: Callable[..., Any],
+                                                posed_frames: list[PosedUpload]) -> None:
+    """Frames are decoded in the API process: the readers' header checks come first."""
+    with open_app(max_pixels=1_000_000) as api:
+        opened = api.open_map()
+        url = f"/v1/maps/{opened['id']}/frames"
+        pose = {"pose": posed_frames[0].pose}
+        declared = _png_declaring(100_000, 100_000)  # 10^10 pixels in a few bytes
+        assert_problem(api.post(url, files={"file": ("huge.png", declared)}, data=pose),
+                       413, "input_too_large")
+        bomb = _png_zip_bomb()  # 16 M zero pixels in ~30 kB: over the limit, never decoded
+        assert_problem(api.post(url, files={"file": ("bomb.png", bomb)}, data=pose),
+                       413, "input_too_large")
+        small = depth_png(np.full((16, 16), 2.0))  # readable, but not this camera's image
+        assert_problem(api.post(url, files={"file": ("small.png", small)}, data=pose),
+                       422, "invalid_input", "principal point")
+        assert api.append(opened["id"], posed_frames[0]).status_code == 200
 
 
 @pytest.mark.parametrize(("body", "status", "code", "fragment"), [
