@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, Field
 
@@ -27,7 +27,6 @@ from manhattan_mesh.core.options import (
     DEFAULT_ROBOT_MAX_HEIGHT,
     DEFAULT_ROBOT_MIN_HEIGHT,
     DEFAULT_THICKNESS,
-    FRAMES,
     MAX_MAP_RESOLUTION,
     MAX_ROBOT_HEIGHT,
     MAX_THICKNESS,
@@ -125,7 +124,10 @@ def parse_upload_form(fields: dict[str, str]) -> dict[str, Any]:
 class ExportQuery(BaseModel):
     """The query of an export: what to export, in which frame (``ExportOptions``)."""
 
-    frame: Frame = Field("input", description="input (overlays the upload) or aligned (z up)")
+    frame: Frame | None = Field(
+        None, description="input (overlays the upload), aligned (z up), or world (the frame of "
+        "a posed sequence's poses, which is its input frame); default: world for a sequence, "
+        "input otherwise")
     include: Include = Field("both", description="structure, objects or both")
     detail: Detail = Field("cuboids", description="objects as cuboids or as detail meshes")
     mtl: bool = Field(True, description="obj: zip the OBJ with its MTL")
@@ -145,24 +147,9 @@ class ExportQuery(BaseModel):
         description="nav2, rosbag: top of the robot's height band above the floor, m "
         "(above robot_min_height)")
 
-    def options(self) -> ExportOptions:
-        return ExportOptions(**self.model_dump())
-
-
-#: Frames a map's export may be in: ``world`` (the poses' world, the default) is a map's
-#: input frame; the core's own frames as for any export.
-MAP_FRAMES: tuple[str, ...] = tuple(dict.fromkeys(("world", *FRAMES)))
-
-
-class MapExportQuery(ExportQuery):
-    """The query of a map's export: as a job's, with the world frame as the default."""
-
-    frame: Literal[MAP_FRAMES] = Field(  # type: ignore[valid-type]
-        "world", description="world (the poses' frame, the map's input frame; the "
-        "default), input (the same for a map) or aligned (the Manhattan frame, z up)")
-
-    def options(self) -> ExportOptions:
+    def options(self, default_frame: Frame = "input") -> ExportOptions:
+        """The export options; ``default_frame`` when the query names no frame (``world``
+        for a posed sequence's job, so that both spellings share one cached export)."""
         values = self.model_dump()
-        if values["frame"] == "world" and "world" not in FRAMES:
-            values["frame"] = "input"  # a map's input frame is the world of its poses
+        values["frame"] = self.frame or default_frame
         return ExportOptions(**values)

@@ -21,6 +21,7 @@ from manhattan_mesh.core.camera import fit_pinhole
 from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
 from manhattan_mesh.core.inputs import DepthFrame, InputData, PointCloud, up_vector
 from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.evidence import ViewEvidence
 from manhattan_mesh.core.pipeline.frame import (
     UpDecision,
     axis_inliers,
@@ -33,7 +34,6 @@ from manhattan_mesh.core.pipeline.frame import (
     validate_frame,
     with_up,
 )
-from manhattan_mesh.core.pipeline.evidence import ViewEvidence
 from manhattan_mesh.core.pipeline.objects import RoomBounds, find_objects
 from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from manhattan_mesh.core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
@@ -231,7 +231,9 @@ def estimate_frame(
         cameras_up=None if evidence is None else evidence.cameras_up[None, :],
     )
     r = canonical_horizontal(with_up(r, up))
-    for _ in range(2):
+    # A map's frame refined from the last one moves little: one pass of the planes.
+    refining = evidence is not None and evidence.initial_frame is not None
+    for _ in range(1 if refining else 2):
         planes = _planes(r, samples, params, tolerance)
         r = refine_with_planes(
             r, samples.points_input, samples.normals_input, planes,

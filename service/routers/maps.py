@@ -18,7 +18,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from manhattan_mesh.core.errors import InvalidInput
 from manhattan_mesh.service.errors import ApiProblem
-from manhattan_mesh.service.forms import MAX_FIELD_BYTES, MAX_FIELDS, MapExportQuery
+from manhattan_mesh.service.forms import MAX_FIELD_BYTES, MAX_FIELDS, ExportQuery
 from manhattan_mesh.service.jobs import Busy, Refused, etag_matches
 from manhattan_mesh.service.maps import (
     MapBusy,
@@ -251,7 +251,7 @@ async def append_map_frame(map_id: str, request: Request, state: State,
             response_class=Response, responses=EXPORT_RESPONSES)
 def get_map_export(
     map_id: str, format: str, state: State, caller: Caller,
-    query: Annotated[MapExportQuery, Query()],
+    query: Annotated[ExportQuery, Query()],
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """The map as it stands, in `format` (every format of GET /v1/formats).
@@ -261,7 +261,8 @@ def get_map_export(
     is a hash of the bytes: it changes only when the export's content does.
     """
     try:
-        export = _maps(state).export(caller, map_id, format, query.options())
+        # A map is a posed sequence: its input frame is the world of its poses.
+        export = _maps(state).export(caller, map_id, format, query.options("world"))
     except _LAYER_ERRORS as exc:
         raise _problem(exc) from None
     state.metrics.exports.labels(format.strip().lower(), export.cache).inc()

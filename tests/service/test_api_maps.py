@@ -139,8 +139,9 @@ def test_an_export_is_cached_and_its_etag_follows_its_bytes(
     again = api.get(url)
     assert again.headers["ETag"] == first.headers["ETag"] and again.content == first.content
     assert api.get(url, headers={"If-None-Match": first.headers["ETag"]}).status_code == 304
-    # The world frame is the map's input frame: the default, and the same bytes.
-    assert api.get(url, params={"frame": "input"}).content == first.content
+    # A map's default frame is the world of its poses.
+    assert api.get(url, params={"frame": "world"}).content == first.content
+    assert api.get(url, params={"frame": "input"}).status_code == 200
     aligned = api.get(url, params={"frame": "aligned"})
     assert aligned.status_code == 200
     assert api.append(opened["id"], posed_frames[2]).status_code == 200
@@ -161,7 +162,7 @@ def test_every_format_exports(api: Api, posed_frames: list[PosedUpload]) -> None
     names = [f["name"] for f in api.get("/v1/formats").json()["exports"]]
     for name in names:
         response = api.get(f"/v1/maps/{opened['id']}/exports/{name}")
-        if name == "labels_png":  # an image of per-pixel labels: a fused map has no pixels
+        if name in ("labels_png", "frame_labels"):  # per pixel: a fused map has no pixels
             assert_problem(response, 422, "invalid_input", "labels")
             continue
         assert response.status_code == 200, (name, response.text)
@@ -171,20 +172,39 @@ def test_every_format_exports(api: Api, posed_frames: list[PosedUpload]) -> None
 # --- element ids ------------------------------------------------------------------------
 
 
+def _elements(scene: dict[str, Any]) -> dict[str, tuple[str, np.ndarray, np.ndarray]]:
+    """id -> (kind, lower, upper): a wall's axis and offset (10 cm either side), an object's
+    box, aligned frame, m."""
+    found = {w["id"]: ("wall " + w["axis"], np.array([w["offset"] - 0.1]),
+                       np.array([w["offset"] + 0.1])) for w in scene["walls"]}
+    for o in scene["objects"]:
+        centre, half = np.array(o["center"]), np.array(o["size"]) / 2
+        found[o["id"]] = ("object", centre - half, centre + half)
+    return found
+
+
 def test_element_ids_stay_across_appends(api: Api, kitchen_frames: list[PosedUpload]) -> None:
-    _, answers = _grown(api, kitchen_frames, KITCHEN_MAP)
-    seen = [set(a["summary"]["wall_ids"]) if a["summary"] else set() for a in answers]
-    assert seen[-1], answers[-1]
-    for before, after in itertools.pairwise(seen):
+    opened = api.open_map(KITCHEN_MAP)
+    walls: list[set[str]] = []
+    seen: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+    for frame in kitchen_frames:
+        answer = api.append(opened["id"], frame)
+        assert answer.status_code == 200, answer.text
+        summary = answer.json()["summary"]
+        walls.append(set(summary["wall_ids"]) if summary else set())
+        scene = api.get(f"/v1/maps/{opened['id']}").json()["scene"]
+        for element_id, (kind, lo, hi) in _elements(scene or {"walls": [], "objects": []}
+                                                    ).items():
+            if element_id in seen:  # an id seen before names the same element still:
+                before_kind, before_lo, before_hi = seen[element_id]  # it grew, or moved a bit
+                assert kind == before_kind, (element_id, kind, before_kind)
+                assert (np.minimum(hi, before_hi) >= np.maximum(lo, before_lo)).all(), (
+                    element_id, (lo, hi), (before_lo, before_hi))
+            seen[element_id] = (kind, lo, hi)
+    assert walls[-1]
+    for before, after in itertools.pairwise(walls):
         # A wall seen after frame k is still there after frame k + 1 (it may grow).
         assert before <= after, (before, after)
-    objects = [set(a["summary"]["object_ids"]) if a["summary"] else set() for a in answers]
-    for ids in (seen, objects):
-        # A new element gets a new id: never one an earlier element had.
-        earlier: set[str] = set()
-        for before, after in itertools.pairwise(ids):
-            earlier |= before
-            assert not (after - before) & earlier, (before, after)
 
 
 # --- refusals -----------------------------------------------------------------------------
@@ -422,9 +442,6 @@ def _same_database(api: Api) -> dict[str, Any]:
                               ("broker_url", settings.broker_url)) if v is not None}
 
 
-@pytest.mark.xfail(strict=True, reason="core.fusion: MapState.from_bytes numbers the rebuilt "
-                   "scene's elements afresh (stable_ids(None, ...), next_ids reset) instead of "
-                   "matching them to the saved ids, so ids change after a restart")
 def test_a_restart_keeps_element_ids(open_app: Callable[..., Any], tmp_path: Path,
                                      kitchen_frames: list[PosedUpload]) -> None:
     """The same frames give the same ids whether or not the service restarts between them."""
