@@ -11,8 +11,11 @@ was opened with, a summary of its scene) and a folder of files::
                          immutable once in place, removed when stale and unused
 
 An append (:meth:`Maps.append`) runs in the request's thread: no job queue
-and no child process, so its cost is the decode, ``MapState.append`` and
-two small file writes. The frame is decoded in this process with the
+and no child process, so its cost is the decode, ``MapState.append``, the
+scene's file when it changed and the row. The state file (``to_bytes``,
+10-15 ms for a kitchen) is written by a writer thread after the answer,
+with the map's lock still held, which the writer then lets go: the next
+request on the map waits for it, in any process. The frame is decoded in this process with the
 uploads' :class:`~core.readers.ReadLimits` (checked from the header before
 decoding). Appends to one map are serialised by an exclusive ``flock`` on
 its lock file, which also holds between API processes sharing the data
@@ -31,6 +34,7 @@ slow export never blocks an append and never loses its files.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import fcntl
@@ -252,6 +256,14 @@ def _new_map_state(intrinsics: Intrinsics, request: dict[str, Any]) -> MapState:
 
 
 @dataclass(frozen=True, slots=True)
+class _Held:
+    """A map's lock, held: this process's thread lock and the flock's descriptor."""
+
+    thread_lock: threading.Lock
+    fd: int
+
+
+@dataclass(frozen=True, slots=True)
 class MapPage:
     """A page of a caller's maps; ``next_cursor`` is None on the last."""
 
@@ -298,6 +310,9 @@ class Maps:
         self._guard = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        #: Writes the states appends leave (after their answers), in order.
+        self._writer = concurrent.futures.ThreadPoolExecutor(
+            max_workers=2, thread_name_prefix="map-writer")
 
     # --- files and locks ---------------------------------------------------------------
 
@@ -307,9 +322,11 @@ class Maps:
     def scene_path(self, map_id: str) -> Path:
         return self.map_dir(map_id) / worker.SCENE_FILE
 
-    @contextlib.contextmanager
-    def _locked(self, map_id: str) -> Iterator[None]:
-        """This map, exclusively: threads here, and every process on the data folder."""
+    def _acquire(self, map_id: str) -> _Held:
+        """This map, exclusively: threads here, and every process on the data folder.
+
+        Released by :meth:`_release`, in this thread or another (the writer's).
+        """
         timeout = self.settings.map_lock_timeout
         started = time.monotonic()
         with self._guard:
@@ -317,19 +334,29 @@ class Maps:
         if not thread_lock.acquire(timeout=timeout):
             raise MapBusy(map_id, timeout)
         try:
-            try:
-                fd = os.open(self.map_dir(map_id) / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
-            except FileNotFoundError:  # its folder is gone: removed meanwhile
-                raise MapNotFound(map_id) from None
-            try:
-                left = max(0.0, timeout - (time.monotonic() - started))
-                if not _flock(fd, fcntl.LOCK_EX, left):
-                    raise MapBusy(map_id, timeout)
-                yield
-            finally:
-                os.close(fd)  # releases the flock
-        finally:
+            fd = os.open(self.map_dir(map_id) / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:  # its folder is gone: removed meanwhile
             thread_lock.release()
+            raise MapNotFound(map_id) from None
+        left = max(0.0, timeout - (time.monotonic() - started))
+        if not _flock(fd, fcntl.LOCK_EX, left):
+            os.close(fd)
+            thread_lock.release()
+            raise MapBusy(map_id, timeout)
+        return _Held(thread_lock, fd)
+
+    @staticmethod
+    def _release(held: _Held) -> None:
+        os.close(held.fd)  # releases the flock
+        held.thread_lock.release()
+
+    @contextlib.contextmanager
+    def _locked(self, map_id: str) -> Iterator[None]:
+        held = self._acquire(map_id)
+        try:
+            yield
+        finally:
+            self._release(held)
 
     def _remove_files(self, map_id: str) -> None:
         """The map's folder, once no request of any process works in it."""
@@ -458,7 +485,9 @@ class Maps:
         pose = parse_pose(pose_text, frame)
         depth = self.read_frame(record, data, name, frame)
         timings = {"decode_ms": 1000 * (time.perf_counter() - started)}
-        with self._locked(map_id):
+        held = self._acquire(map_id)
+        handed = False
+        try:
             waited = time.perf_counter()
             locked = self.store.get_map(map_id, caller)  # as it stands now, under the lock
             if locked is None:
@@ -472,8 +501,6 @@ class Maps:
                 self._forget(map_id)  # half-fused, maybe: read the file again next time
                 raise
             fused = time.perf_counter()
-            folder = self.map_dir(map_id)
-            _write_atomically(folder / STATE_FILE, state.to_bytes())
             revision, summary = locked.revision, locked.summary
             if update.changed:
                 revision += 1
@@ -489,13 +516,35 @@ class Maps:
             if updated is None:  # deleted while it was fused: gone
                 self._forget(map_id)
                 raise MapNotFound(map_id)
-            self._prune_views(folder, keep=None)
+            # The state is written after the answer, still under the lock: the next
+            # request on this map (of any process) waits for it, and reads it whole.
+            self._writer.submit(self._persist, map_id, state, held)
+            handed = True
             saved = time.perf_counter()
+        finally:
+            if not handed:
+                self._release(held)
         timings.update(wait_ms=1000 * (waited - started) - timings["decode_ms"],
                        fuse_ms=1000 * (fused - waited), save_ms=1000 * (saved - fused),
                        total_ms=1000 * (saved - started))
         return Appended(updated, bool(update.changed), getattr(update, "warning", None),
                         {k: round(v, 2) for k, v in timings.items()})
+
+    def _persist(self, map_id: str, state: MapState, held: _Held) -> None:
+        """Write the state an append left, then let the map go (the writer thread).
+
+        A failure is logged and the state forgotten here: the next append reads
+        the file again, a frame behind the answer that was sent.
+        """
+        try:
+            folder = self.map_dir(map_id)
+            _write_atomically(folder / STATE_FILE, state.to_bytes())
+            self._prune_views(folder, keep=None)
+        except Exception:
+            logger.exception("could not write the state of map %s", map_id)
+            self._forget(map_id)
+        finally:
+            self._release(held)
 
     # --- export ------------------------------------------------------------------------
 
@@ -593,9 +642,11 @@ class Maps:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop the sweeper, and write the states appends left (before the store closes)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=10)
+        self._writer.shutdown(wait=True)
 
     def _loop(self) -> None:
         every = min(max(self.settings.map_idle_lifetime / 4, 0.05), SWEEP_MAX_S)
