@@ -169,7 +169,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["Authorization", "X-API-Key", "Content-Type", "Prefer",
                            "Idempotency-Key", "If-None-Match", "X-Request-ID"],
             expose_headers=["Location", "ETag", "Content-Disposition", "X-Request-ID",
-                            "Retry-After", "Preference-Applied"],
+                            "Retry-After", "Preference-Applied", "Server-Timing"],
         )
     app.include_router(reconstructions.router)
     app.include_router(maps.router)

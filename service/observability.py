@@ -68,6 +68,12 @@ class Metrics:
             "manhattan_mesh_exports_total", "Exports served, by format and cache use.",
             ["format", "cache"], registry=self.registry,
         )
+        self.map_append_seconds = Histogram(
+            "manhattan_mesh_map_append_seconds", "Appends to map sessions, by stage (decode, "
+            "wait for the map, fuse, save, total).",
+            ["stage"], registry=self.registry,
+            buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1, 2.5, 5),
+        )
 
     def job_finished(self, status: str, reason: str, seconds: float) -> None:
         self.jobs_finished.labels(status).inc()

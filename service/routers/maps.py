@@ -242,6 +242,8 @@ async def append_map_frame(map_id: str, request: Request, state: State,
             raise _problem(exc) from None
     finally:
         await form.close()
+    for stage, ms in appended.timings_ms.items():
+        state.metrics.map_append_seconds.labels(stage.removesuffix("_ms")).observe(ms / 1000)
     headers = {"Server-Timing": server_timing(appended.timings_ms)}
     body = _map(state, appended.record, warning=appended.warning)
     return JSONResponse(body.model_dump(mode="json", by_alias=True), headers=headers)

@@ -125,6 +125,8 @@ def test_an_append_says_where_its_time_went(api: Api, posed_frames: list[PosedUp
                  response.headers["Server-Timing"].split(","))
     assert set(parts) == {"decode", "wait", "fuse", "save", "total"}
     assert float(parts["total"]) >= float(parts["fuse"]) > 0
+    for stage in parts:  # and in the metrics, by stage
+        assert api.counted("manhattan_mesh_map_append_seconds_count", stage=stage) >= 1
 
 
 def test_an_export_is_cached_and_its_etag_follows_its_bytes(
