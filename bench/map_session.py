@@ -6,8 +6,9 @@ Two streams of posed depth frames, each appended to a fresh map:
   ``../shared/data/real/7scenes_redkitchen_seq``), once, in order;
 - ``long``: ``--appends`` (500) appends of that one room: the same frames
   cycled forth and back, as a robot going to and fro in one room would send
-  them (a synthetic camera turning in a generated room when the real data is
-  absent).
+  them; or, with ``--long-source synthetic`` (and when the real data is
+  absent), the frames of a synthetic 360-degree turn in a generated room
+  (``core.synthetic.posed_sequence``, with its pose noise).
 
 Each stream is run in-process (``MapState.append`` alone, the core's part,
 on frames decoded beforehand) and through HTTP (``POST
@@ -21,6 +22,7 @@ Usage::
 
     python bench/map_session.py
     python bench/map_session.py --appends 500 --rss-every 50 --modes inprocess http
+    python bench/map_session.py --long-source synthetic
 """
 
 from __future__ import annotations
@@ -78,39 +80,41 @@ def _real_frames() -> list[Frame]:
 
 
 def _synthetic_frames(n: int = 36) -> list[Frame]:
-    """A camera turning on the spot (``n`` yaws) in a generated room, 640x480 mm PNGs."""
+    """A camera turning once on the spot in a generated room (``core.synthetic.
+    posed_sequence``, its pose noise included): ``n`` 640x480 millimetre PNGs."""
     from PIL import Image
 
-    from manhattan_mesh.core.synthetic import CameraPose, make_room, render_depth
+    from manhattan_mesh.core.synthetic import make_room, posed_sequence
 
-    room = make_room("rectangular", rng=2)
-    centre = np.mean(np.array(room.footprint), axis=0)
+    sequence, _ = posed_sequence(make_room("rectangular", rng=2), "turn", n, rng=0)
     frames = []
-    for i in range(n):
-        camera = CameraPose((float(centre[0]), float(centre[1]), 1.3), 360.0 * i / n, -20.0)
-        frame, _ = render_depth(room, rng=i, camera=camera)
-        depth_mm = np.round(np.nan_to_num(frame.depth_m) * 1000).astype(np.uint16)
+    for posed in sequence:
+        depth_mm = np.round(np.nan_to_num(posed.depth.depth_m) * 1000).astype(np.uint16)
         buffer = io.BytesIO()
         Image.fromarray(depth_mm).save(buffer, format="PNG")
-        pose = np.eye(4)
-        pose[:3, :3], pose[:3, 3] = camera.world_from_cam(), camera.position
-        frames.append(Frame(f"synthetic-{i:03d}.png", buffer.getvalue(),
-                            " ".join(f"{v:.9g}" for v in pose.ravel())))
+        frames.append(Frame(f"{posed.name}.png", buffer.getvalue(),
+                            " ".join(f"{v:.9g}" for v in posed.world_from_camera.ravel())))
     return frames
 
 
-def streams(appends: int) -> list[Stream]:
-    """The kitchen sequence and the long stream of one room."""
-    found: list[Stream] = []
-    if KITCHEN_SEQ.is_dir():
-        source, what = _real_frames(), "kitchen frames"
-        camera = (KITCHEN_INTRINSICS, KITCHEN_DEPTH_SCALE)
-        found.append(Stream(f"kitchen (real, {len(source)} frames)", source, *camera))
-    else:
-        from manhattan_mesh.core.synthetic import KINECT_INTRINSICS as k
+def streams(appends: int, long_source: str = "real") -> list[Stream]:
+    """The kitchen sequence and the long stream of one room (the kitchen's frames, or a
+    synthetic turn's when asked or when the real data is absent)."""
+    from manhattan_mesh.core.synthetic import KINECT_INTRINSICS as k
 
-        print(f"no real sequence at {KITCHEN_SEQ}: the long stream is synthetic only")
-        source, what = _synthetic_frames(), "synthetic frames"
+    found: list[Stream] = []
+    real = KITCHEN_SEQ.is_dir()
+    if real:
+        kitchen = _real_frames()
+        found.append(Stream(f"kitchen (real, {len(kitchen)} frames)", kitchen,
+                            KITCHEN_INTRINSICS, KITCHEN_DEPTH_SCALE))
+    else:
+        print(f"no real sequence at {KITCHEN_SEQ}: the long stream is synthetic")
+    if real and long_source == "real":
+        source, what = kitchen, "kitchen frames"
+        camera = (KITCHEN_INTRINSICS, KITCHEN_DEPTH_SCALE)
+    else:
+        source, what = _synthetic_frames(), "synthetic turn frames"
         camera = (f"{k.fx},{k.fy},{k.cx},{k.cy}", KITCHEN_DEPTH_SCALE)
     cycle = source + source[-2:0:-1]  # forth and back: no jump from the last to the first
     long = [cycle[i % len(cycle)] for i in range(appends)]
@@ -240,10 +244,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--appends", type=int, default=500, help="appends of the long stream")
     parser.add_argument("--rss-every", type=int, default=50, help="memory every N appends")
     parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    parser.add_argument("--long-source", choices=("real", "synthetic"), default="real",
+                        help="the long stream's frames: the kitchen's, or a synthetic turn's")
     parser.add_argument("--kitchen-frames", type=int, default=None,
                         help="stream only the first N kitchen frames (tests)")
     args = parser.parse_args(argv)
-    found = streams(args.appends)
+    found = streams(args.appends, args.long_source)
     if args.kitchen_frames is not None:
         for stream in found:
             if stream.label.startswith("kitchen"):
