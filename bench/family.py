@@ -32,7 +32,6 @@ import argparse
 import dataclasses
 import json
 import math
-import multiprocessing
 import platform
 import sys
 import time
@@ -54,6 +53,7 @@ from bench.metrics import (  # noqa: E402
     reliability_table,
     wilson_interval,
 )
+from bench.pool import run_tasks  # noqa: E402
 from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
 from manhattan_mesh.core.inputs import DepthFrame, PointCloud  # noqa: E402
 from manhattan_mesh.core.synthetic import (  # noqa: E402
@@ -616,28 +616,9 @@ def run_all(tasks: Sequence[tuple[str, int]], config: Config, jobs: int,
             progress: Callable[[int, dict[str, Any]], None] | None = None
             ) -> list[dict[str, Any]]:
     """Every task's result, in task order; ``jobs`` > 1 runs them in worker processes."""
-    results: list[dict[str, Any]] = []
-    if jobs <= 1:
-        _init_worker(config)
-        for task in tasks:
-            results.append(run_task(task))
-            if progress:
-                progress(len(results), results[-1])
-        return results
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if context.get_start_method() == "forkserver":
-        # Every worker forks from one server that imported the code once: a run uses one
-        # version of the pipeline even while its files are being edited.
-        context.set_forkserver_preload([
-            "__main__", "manhattan_mesh.core.synthetic", "bench.metrics",
-            *(["manhattan_mesh.core.pipeline"] if config.project else [])])
-    with context.Pool(jobs, initializer=_init_worker, initargs=(config,)) as pool:
-        for result in pool.imap(run_task, tasks, chunksize=1):
-            results.append(result)
-            if progress:
-                progress(len(results), result)
-    return results
+    return run_tasks(tasks, run_task, _init_worker, (config,), jobs,
+                     ["__main__", "manhattan_mesh.core.synthetic", "bench.metrics",
+                      *(["manhattan_mesh.core.pipeline"] if config.project else [])], progress)
 
 
 def _parse_only(items: Sequence[str]) -> dict[str, set[str]]:

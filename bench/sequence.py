@@ -43,7 +43,6 @@ import argparse
 import dataclasses
 import json
 import math
-import multiprocessing
 import platform
 import sys
 import time
@@ -72,6 +71,7 @@ from bench.metrics import (  # noqa: E402
     wilson_interval,
     worst_axis_deg,
 )
+from bench.pool import run_tasks  # noqa: E402
 from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
 from manhattan_mesh.core.errors import InvalidInput  # noqa: E402
 from manhattan_mesh.core.inputs import DepthFrame  # noqa: E402
@@ -348,26 +348,9 @@ def run_all(tasks: Sequence[tuple[str, int]], config: Config, jobs: int,
             progress: Callable[[int, dict[str, Any]], None] | None = None
             ) -> list[dict[str, Any]]:
     """Every task's result, in task order; ``jobs`` > 1 runs them in worker processes."""
-    results: list[dict[str, Any]] = []
-    if jobs <= 1:
-        _init_worker(config)
-        for task in tasks:
-            results.append(run_task(task))
-            if progress:
-                progress(len(results), results[-1])
-        return results
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if context.get_start_method() == "forkserver":
-        # One version of the code for the whole run, even while files are edited.
-        context.set_forkserver_preload(["__main__", "manhattan_mesh.core.synthetic",
-                                        "bench.metrics", "manhattan_mesh.core.pipeline"])
-    with context.Pool(jobs, initializer=_init_worker, initargs=(config,)) as pool:
-        for result in pool.imap(run_task, tasks, chunksize=1):
-            results.append(result)
-            if progress:
-                progress(len(results), result)
-    return results
+    return run_tasks(tasks, run_task, _init_worker, (config,), jobs,
+                     ["__main__", "manhattan_mesh.core.synthetic", "bench.metrics",
+                      "manhattan_mesh.core.pipeline"], progress)
 
 
 # --------------------------------------------------------------------------- statistics
