@@ -8,6 +8,8 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 
 from manhattan_mesh.service.auth import caller_of, presented_key
+from manhattan_mesh.service.errors import ApiProblem
+from manhattan_mesh.service.forms import MAX_FIELD_BYTES, MAX_FIELDS
 from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE
 from manhattan_mesh.service.state import get_state
 
@@ -59,3 +61,18 @@ def caller_or_none(request: Request) -> str | None:
     if settings.auth_required and presented_key(request) is None:
         return None
     return caller_of(request, settings)
+
+
+def multipart_problem(message: str) -> ApiProblem:
+    """A multipart body Starlette cannot parse, as the problem it is (413, 422 or 400)."""
+    if "exceeded maximum size" in message:
+        return ApiProblem(413, "input_too_large", "Input too large",
+                          f"a form field may hold at most {MAX_FIELD_BYTES} bytes (only the "
+                          f"'file' part may be larger), got a larger one: {message}")
+    if message.startswith(("Too many files", "Too many fields")):
+        return ApiProblem(422, "invalid_input", "Invalid input",
+                          f"expected one file part named 'file' and at most {MAX_FIELDS} "
+                          f"fields, got more: {message}")
+    return ApiProblem(400, "bad_request", "Bad request",
+                      f"expected a multipart/form-data body, got one that cannot be parsed: "
+                      f"{message}")

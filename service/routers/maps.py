@@ -31,12 +31,11 @@ from manhattan_mesh.service.maps import (
     server_timing,
 )
 from manhattan_mesh.service.openapi import MAP_FRAME_SCHEMA
-from manhattan_mesh.service.routers.common import PROBLEMS, Caller
+from manhattan_mesh.service.routers.common import PROBLEMS, Caller, multipart_problem
 from manhattan_mesh.service.routers.reconstructions import (
     EXPORT_RESPONSES,
     EXPORT_VARY,
     MAX_CURSOR,
-    _multipart_problem,
 )
 from manhattan_mesh.service.schemas import Map, MapCreate, MapList
 from manhattan_mesh.service.state import ServiceState, get_state
@@ -222,7 +221,7 @@ async def append_map_frame(map_id: str, request: Request, state: State,
         form = await request.form(max_files=1, max_fields=MAX_FIELDS,
                                   max_part_size=MAX_FIELD_BYTES)
     except StarletteHTTPException as exc:  # Starlette answers every multipart error 400
-        raise _multipart_problem(str(exc.detail)) from None
+        raise multipart_problem(str(exc.detail)) from None
     try:
         upload = form.get("file")
         if not isinstance(upload, UploadFile):

@@ -34,7 +34,12 @@ from manhattan_mesh.service.jobs import (
 )
 from manhattan_mesh.service.observability import request_id_var
 from manhattan_mesh.service.openapi import UPLOAD_SCHEMA
-from manhattan_mesh.service.routers.common import PROBLEMS, Caller, caller_or_none
+from manhattan_mesh.service.routers.common import (
+    PROBLEMS,
+    Caller,
+    caller_or_none,
+    multipart_problem,
+)
 from manhattan_mesh.service.schemas import Job, JobList
 from manhattan_mesh.service.state import ServiceState, get_state
 from manhattan_mesh.service.store import JobRecord
@@ -87,21 +92,6 @@ def _problem(exc: Exception) -> ApiProblem:
     if isinstance(exc, Refused):
         return ApiProblem.from_document(exc.document)
     raise exc
-
-
-def _multipart_problem(message: str) -> ApiProblem:
-    """A multipart body Starlette cannot parse, as the problem it is (413, 422 or 400)."""
-    if "exceeded maximum size" in message:
-        return ApiProblem(413, "input_too_large", "Input too large",
-                          f"a form field may hold at most {MAX_FIELD_BYTES} bytes (only the "
-                          f"'file' part may be larger), got a larger one: {message}")
-    if message.startswith(("Too many files", "Too many fields")):
-        return ApiProblem(422, "invalid_input", "Invalid input",
-                          f"expected one file part named 'file' and at most {MAX_FIELDS} "
-                          f"fields, got more: {message}")
-    return ApiProblem(400, "bad_request", "Bad request",
-                      f"expected a multipart/form-data body, got one that cannot be parsed: "
-                      f"{message}")
 
 
 def _prefer_wait(prefer: str | None, limit: float) -> float | None:
@@ -179,7 +169,7 @@ async def create_reconstruction(request: Request, state: State, caller: Caller) 
             form = await request.form(max_files=1, max_fields=MAX_FIELDS,
                                       max_part_size=MAX_FIELD_BYTES)
         except StarletteHTTPException as exc:  # Starlette answers every multipart error 400
-            raise _multipart_problem(str(exc.detail)) from None
+            raise multipart_problem(str(exc.detail)) from None
         try:
             upload = form.get("file")
             if not isinstance(upload, UploadFile):
