@@ -53,7 +53,7 @@ from bench.metrics import (  # noqa: E402
     reliability_table,
     wilson_interval,
 )
-from bench.pool import run_tasks  # noqa: E402
+from bench.pool import parse_only, run_tasks  # noqa: E402
 from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
 from manhattan_mesh.core.inputs import DepthFrame, PointCloud  # noqa: E402
 from manhattan_mesh.core.synthetic import (  # noqa: E402
@@ -621,16 +621,6 @@ def run_all(tasks: Sequence[tuple[str, int]], config: Config, jobs: int,
                       *(["manhattan_mesh.core.pipeline"] if config.project else [])], progress)
 
 
-def _parse_only(items: Sequence[str]) -> dict[str, set[str]]:
-    only: dict[str, set[str]] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--only wants key=value, got {item!r}")
-        only.setdefault(key, set()).add(value)
-    return only
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the family")
@@ -662,7 +652,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = Config(args.seed, args.points_scale, args.half_res, args.cache,
                     not args.no_project, args.baseline, args.o3d_threads)
     methods = (["ours"] if config.project else []) + (["o3d"] if config.baseline else [])
-    tasks = select(args.seed, args.clouds, args.frames, _parse_only(args.only))
+    tasks = select(args.seed, args.clouds, args.frames, parse_only(args.only))
     print(f"manhattan-mesh family benchmark  seed={args.seed}  generator v{FAMILY_VERSION}  "
           f"{sum(k == 'cloud' for k, _ in tasks)} clouds + {sum(k == 'depth' for k, _ in tasks)} "
           f"frames  jobs={args.jobs}  python {platform.python_version()}  numpy {np.__version__}")

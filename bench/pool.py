@@ -1,4 +1,5 @@
-"""Running a benchmark's cases in worker processes, results in case order."""
+"""Running a benchmark's cases in worker processes, results in case order, and the
+``--only key=value`` filter that picks them."""
 
 from __future__ import annotations
 
@@ -40,3 +41,14 @@ def run_tasks(tasks: Sequence[Task], run_task: Callable[[Task], dict[str, Any]],
             if progress:
                 progress(len(results), result)
     return results
+
+
+def parse_only(items: Sequence[str]) -> dict[str, set[str]]:
+    """``--only key=value`` items as key -> values (the same key ORs, different keys AND)."""
+    only: dict[str, set[str]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--only wants key=value, got {item!r}")
+        only.setdefault(key, set()).add(value)
+    return only

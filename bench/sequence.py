@@ -71,7 +71,7 @@ from bench.metrics import (  # noqa: E402
     wilson_interval,
     worst_axis_deg,
 )
-from bench.pool import run_tasks  # noqa: E402
+from bench.pool import parse_only, run_tasks  # noqa: E402
 from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
 from manhattan_mesh.core.errors import InvalidInput  # noqa: E402
 from manhattan_mesh.core.inputs import DepthFrame  # noqa: E402
@@ -946,16 +946,6 @@ def run_real(quiet: bool = False, frames: int | None = None) -> tuple[str, dict[
 # --------------------------------------------------------------------------- main
 
 
-def _parse_only(items: Sequence[str]) -> dict[str, set[str]]:
-    only: dict[str, set[str]] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--only wants key=value, got {item!r}")
-        only.setdefault(key, set()).add(value)
-    return only
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the cases")
@@ -1040,7 +1030,7 @@ def run_cases(args: argparse.Namespace) -> dict[str, Any]:
     single, single_note = load_single()
     config = Config(args.seed, args.frames, args.full_res, fusion is not None,
                     single is not None and not args.no_single)
-    tasks = select(args.seed, paths, args.cases, _parse_only(args.only))
+    tasks = select(args.seed, paths, args.cases, parse_only(args.only))
     size = "640x480" if args.full_res else "320x240"
     print(f"manhattan-mesh sequence benchmark  seed={args.seed}  cases v{CASES_VERSION}  "
           f"{len(tasks)} sequences of {args.frames} frames ({size})  jobs={args.jobs}  "

@@ -41,6 +41,7 @@ from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
 from manhattan_mesh.core.inputs import DepthFrame, PointCloud, up_vector
 from manhattan_mesh.core.params import Parameters
 from manhattan_mesh.core.pipeline.evidence import ViewEvidence, contains, voxel_centres, voxel_keys
+from manhattan_mesh.core.pipeline.preprocess import axial_noise
 from manhattan_mesh.core.pipeline.reconstruct import reconstruct
 from manhattan_mesh.core.scene import (
     LABEL_UNUSED,
@@ -103,13 +104,6 @@ def _rays(intrinsics: Intrinsics, shape: tuple[int, int], stride: int) -> NDArra
     rays[..., 2] = 1.0
     rays.setflags(write=False)
     return rays
-
-
-def _sigma(depth: NDArray[np.float64], params: Parameters) -> NDArray[np.float64]:
-    """The sensor's noise at each depth, m (the depth pipeline's model)."""
-    out: NDArray[np.float64] = params.depth_noise_base + params.depth_noise_quadratic * (
-        np.maximum(depth - 0.4, 0.0)) ** 2
-    return out
 
 
 def _merge(keys: NDArray[np.int64], new: NDArray[np.int64]
@@ -237,7 +231,7 @@ class VoxelMap:
         measured = depth.depth_m[v[index], u[index]]
         ok = np.isfinite(measured) & (measured <= params.depth_max)
         index, measured = index[ok], measured[ok]
-        through = z[index] < measured - SEE_THROUGH_MARGIN - 3.0 * _sigma(measured, params)
+        through = z[index] < measured - SEE_THROUGH_MARGIN - 3.0 * axial_noise(measured, params)
         self.passes[index[through]] += 1
 
     def _free_rays(self, rays: NDArray[np.float64], depth: NDArray[np.float64],

@@ -172,3 +172,12 @@ def require(module: str, package: str, what: str) -> ModuleType:
             f"{what} needs the {package!r} package, which is not installed: "
             f"pip install {package}"
         ) from exc
+
+
+def is_number(token: str) -> bool:
+    """Whether a text token reads as a float (``"1e-3"``, ``"nan"``, ``"-2"``)."""
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True

@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from manhattan_mesh.core.errors import InputTooLarge, InvalidInput, ReconError, UnsupportedFormat
 from manhattan_mesh.core.inputs import DepthFrame
-from manhattan_mesh.core.readers._base import ReadLimits
+from manhattan_mesh.core.readers._base import ReadLimits, is_number
 from manhattan_mesh.core.sequence import DepthSequence, FrameRef, Layout, check_pose
 
 if TYPE_CHECKING:
@@ -381,16 +381,8 @@ def _numbers(tokens: Sequence[str], what: str, expected: str) -> list[float]:
     try:
         return [float(t) for t in tokens]
     except ValueError:
-        bad = next(t for t in tokens if not _is_number(t))
+        bad = next(t for t in tokens if not is_number(t))
         raise InvalidInput(f"{what}: {bad[:40]!r} is not a number; expected {expected}") from None
-
-
-def _is_number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
 
 
 def _check_frames(count: int, label: str, limits: ReadLimits) -> None:

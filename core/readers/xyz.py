@@ -18,7 +18,13 @@ import numpy as np
 
 from manhattan_mesh.core.errors import InvalidInput
 from manhattan_mesh.core.inputs import PointCloud
-from manhattan_mesh.core.readers._base import DECODE_ERRORS, ReaderKind, ReadRequest, check_points
+from manhattan_mesh.core.readers._base import (
+    DECODE_ERRORS,
+    ReaderKind,
+    ReadRequest,
+    check_points,
+    is_number,
+)
 
 #: A line that is neither blank nor a comment.
 _CONTENT_LINE = re.compile(r"^[ \t]*[^\s#].*$", re.MULTILINE)
@@ -26,14 +32,6 @@ _CONTENT_LINE_BYTES = re.compile(rb"^[ \t]*[^\s#].*$", re.MULTILINE)
 #: Where a content line starts (what is counted, without copying the lines).
 _CONTENT_START_BYTES = re.compile(rb"^[ \t]*[^\s#]", re.MULTILINE)
 _FIELD_SEPARATOR = re.compile(r"[,;\s]+")
-
-
-def _is_number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
 
 
 class XyzReader:
@@ -76,7 +74,7 @@ class XyzReader:
                 "blank or comment lines"
             )
         tokens = _FIELD_SEPARATOR.split(first.line.strip())
-        has_header = not all(_is_number(token) for token in tokens[:3])
+        has_header = not all(is_number(token) for token in tokens[:3])
         if has_header:
             body_start = first.end
             first_row = _find_content_line(text, body_start)
