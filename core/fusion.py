@@ -134,6 +134,11 @@ class VoxelMap:
     views : (M,) int64: frames that saw a surface in the voxel
     passes : (M,) int64: frames that saw through it
     free_keys : (F,) int64, ascending: free-space voxels (side ``FREE_CELL``)
+    sight_keys : (S,) int64, ascending: the voxels (side ``FREE_CELL``, map
+        frame) holding samples
+    sight_sums : (S, 3) float64, map frame: the sum of the unit vectors from
+        each of their samples to the camera that saw it (a surface was seen
+        from the side it faces)
     up_sum : (3,) float64, world frame: the sum of the cameras' up vectors
     frames : int
     """
@@ -145,6 +150,8 @@ class VoxelMap:
     views: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     passes: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     free_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    sight_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    sight_sums: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     up_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     frames: int = 0
     reg: _Moments = field(default_factory=lambda: _Moments(REGISTRATION_CELL))
@@ -186,6 +193,7 @@ class VoxelMap:
             self.hits[new_at] += counts
             self.views[new_at] += 1
             self._free_rays(rays, d[valid], r, t)
+            self._add_sight(world, t)
         self.up_sum = self.up_sum + camera_up_world(pose)
         self.rotation_sum = self.rotation_sum + given[:3, :3] @ r.T
         self.given_shift_sum = self.given_shift_sum + given[:3, 3]
@@ -253,6 +261,18 @@ class VoxelMap:
             keys = np.union1d(self.free_keys, keys)
         self.free_keys = keys
 
+    def _add_sight(self, world: NDArray[np.float64], t: NDArray[np.float64]) -> None:
+        """Add the directions from the frame's samples (map frame) to its camera at ``t``."""
+        toward = t - world
+        toward /= np.maximum(np.linalg.norm(toward, axis=1), 1e-9)[:, None]
+        unique, inverse = np.unique(voxel_keys(world, FREE_CELL), return_inverse=True)
+        sums = np.stack([np.bincount(inverse, weights=toward[:, i], minlength=len(unique))
+                         for i in range(3)], axis=1)
+        merged, old_at, new_at = _merge(self.sight_keys, unique)
+        self.sight_sums = _grown(self.sight_sums, old_at, len(merged))
+        self.sight_sums[new_at] += sums
+        self.sight_keys = merged
+
     def kept(self) -> NDArray[np.bool_]:
         """The voxels that are surface: not seen through by as many frames as saw them."""
         free: NDArray[np.bool_] = (self.passes >= CARVE_MIN_PASSES) & (self.passes >= self.views)
@@ -271,11 +291,12 @@ class VoxelMap:
         norm = float(np.linalg.norm(up))
         up = up / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
         map_from_world = np.asarray(np.linalg.inv(world), dtype=np.float64)
-        return ViewEvidence(up, self.free_keys, FREE_CELL, initial_frame, map_from_world)
+        return ViewEvidence(up, self.free_keys, FREE_CELL, initial_frame, map_from_world,
+                            self.sight_keys, self.sight_sums)
 
     #: The arrays :meth:`arrays` gives, in order.
-    ARRAYS = ("keys", "sums", "hits", "views", "passes", "free_keys", "up_sum", "rotation_sum",
-              "given_shift_sum", "map_shift_sum")
+    ARRAYS = ("keys", "sums", "hits", "views", "passes", "free_keys", "sight_keys",
+              "sight_sums", "up_sum", "rotation_sum", "given_shift_sum", "map_shift_sum")
 
     def arrays(self) -> dict[str, NDArray[Any]]:
         out = {name: getattr(self, name) for name in self.ARRAYS}
@@ -286,6 +307,9 @@ class VoxelMap:
     def from_arrays(cls, cell: float, frames: int, arrays: dict[str, NDArray[Any]]) -> VoxelMap:
         voxels = cls(cell, frames=frames)
         for name in cls.ARRAYS:
+            if name.startswith("sight_") and name not in arrays:
+                # A state saved before the sightlines were kept: none known.
+                continue
             setattr(voxels, name, np.array(arrays[name]))
         voxels.reg = _Moments.from_arrays(REGISTRATION_CELL, {
             k[4:]: v for k, v in arrays.items() if k.startswith("reg_")})

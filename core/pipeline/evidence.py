@@ -10,7 +10,7 @@ inside the room) and for objects (a box does not fill space a ray crossed).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -70,6 +70,12 @@ class ViewEvidence:
         The rigid transform from the input (world) frame to the frame the
         free voxels are keyed in (the map's own, before its registration is
         brought back to the poses' world); None: the same frame.
+    sight_keys : (S,) int64, ascending
+        The voxels (side ``free_cell``, the free voxels' frame) that hold
+        samples; empty when not known.
+    sight_sums : (S, 3) float64, the free voxels' frame
+        For each, the sum of the unit vectors from its samples to the cameras
+        that saw them: the side its surfaces were seen from.
     """
 
     cameras_up: NDArray[np.float64]
@@ -77,6 +83,8 @@ class ViewEvidence:
     free_cell: float
     initial_frame: NDArray[np.float64] | None = None
     map_from_input: NDArray[np.float64] | None = None
+    sight_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    sight_sums: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
 
     def free_at(self, points_aligned: NDArray[np.float64],
                 aligned_from_input: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -88,7 +96,33 @@ class ViewEvidence:
 
     def free_points(self, aligned_from_input: NDArray[np.float64]) -> NDArray[np.float64]:
         """The free voxels' centres in the aligned frame, (F, 3), m."""
-        centres = voxel_centres(self.free_keys, self.free_cell)
+        return self._aligned(self.free_keys, aligned_from_input)
+
+    def seen_from(self, points_input: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Toward the cameras that saw each point's surroundings, input frame, (N, 3).
+
+        The direction of the sum of the unit vectors from the samples of the
+        point's voxel to their cameras; zero where unknown.
+        """
+        out = np.zeros((len(points_input), 3))
+        if len(self.sight_keys) == 0:
+            return out
+        points = points_input
+        rotation = np.eye(3)
+        if self.map_from_input is not None:
+            rotation = self.map_from_input[:3, :3]
+            points = points @ rotation.T + self.map_from_input[:3, 3]
+        keys = voxel_keys(points, self.free_cell)
+        at = np.minimum(np.searchsorted(self.sight_keys, keys), len(self.sight_keys) - 1)
+        found = self.sight_keys[at] == keys
+        sums = self.sight_sums[at[found]]
+        # Back from the map frame to the input frame: rotation.T @ v, row-wise.
+        out[found] = (sums / np.maximum(np.linalg.norm(sums, axis=1), 1e-9)[:, None]) @ rotation
+        return out
+
+    def _aligned(self, keys: NDArray[np.int64],
+                 aligned_from_input: NDArray[np.float64]) -> NDArray[np.float64]:
+        centres = voxel_centres(keys, self.free_cell)
         if self.map_from_input is not None:
             inverse = np.linalg.inv(self.map_from_input)
             centres = centres @ inverse[:3, :3].T + inverse[:3, 3]

@@ -38,6 +38,7 @@ from manhattan_mesh.core.pipeline.objects import RoomBounds, find_objects
 from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from manhattan_mesh.core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
 from manhattan_mesh.core.pipeline.structure import (
+    DOOR_MAX_WIDTH,
     WALL_RASTER,
     FloorInference,
     Footprint,
@@ -50,6 +51,7 @@ from manhattan_mesh.core.pipeline.structure import (
     find_oblique_walls,
     find_walls,
     infer_floor,
+    join_collinear,
     seen_through,
     split_rooms,
 )
@@ -507,6 +509,14 @@ class Structure:
 FREE_EVIDENCE_BAND = (0.1, 0.1)
 
 
+def _closed_across_doors(lines: list[WallLine]) -> list[WallLine]:
+    """The wall lines with the pieces of one plane facing one way joined across
+    gaps up to ``DOOR_MAX_WIDTH``, solid from end to end (for what lies behind)."""
+    return [replace(line, low_segments=(line.span,), segments=(line.span,))
+            if len(line.segments) > 1 else line
+            for line in join_collinear(lines, max_gap=DOOR_MAX_WIDTH)]
+
+
 def _free_evidence(evidence: ViewEvidence, r: NDArray[np.float64], floor_z: float,
                    top_z: float, lines: list[WallLine], resolution: float
                    ) -> NDArray[np.float64]:
@@ -547,9 +557,11 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters,
     else:
         # No floor in view: walls and things stand on a floor below them all.
         floor_z, floor_tolerance = float(np.percentile(z, 0.5)), tolerance
+    seen_from = None if views is None else rotate(views.seen_from(samples.points_input), r)
+    free_at = None if views is None else (lambda points: views.free_at(points, r))
     lines = find_walls(
         frame.planes, aligned, normals, samples.weights, floor_z, provisional_top, params,
-        viewpoint, samples.planar, samples.at_border,
+        viewpoint, samples.planar, samples.at_border, seen_from, free_at,
     )
     inferred_from: FloorInference | None = None
     if floor_plane is None:
@@ -588,7 +600,9 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters,
     standing = ((z > floor_z + floor_tolerance) & samples.planar & ~on_walls
                 & ((z < floor_z + STANDING_HEIGHT) | (level & (z < top_z - 2 * tolerance))))
     candidate = on_floor | standing
-    inside_walls = ~behind_walls(aligned[candidate, :2], lines)
+    # A fused map's views looked through doors and windows they did not pass.
+    bounding = lines if views is None else _closed_across_doors(lines)
+    inside_walls = ~behind_walls(aligned[candidate, :2], bounding)
     evidence = aligned[candidate, :2][inside_walls]
     if viewpoint is not None:
         # Every ray from the camera to what it saw crossed free space inside
@@ -603,7 +617,7 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters,
         evidence = evidence[keep]
     if views is not None:
         # Floor a fused map's rays passed over is inside the room, seen or not.
-        evidence = np.vstack([evidence, _free_evidence(views, r, floor_z, top_z, lines,
+        evidence = np.vstack([evidence, _free_evidence(views, r, floor_z, top_z, bounding,
                                                        params.footprint_resolution)])
     footprint = build_footprint(lines, evidence, params, viewpoint, obliques)
     walls = _wall_values(footprint, lines, aligned, normals, floor_z, top_z, params)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -97,6 +98,20 @@ CLEAR_SIDE_AREA = 0.02
 #: A plane behind a wall candidate, facing the same way, shadows it (it is the
 #: front of something standing against that plane) when at most this far, m.
 SHADOW_DEPTH = 1.2
+#: A fused map's plane faces the side its samples were seen from when this
+#: share of their weight (among those whose sightline is known and crosses
+#: the plane at more than ``SIGHT_MIN_COSINE``) was seen from that side.
+SIGHT_SHARE = 0.8
+SIGHT_MIN_COSINE = 0.1
+#: A gap between two pieces of one wall a fused map's cameras saw through at
+#: most this wide is a door or a window, m: what lies beyond is not the room.
+DOOR_MAX_WIDTH = 1.2
+#: A fused map's plane may go on above what was seen of it when no view saw
+#: the space before it there: the share of free cells in the probe (heights
+#: above its top, depths before it, m) at most.
+UNSEEN_ABOVE_HEIGHTS = (0.15, 0.25, 0.35)
+UNSEEN_ABOVE_DEPTHS = (0.15, 0.25, 0.35)
+UNSEEN_ABOVE_SHARE = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -580,6 +595,48 @@ class _WallScene:
     top_z: float
     params: Parameters
     viewpoint: tuple[float, float] | None
+    seen_from: NDArray[np.float64] | None = None
+    free_at: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None
+
+
+def _sight_side(scene: _WallScene, sel: NDArray[np.bool_], axis: int) -> int | None:
+    """The side (+1/-1 along ``axis``) a fused map's plane was seen from, or None.
+
+    A depth camera sees a surface from the side it faces: the room side of a
+    wall is where the cameras that saw it stood, whatever lies before it.
+    """
+    if scene.seen_from is None:
+        return None
+    toward = scene.seen_from[sel, axis]
+    weights = scene.weights[sel]
+    known = np.abs(toward) >= SIGHT_MIN_COSINE
+    total = float(weights[known].sum())
+    if known.sum() < 10 or total <= 0:
+        return None
+    positive = float(weights[known & (toward > 0)].sum()) / total
+    if positive >= SIGHT_SHARE:
+        return 1
+    if positive <= 1 - SIGHT_SHARE:
+        return -1
+    return None
+
+
+def _unseen_above(scene: _WallScene, plane: PlaneHypothesis, inward: int,
+                  t_lo: float, t_hi: float, z_hi: float) -> bool:
+    """Whether no view of a fused map saw the space before a plane above its top.
+
+    Rays that passed over a cabinet's top left free space before it; a wall
+    that the views cut at their top edge has none (its top may be higher).
+    """
+    if scene.free_at is None or z_hi + UNSEEN_ABOVE_HEIGHTS[0] >= scene.top_z:
+        return False
+    axis = plane.axis
+    t = np.arange(t_lo + 0.05, t_hi, 0.1)
+    depth = plane.offset + inward * np.asarray(UNSEEN_ABOVE_DEPTHS)
+    heights = z_hi + np.asarray(UNSEEN_ABOVE_HEIGHTS)
+    grid = np.stack(np.meshgrid(depth, t, heights, indexing="ij"), axis=-1).reshape(-1, 3)
+    probe = grid[:, [0, 1, 2] if axis == 0 else [1, 0, 2]]
+    return bool(scene.free_at(probe).mean() <= UNSEEN_ABOVE_SHARE)
 
 
 def _slab_sides(
@@ -665,6 +722,9 @@ def _judge_piece(
     t_lo, t_hi = segments[0][0], segments[-1][1]
     border = scene.at_border[sel]
     top_cut = bool(border[z_sel >= z_hi - CLIP_BAND].any())
+    sight = _sight_side(scene, sel, axis)
+    if sight is not None and not top_cut:
+        top_cut = _unseen_above(scene, plane, sight, t_lo, t_hi, z_hi)
     side_cut = bool(border[(t_sel <= t_lo + CLIP_BAND) | (t_sel >= t_hi - CLIP_BAND)].any())
     tall = z_hi - floor_z >= params.wall_min_height or (
         top_cut and z_hi - floor_z >= MIN_CLIPPED_WALL_RISE
@@ -703,6 +763,9 @@ def _judge_piece(
         if beyond > MAX_BEYOND_RATIO * float(scene.weights[sel].sum()):
             log.debug("%s: %.2f m^2 behind it", name, beyond)
             return None
+    elif sight is not None:
+        # A fused map's wall faces the cameras that saw it.
+        inward = sight
     elif forced and any(min(b, t_hi) - max(a, t_lo) >= 0.5 * (t_hi - t_lo)
                         for a, b, _ in forced):
         # A partition's face: its room side is away from the other face.
@@ -752,6 +815,8 @@ def find_walls(
     viewpoint: tuple[float, float] | None = None,
     planar: NDArray[np.bool_] | None = None,
     at_border: NDArray[np.bool_] | None = None,
+    seen_from: NDArray[np.float64] | None = None,
+    free_at: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
 ) -> list[WallLine]:
     """Tall vertical planes that bound the free space (thesis 4.2.1, 4.4).
 
@@ -762,7 +827,11 @@ def find_walls(
     the same way stands close behind most of it where both were seen (a
     wardrobe front before its wall), and in a depth frame when it was seen
     through a window of a nearer wall (a plane seen through a door, with the
-    floor running on, is a second room's wall and stays).
+    floor running on, is a second room's wall and stays). In a fused map
+    (``seen_from``: (N, 3) aligned, toward the cameras that saw each sample,
+    zero where unknown) a wall's room side is the side it was seen from, and
+    a plane goes on above its top where no view saw the space before it
+    (``free_at``: whether aligned points lie in space a ray crossed).
     """
     cos_in = np.cos(np.radians(params.axis_inlier_angle_deg))
     z = aligned[:, 2]
@@ -770,9 +839,10 @@ def find_walls(
     usable = np.ones(len(z), dtype=bool) if planar is None else planar
     scene = _WallScene(aligned, normals_aligned, weights, usable,
                        at_border if at_border is not None else np.zeros(len(z), dtype=bool),
-                       floor_z, top_z, params, viewpoint)
+                       floor_z, top_z, params, viewpoint, seen_from, free_at)
     candidates: list[WallLine] = []
     candidate_along: list[NDArray[np.float64]] = []
+    candidate_sel: list[NDArray[np.bool_]] = []
     for axis in (0, 1):
         along = np.abs(normals_aligned[:, axis]) >= cos_in
         t_all = aligned[:, 1 - axis]
@@ -795,31 +865,37 @@ def find_walls(
                 if line is not None:
                     candidates.append(line)
                     candidate_along.append(t_all[sel])
+                    candidate_sel.append(sel)
     if viewpoint is not None:
         on_floor = (np.abs(z - floor_z) <= 2 * params.plane_tolerance) & (
             np.abs(normals_aligned[:, 2]) >= cos_in
         )
         candidates = _drop_seen_through(candidates, candidate_along, viewpoint,
                                         aligned[on_floor, :2])
+    if seen_from is not None:
+        candidates, candidate_sel = _drop_seen_through_gaps(scene, candidates, candidate_sel)
     walls: list[WallLine] = []
     for wall in candidates:
         shadowed = False
-        for other_wall in candidates:
+        for other_wall, other_sel in zip(candidates, candidate_sel, strict=True):
             if other_wall is wall or other_wall.axis != wall.axis:
                 continue
             if other_wall.inward != wall.inward:
                 continue
             depth = (other_wall.offset - wall.offset) * -wall.inward
-            behind = 2 * wall.tolerance < depth <= SHADOW_DEPTH
+            if not 2 * wall.tolerance < depth <= SHADOW_DEPTH:
+                continue
             # Where both were seen, not their overall extents: an alcove's back
             # wall is not behind its mouth's wall, the outer wall of a U not
-            # behind the U's inner wall.
-            overlap = _overlap(wall.segments or (wall.span,), other_wall.segments or
+            # behind the U's inner wall. In a fused map, where the far plane
+            # was seen past this one along the sightlines.
+            past = _seen_past(scene, other_sel, wall)
+            overlap = _overlap(wall.segments or (wall.span,), past or other_wall.segments or
                                (other_wall.span,))
             seen = sum(b - a for a, b in wall.segments or (wall.span,))
             # A plane behind most of this one (a wall behind a wardrobe front)
             # shadows it; a niche behind part of a wall does not.
-            if behind and overlap > 0.5 * seen:
+            if overlap > 0.5 * seen:
                 shadowed = True
                 break
         if shadowed:
@@ -829,7 +905,116 @@ def find_walls(
             log.debug("wall line %s=%.3f inward %+d span %.2f..%.2f", "xy"[wall.axis],
                       wall.offset, wall.inward, *wall.span)
             walls.append(wall)
+    if seen_from is not None:
+        walls = join_collinear(walls)
     return walls
+
+
+def _crossing(scene: _WallScene, sel: NDArray[np.bool_], axis: int, offset: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Where the sightlines of a fused map's samples ``sel`` cross the plane
+    ``aligned[axis] == offset`` on their way to the cameras: (along, z) of
+    those that do, and their weights."""
+    points, toward = scene.aligned[sel], scene.seen_from[sel]  # type: ignore[index]
+    gap = offset - points[:, axis]
+    ahead = toward[:, axis] * gap > 0
+    scale = gap[ahead] / toward[ahead, axis]
+    crossing = points[ahead] + scale[:, None] * toward[ahead]
+    return crossing[:, 1 - axis], crossing[:, 2], scene.weights[sel][ahead]
+
+
+def _drop_seen_through_gaps(scene: _WallScene, candidates: list[WallLine],
+                            selections: list[NDArray[np.bool_]]
+                            ) -> tuple[list[WallLine], list[NDArray[np.bool_]]]:
+    """A fused map's candidates seen through the gap (``DOOR_MAX_WIDTH`` at most)
+    between two pieces of a nearer wall (a door, a window), dropped: the space
+    beyond is not the room.
+
+    Most of the far plane's sightlines cross the nearer wall's plane between
+    its first and last piece, below its top.
+    """
+    groups = join_collinear(candidates, max_gap=DOOR_MAX_WIDTH)
+    gapped = [g for g in groups if len(g.segments) > 1]
+    kept: list[WallLine] = []
+    kept_sel: list[NDArray[np.bool_]] = []
+    for line, sel in zip(candidates, selections, strict=True):
+        through = False
+        for near in gapped:
+            # The nearer wall stands between this plane and the room it faces.
+            if near.axis != line.axis or near.inward != line.inward or (
+                    near.offset - line.offset) * line.inward <= 2 * near.tolerance:
+                continue
+            t, z, w = _crossing(scene, sel, near.axis, near.offset)
+            within = (t >= near.span[0]) & (t <= near.span[1]) & (z <= near.heights[1])
+            if float(w[within].sum()) >= 0.5 * float(scene.weights[sel].sum()):
+                through = True
+                log.debug("plane %s=%.3f: seen through a gap of %s=%.3f", "xy"[line.axis],
+                          line.offset, "xy"[near.axis], near.offset)
+                break
+        if not through:
+            kept.append(line)
+            kept_sel.append(sel)
+    return kept, kept_sel
+
+
+def _union(first: tuple[tuple[float, float], ...], second: tuple[tuple[float, float], ...]
+           ) -> tuple[tuple[float, float], ...]:
+    """The union of two sets of stretches, as disjoint sorted stretches."""
+    out: list[tuple[float, float]] = []
+    for a, b in sorted(first + second):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return tuple(out)
+
+
+def join_collinear(walls: list[WallLine], max_gap: float = SEGMENT_BIN) -> list[WallLine]:
+    """Wall lines of a fused map facing one way on one line (offsets within their
+    tolerance) whose stretches are at most ``max_gap`` apart, joined into one.
+
+    Registration leaves a wall's pieces a few mm apart, and each would be a
+    wall of its own.
+    """
+    out: list[WallLine] = []
+    for wall in sorted(walls, key=lambda w: (w.axis, w.inward, w.offset, w.span)):
+        match = next((i for i, o in enumerate(out)
+                      if o.axis == wall.axis and o.inward == wall.inward
+                      and abs(o.offset - wall.offset) <= max(o.tolerance, wall.tolerance)
+                      and wall.span[0] <= o.span[1] + max_gap
+                      and o.span[0] <= wall.span[1] + max_gap), None)
+        if match is None:
+            out.append(wall)
+            continue
+        o = out[match]
+        lengths = (o.span[1] - o.span[0], wall.span[1] - wall.span[0])
+        low = (None if o.low_segments is None and wall.low_segments is None
+               else _union(o.low_segments or (), wall.low_segments or ()))
+        out[match] = WallLine(
+            o.axis, (o.offset * lengths[0] + wall.offset * lengths[1]) / max(sum(lengths), 1e-9),
+            o.inward, (min(o.span[0], wall.span[0]), max(o.span[1], wall.span[1])),
+            max(o.tolerance, wall.tolerance),
+            _union(o.segments or (o.span,), wall.segments or (wall.span,)),
+            (min(o.heights[0], wall.heights[0]), max(o.heights[1], wall.heights[1])), low)
+        log.debug("wall line %s=%.3f joined to %s=%.3f", "xy"[wall.axis], wall.offset,
+                  "xy"[o.axis], o.offset)
+    return out
+
+
+def _seen_past(scene: _WallScene, sel: NDArray[np.bool_], near: WallLine
+               ) -> tuple[tuple[float, float], ...] | None:
+    """Where along ``near`` a fused map's plane behind it was seen past it.
+
+    Each of the far plane's samples is taken back along its sightline to
+    ``near``'s plane: its stretches there (None: not a fused map, or no
+    sightline reaches it). A wall behind a cabinet's front is seen over the
+    front, so along it; a plane seen through a window beside what was seen of
+    a wall is not behind that wall at all.
+    """
+    if scene.seen_from is None:
+        return None
+    t, _, _ = _crossing(scene, sel, near.axis, near.offset)
+    return _segments(t) if len(t) >= 3 else None
 
 
 def _overlap(
