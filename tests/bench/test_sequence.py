@@ -22,6 +22,7 @@ from bench.sequence import (
     time_fusion,
 )
 from manhattan_mesh.core.camera import Intrinsics
+from manhattan_mesh.core.fusion import reconstruct_sequence
 from manhattan_mesh.core.inputs import PointCloud
 from manhattan_mesh.core.synthetic import make_room, posed_sequence
 
@@ -168,3 +169,17 @@ def test_the_real_kitchen_reports_floor_walls_and_objects() -> None:
     fused = report["fused"]
     assert fused["floor_layers"] >= 1 and fused["floor_residual_cm"] >= 0
     assert len(report["frames_alone"]) == 2
+
+
+@pytest.mark.parametrize(("path", "index"), [("turn", 10), ("walk", 9)])
+def test_walls_hidden_behind_furniture_are_found_from_where_the_cameras_stood(
+        path: str, index: int) -> None:
+    # Benchmark cases where furniture against the walls hides the floor before
+    # them, and a window or a door shows planes beyond them: a wall faces the
+    # side its samples were seen from. Judged by the floor beside them, half
+    # the turn's walls and a wall of the walk were lost (recall 0.5 and 0.83,
+    # footprint IoU 0.67 and 0.73).
+    sequence, truth, _ = make_case(0, path, index, 24)
+    metrics = evaluate_sequence(reconstruct_sequence(sequence), truth)
+    assert metrics["wall_recall"] == 1.0
+    assert metrics["fp_iou"] >= 0.78
