@@ -870,8 +870,10 @@ def find_walls(
         on_floor = (np.abs(z - floor_z) <= 2 * params.plane_tolerance) & (
             np.abs(normals_aligned[:, 2]) >= cos_in
         )
-        candidates = _drop_seen_through(candidates, candidate_along, viewpoint,
-                                        aligned[on_floor, :2])
+        kept = _drop_seen_through(candidates, candidate_along, viewpoint, aligned[on_floor, :2])
+        candidate_sel = [sel for line, sel in zip(candidates, candidate_sel, strict=True)
+                         if any(line is k for k in kept)]
+        candidates = kept
     if seen_from is not None:
         candidates, candidate_sel = _drop_seen_through_gaps(scene, candidates, candidate_sel)
     walls: list[WallLine] = []
