@@ -72,7 +72,7 @@ from bench.metrics import (  # noqa: E402
     worst_axis_deg,
 )
 from bench.pool import parse_only, run_tasks  # noqa: E402
-from manhattan_mesh.core.camera import Intrinsics  # noqa: E402
+from manhattan_mesh.core.camera import CAMERA_PRESETS  # noqa: E402
 from manhattan_mesh.core.errors import InvalidInput  # noqa: E402
 from manhattan_mesh.core.inputs import DepthFrame  # noqa: E402
 from manhattan_mesh.core.scene import LABEL_FLOOR  # noqa: E402
@@ -671,8 +671,8 @@ def timing_lines(results: Sequence[Mapping[str, Any]], timing: Mapping[str, Any]
 #: The 7-Scenes kitchen sequence (``../shared/data/real/MANIFEST.md``): Kinect v1 depth in
 #: millimetres, K = 585, 585, 320, 240.
 KITCHEN_DIR = REAL_DIR / "7scenes_redkitchen_seq"
-KITCHEN_INTRINSICS = Intrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
-KITCHEN_DEPTH_SCALE = 1000.0
+KITCHEN_INTRINSICS = CAMERA_PRESETS["7scenes"].intrinsics
+KITCHEN_DEPTH_SCALE = CAMERA_PRESETS["7scenes"].depth_scale
 #: Floor layers: heights of floor-labelled points in bins of this, m; a layer is a local
 #: maximum over +-FLOOR_LAYER_GAP_M holding FLOOR_LAYER_SHARE of the highest one's count.
 FLOOR_BIN_M = 0.005

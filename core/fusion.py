@@ -40,7 +40,13 @@ from manhattan_mesh.core.contract import scene_from_dict, scene_to_json
 from manhattan_mesh.core.errors import InvalidInput, ReconstructionFailed
 from manhattan_mesh.core.inputs import DepthFrame, PointCloud, up_vector
 from manhattan_mesh.core.params import Parameters
-from manhattan_mesh.core.pipeline.evidence import ViewEvidence, contains, voxel_centres, voxel_keys
+from manhattan_mesh.core.pipeline.evidence import (
+    ViewEvidence,
+    contains,
+    locate,
+    voxel_centres,
+    voxel_keys,
+)
 from manhattan_mesh.core.pipeline.preprocess import axial_noise
 from manhattan_mesh.core.pipeline.reconstruct import reconstruct
 from manhattan_mesh.core.scene import (
@@ -619,8 +625,7 @@ class _VoxelLookup:
         if self.dense is None:
             world = np.stack([x, y, d], axis=1) @ r.T + t
             pixel_keys = voxel_keys(world, self.cell)
-            at = np.minimum(np.searchsorted(self.keys, pixel_keys), len(self.keys) - 1)
-            found = self.keys[at] == pixel_keys
+            at, found = locate(self.keys, pixel_keys)
             out[found] = at[found]
             return out
         # Column by column, in voxel units: (N, 3) temporaries cost more than the sums.

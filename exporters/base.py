@@ -212,6 +212,12 @@ def is_sequence_result(result: Reconstruction) -> bool:
     return result.scene.input.sequence is not None
 
 
+def single_input(result: Reconstruction) -> str:
+    """What a reconstruction that is not a posed sequence's map was made of, for messages:
+    ``"depth map"`` or ``"point cloud"``."""
+    return "depth map" if result.scene.input.kind == "depth" else "point cloud"
+
+
 def default_frame(result: Reconstruction) -> Frame:
     """The frame exports are in when none is asked for: ``"world"`` for a posed sequence
     (the frame of its poses), ``"input"`` for anything else."""
@@ -221,11 +227,11 @@ def default_frame(result: Reconstruction) -> Frame:
 def check_frame(result: Reconstruction, options: ExportOptions) -> None:
     """Raise ``InvalidInput`` for ``frame="world"`` on what is not a posed sequence's map."""
     if options.frame == "world" and not is_sequence_result(result):
-        info = result.scene.input
-        what = "depth map" if info.kind == "depth" else "point cloud"
+        source = result.scene.input.source
         raise InvalidInput(
             f"frame=world needs a posed sequence (the world frame is its poses'), but this "
-            f"reconstruction is of one {what}{f' ({info.source})' if info.source else ''}, "
+            f"reconstruction is of one {single_input(result)}"
+            f"{f' ({source})' if source else ''}, "
             "which has no world frame; use frame=input (its own frame) or frame=aligned")
 
 

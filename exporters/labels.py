@@ -39,7 +39,7 @@ from PIL import Image, PngImagePlugin
 from manhattan_mesh.core.errors import InvalidInput
 from manhattan_mesh.core.meshes import Solids
 from manhattan_mesh.core.scene import LABEL_NAMES, Reconstruction
-from manhattan_mesh.exporters.base import ExportOptions
+from manhattan_mesh.exporters.base import ExportOptions, single_input
 
 #: Palette colour of each label code, 8-bit sRGB (unused black, outliers magenta).
 LABEL_COLORS: dict[int, tuple[int, int, int]] = {
@@ -117,12 +117,10 @@ class FrameLabelsExporter:
     def export(self, result: Reconstruction, solids: Solids, options: ExportOptions) -> bytes:
         frames = result.frame_labels
         if frames is None:
-            info = result.scene.input
-            what = "depth map" if info.kind == "depth" else "point cloud"
             raise InvalidInput(
                 f"frame_labels needs the per-frame labels of a posed sequence, but this "
-                f"reconstruction is of one {what}; export 'labels' (.npy, one code per input "
-                "sample) instead")
+                f"reconstruction is of one {single_input(result)}; export 'labels' (.npy, one "
+                "code per input sample) instead")
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
             for frame, codes in frames.items():

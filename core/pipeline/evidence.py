@@ -42,13 +42,20 @@ def voxel_centres(keys: NDArray[np.int64], cell: float) -> NDArray[np.float64]:
     return centres
 
 
-def contains(sorted_keys: NDArray[np.int64], keys: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """Whether each of ``keys`` is in ``sorted_keys`` (ascending, unique)."""
+def locate(sorted_keys: NDArray[np.int64], keys: NDArray[np.int64]
+           ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """Where each of ``keys`` is in ``sorted_keys`` (ascending, unique), and whether it is
+    there at all: (N,) indices (meaningful where found) and (N,) bool."""
     if len(sorted_keys) == 0:
-        return np.zeros(len(keys), dtype=bool)
+        return np.zeros(len(keys), dtype=np.intp), np.zeros(len(keys), dtype=bool)
     at = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
     found: NDArray[np.bool_] = sorted_keys[at] == keys
-    return found
+    return at, found
+
+
+def contains(sorted_keys: NDArray[np.int64], keys: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Whether each of ``keys`` is in ``sorted_keys`` (ascending, unique)."""
+    return locate(sorted_keys, keys)[1]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -96,7 +103,12 @@ class ViewEvidence:
 
     def free_points(self, aligned_from_input: NDArray[np.float64]) -> NDArray[np.float64]:
         """The free voxels' centres in the aligned frame, (F, 3), m."""
-        return self._aligned(self.free_keys, aligned_from_input)
+        centres = voxel_centres(self.free_keys, self.free_cell)
+        if self.map_from_input is not None:
+            inverse = np.linalg.inv(self.map_from_input)
+            centres = centres @ inverse[:3, :3].T + inverse[:3, 3]
+        out: NDArray[np.float64] = centres @ aligned_from_input.T
+        return out
 
     def seen_from(self, points_input: NDArray[np.float64]) -> NDArray[np.float64]:
         """Toward the cameras that saw each point's surroundings, input frame, (N, 3).
@@ -105,29 +117,16 @@ class ViewEvidence:
         point's voxel to their cameras; zero where unknown.
         """
         out = np.zeros((len(points_input), 3))
-        if len(self.sight_keys) == 0:
-            return out
         points = points_input
         rotation = np.eye(3)
         if self.map_from_input is not None:
             rotation = self.map_from_input[:3, :3]
             points = points @ rotation.T + self.map_from_input[:3, 3]
-        keys = voxel_keys(points, self.free_cell)
-        at = np.minimum(np.searchsorted(self.sight_keys, keys), len(self.sight_keys) - 1)
-        found = self.sight_keys[at] == keys
+        at, found = locate(self.sight_keys, voxel_keys(points, self.free_cell))
         sums = self.sight_sums[at[found]]
         # Back from the map frame to the input frame: rotation.T @ v, row-wise.
         out[found] = (sums / np.maximum(np.linalg.norm(sums, axis=1), 1e-9)[:, None]) @ rotation
         return out
 
-    def _aligned(self, keys: NDArray[np.int64],
-                 aligned_from_input: NDArray[np.float64]) -> NDArray[np.float64]:
-        centres = voxel_centres(keys, self.free_cell)
-        if self.map_from_input is not None:
-            inverse = np.linalg.inv(self.map_from_input)
-            centres = centres @ inverse[:3, :3].T + inverse[:3, 3]
-        out: NDArray[np.float64] = centres @ aligned_from_input.T
-        return out
 
-
-__all__ = ["ViewEvidence", "contains", "voxel_centres", "voxel_keys"]
+__all__ = ["ViewEvidence", "contains", "locate", "voxel_centres", "voxel_keys"]

@@ -38,7 +38,6 @@ from manhattan_mesh.core.pipeline.objects import RoomBounds, find_objects
 from manhattan_mesh.core.pipeline.planes import PlaneHypothesis, hypothesis_planes
 from manhattan_mesh.core.pipeline.preprocess import Samples, auto_step, prepare_cloud, prepare_depth
 from manhattan_mesh.core.pipeline.structure import (
-    DOOR_MAX_WIDTH,
     WALL_RASTER,
     FloorInference,
     Footprint,
@@ -46,12 +45,12 @@ from manhattan_mesh.core.pipeline.structure import (
     WallLine,
     behind_walls,
     build_footprint,
+    close_doorways,
     find_ceiling,
     find_floor,
     find_oblique_walls,
     find_walls,
     infer_floor,
-    join_collinear,
     seen_through,
     split_rooms,
 )
@@ -509,14 +508,6 @@ class Structure:
 FREE_EVIDENCE_BAND = (0.1, 0.1)
 
 
-def _closed_across_doors(lines: list[WallLine]) -> list[WallLine]:
-    """The wall lines with the pieces of one plane facing one way joined across
-    gaps up to ``DOOR_MAX_WIDTH``, solid from end to end (for what lies behind)."""
-    return [replace(line, low_segments=(line.span,), segments=(line.span,))
-            if len(line.segments) > 1 else line
-            for line in join_collinear(lines, max_gap=DOOR_MAX_WIDTH)]
-
-
 def _free_evidence(evidence: ViewEvidence, r: NDArray[np.float64], floor_z: float,
                    top_z: float, lines: list[WallLine], resolution: float
                    ) -> NDArray[np.float64]:
@@ -601,7 +592,7 @@ def _structure(samples: Samples, frame: FrameResult, params: Parameters,
                 & ((z < floor_z + STANDING_HEIGHT) | (level & (z < top_z - 2 * tolerance))))
     candidate = on_floor | standing
     # A fused map's views looked through doors and windows they did not pass.
-    bounding = lines if views is None else _closed_across_doors(lines)
+    bounding = lines if views is None else close_doorways(lines)
     inside_walls = ~behind_walls(aligned[candidate, :2], bounding)
     evidence = aligned[candidate, :2][inside_walls]
     if viewpoint is not None:

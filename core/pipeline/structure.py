@@ -12,7 +12,7 @@ from __future__ import annotations
 import itertools
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -917,7 +917,8 @@ def _crossing(scene: _WallScene, sel: NDArray[np.bool_], axis: int, offset: floa
     """Where the sightlines of a fused map's samples ``sel`` cross the plane
     ``aligned[axis] == offset`` on their way to the cameras: (along, z) of
     those that do, and their weights."""
-    points, toward = scene.aligned[sel], scene.seen_from[sel]  # type: ignore[index]
+    assert scene.seen_from is not None
+    points, toward = scene.aligned[sel], scene.seen_from[sel]
     gap = offset - points[:, axis]
     ahead = toward[:, axis] * gap > 0
     scale = gap[ahead] / toward[ahead, axis]
@@ -935,8 +936,8 @@ def _drop_seen_through_gaps(scene: _WallScene, candidates: list[WallLine],
     Most of the far plane's sightlines cross the nearer wall's plane between
     its first and last piece, below its top.
     """
-    groups = join_collinear(candidates, max_gap=DOOR_MAX_WIDTH)
-    gapped = [g for g in groups if len(g.segments) > 1]
+    gapped = [g for g in join_collinear(candidates, max_gap=DOOR_MAX_WIDTH)
+              if len(g.segments) > 1]
     kept: list[WallLine] = []
     kept_sel: list[NDArray[np.bool_]] = []
     for line, sel in zip(candidates, selections, strict=True):
@@ -957,6 +958,15 @@ def _drop_seen_through_gaps(scene: _WallScene, candidates: list[WallLine],
             kept.append(line)
             kept_sel.append(sel)
     return kept, kept_sel
+
+
+def close_doorways(lines: list[WallLine]) -> list[WallLine]:
+    """The wall lines with the pieces of one plane facing one way joined across
+    gaps up to ``DOOR_MAX_WIDTH``, solid from end to end: what a fused map's
+    views saw through a door or a window they did not pass lies behind them."""
+    return [replace(line, low_segments=(line.span,), segments=(line.span,))
+            if len(line.segments) > 1 else line
+            for line in join_collinear(lines, max_gap=DOOR_MAX_WIDTH)]
 
 
 def _union(first: tuple[tuple[float, float], ...], second: tuple[tuple[float, float], ...]

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Request, Response
 
 from manhattan_mesh.service.auth import caller_of, presented_key
 from manhattan_mesh.service.errors import ApiProblem
 from manhattan_mesh.service.forms import MAX_FIELD_BYTES, MAX_FIELDS
+from manhattan_mesh.service.jobs import etag_matches
 from manhattan_mesh.service.problems import PROBLEM_MEDIA_TYPE
 from manhattan_mesh.service.state import get_state
 
@@ -76,3 +77,35 @@ def multipart_problem(message: str) -> ApiProblem:
     return ApiProblem(400, "bad_request", "Bad request",
                       f"expected a multipart/form-data body, got one that cannot be parsed: "
                       f"{message}")
+
+
+#: The request headers an export's response depends on: the API key's two.
+EXPORT_VARY = "Authorization, X-API-Key"
+
+EXPORT_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {
+        "description": "The file, with the format's media type (see GET /v1/formats).",
+        # service.openapi lists every registered exporter's media type here.
+        "content": {"application/octet-stream": {"schema": {"type": "string",
+                                                            "format": "binary"}}},
+        "headers": {
+            "ETag": {"schema": {"type": "string"}, "description": "Strong validator."},
+            "Content-Disposition": {"schema": {"type": "string"}},
+        },
+    },
+    304: {"description": "Not modified (If-None-Match)."},
+    **PROBLEMS((401, 404, 409, 422, 503, 504)),
+}
+
+
+def download(etag: str, filename: str, cache_control: str, if_none_match: str | None,
+             send: Callable[[dict[str, str]], Response]) -> Response:
+    """An export's answer: 304 when ``If-None-Match`` holds its ETag, else ``send`` with
+    the validator, caching and ``Content-Disposition`` headers."""
+    # Vary: a browser's cache must not answer a request without the key (another page,
+    # a closed tab's) with what it kept of one with the key (RFC 9111 4.1).
+    caching = {"ETag": etag, "Cache-Control": cache_control, "Vary": EXPORT_VARY}
+    if if_none_match is not None and etag_matches(etag, if_none_match):
+        # RFC 9110 15.4.5: a 304 carries the validators and caching fields of the 200.
+        return Response(status_code=304, headers=caching)
+    return send({**caching, "Content-Disposition": f'attachment; filename="{filename}"'})

@@ -19,7 +19,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from manhattan_mesh.core.errors import InvalidInput
 from manhattan_mesh.service.errors import ApiProblem
 from manhattan_mesh.service.forms import MAX_FIELD_BYTES, MAX_FIELDS, ExportQuery
-from manhattan_mesh.service.jobs import Busy, Refused, etag_matches
+from manhattan_mesh.service.jobs import Busy, Refused
 from manhattan_mesh.service.maps import (
     MapBusy,
     MapEmpty,
@@ -31,12 +31,14 @@ from manhattan_mesh.service.maps import (
     server_timing,
 )
 from manhattan_mesh.service.openapi import MAP_FRAME_SCHEMA
-from manhattan_mesh.service.routers.common import PROBLEMS, Caller, multipart_problem
-from manhattan_mesh.service.routers.reconstructions import (
+from manhattan_mesh.service.routers.common import (
     EXPORT_RESPONSES,
-    EXPORT_VARY,
-    MAX_CURSOR,
+    PROBLEMS,
+    Caller,
+    download,
+    multipart_problem,
 )
+from manhattan_mesh.service.routers.reconstructions import MAX_CURSOR
 from manhattan_mesh.service.schemas import Map, MapCreate, MapList
 from manhattan_mesh.service.state import ServiceState, get_state
 from manhattan_mesh.service.store import MapRecord
@@ -267,12 +269,7 @@ def get_map_export(
     except _LAYER_ERRORS as exc:
         raise _problem(exc) from None
     state.metrics.exports.labels(format.strip().lower(), export.cache).inc()
-    caching = {"ETag": export.etag, "Cache-Control": "private, no-cache",
-               "Vary": EXPORT_VARY}
-    if if_none_match is not None and etag_matches(export.etag, if_none_match):
-        return Response(status_code=304, headers=caching)
-    return Response(
-        export.content, media_type=export.media_type,
-        headers={**caching,
-                 "Content-Disposition": f'attachment; filename="{export.download_name}"'},
-    )
+    # no-cache: a map changes; the ETag revalidates it.
+    return download(export.etag, export.download_name, "private, no-cache", if_none_match,
+                    lambda headers: Response(export.content, media_type=export.media_type,
+                                             headers=headers))

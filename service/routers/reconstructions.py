@@ -30,14 +30,15 @@ from manhattan_mesh.service.jobs import (
     JobNotReady,
     KeyReused,
     Refused,
-    etag_matches,
 )
 from manhattan_mesh.service.observability import request_id_var
 from manhattan_mesh.service.openapi import UPLOAD_SCHEMA
 from manhattan_mesh.service.routers.common import (
+    EXPORT_RESPONSES,
     PROBLEMS,
     Caller,
     caller_or_none,
+    download,
     multipart_problem,
 )
 from manhattan_mesh.service.schemas import Job, JobList
@@ -238,25 +239,6 @@ def delete_reconstruction(job_id: str, state: State, caller: Caller) -> Response
     return Response(status_code=204)
 
 
-#: The request headers an export's response depends on: the API key's two.
-EXPORT_VARY = "Authorization, X-API-Key"
-
-EXPORT_RESPONSES: dict[int | str, dict[str, Any]] = {
-    200: {
-        "description": "The file, with the format's media type (see GET /v1/formats).",
-        # service.openapi lists every registered exporter's media type here.
-        "content": {"application/octet-stream": {"schema": {"type": "string",
-                                                            "format": "binary"}}},
-        "headers": {
-            "ETag": {"schema": {"type": "string"}, "description": "Strong validator."},
-            "Content-Disposition": {"schema": {"type": "string"}},
-        },
-    },
-    304: {"description": "Not modified (If-None-Match)."},
-    **PROBLEMS((401, 404, 409, 422, 503, 504)),
-}
-
-
 @router.get("/{job_id}/exports/{format}", summary="Download an export",
             response_class=Response, responses=EXPORT_RESPONSES)
 def get_export(
@@ -280,18 +262,9 @@ def get_export(
     except _LAYER_ERRORS as exc:
         raise _problem(exc) from None
     state.metrics.exports.labels(format.strip().lower(), export.cache).inc()
-    # Vary: a browser's cache must not answer a request without the key (another page,
-    # a closed tab's) with what it kept of one with the key (RFC 9111 4.1).
-    caching = {"ETag": export.etag, "Cache-Control": "private, max-age=3600",
-               "Vary": EXPORT_VARY}
-    if if_none_match is not None and etag_matches(export.etag, if_none_match):
-        # RFC 9110 15.4.5: a 304 carries the validators and caching fields of the 200.
-        return Response(status_code=304, headers=caching)
-    return FileResponse(
-        export.path, media_type=export.media_type,
-        headers={**caching,
-                 "Content-Disposition": f'attachment; filename="{export.download_name}"'},
-    )
+    return download(export.etag, export.download_name, "private, max-age=3600", if_none_match,
+                    lambda headers: FileResponse(export.path, media_type=export.media_type,
+                                                 headers=headers))
 
 
 VIEWER_RESPONSES: dict[int | str, dict[str, Any]] = {
