@@ -199,7 +199,7 @@ class VoxelMap:
             self.hits[new_at] += counts
             self.views[new_at] += 1
             self._free_rays(rays, d[valid], r, t)
-            self._add_sight(world, t)
+            self._add_sight(camera[order], r, unique, start)
         self.up_sum = self.up_sum + camera_up_world(pose)
         self.rotation_sum = self.rotation_sum + given[:3, :3] @ r.T
         self.given_shift_sum = self.given_shift_sum + given[:3, 3]
@@ -267,12 +267,21 @@ class VoxelMap:
             keys = np.union1d(self.free_keys, keys)
         self.free_keys = keys
 
-    def _add_sight(self, world: NDArray[np.float64], t: NDArray[np.float64]) -> None:
-        """Add the directions from the frame's samples (map frame) to its camera at ``t``."""
-        toward = t - world
-        toward /= np.maximum(np.linalg.norm(toward, axis=1), 1e-9)[:, None]
-        unique, inverse = np.unique(voxel_keys(world, FREE_CELL), return_inverse=True)
-        sums = np.stack([np.bincount(inverse, weights=toward[:, i], minlength=len(unique))
+    def _add_sight(self, camera: NDArray[np.float64], r: NDArray[np.float64],
+                   voxels: NDArray[np.int64], start: NDArray[np.intp]) -> None:
+        """Add the directions from the frame's samples to its camera.
+
+        ``camera``: the samples in the camera frame, sorted by their surface
+        voxel; ``voxels``, ``start``: those voxels' keys and where each one's
+        samples start. Summed per surface voxel first, then into the sight
+        cell its centre lies in (at the default cell, a sight cell holds 4x4x4
+        whole surface voxels).
+        """
+        toward = -camera / np.maximum(np.linalg.norm(camera, axis=1), 1e-9)[:, None]
+        per_voxel = _transform(np.add.reduceat(toward, start, axis=0), r, np.zeros(3))
+        unique, inverse = np.unique(voxel_keys(voxel_centres(voxels, self.cell), FREE_CELL),
+                                    return_inverse=True)
+        sums = np.stack([np.bincount(inverse, weights=per_voxel[:, i], minlength=len(unique))
                          for i in range(3)], axis=1)
         merged, old_at, new_at = _merge(self.sight_keys, unique)
         self.sight_sums = _grown(self.sight_sums, old_at, len(merged))
