@@ -83,6 +83,14 @@ SEE_THROUGH_MARGIN = 0.1
 #: A voxel seen through by at least this many frames, and by as many as saw
 #: it, is free.
 CARVE_MIN_PASSES = 2
+#: A fused sample is the mean of the depths within this many pixels of its
+#: own (full resolution, a 5x5 window) that lie on its surface: within this
+#: many sigmas of the sensor's noise of its depth (KinectFusion's bilateral
+#: filter, with a box for the spatial kernel). Averaging many frames' samples
+#: in a voxel does not thin a surface; a noisy far wall (2 cm sigma at 3.5 m)
+#: would be a slab 15 cm thick, too thick and too rough to be a plane.
+SMOOTH_RADIUS = 2
+SMOOTH_GATE = 3.0
 #: A map session derives its scene again when its surface grew by this share
 #: since the last time, or after this many frames.
 MAP_UPDATE_SHARE = 0.02
@@ -98,6 +106,68 @@ def fusion_cell(params: Parameters) -> float:
 
 def _stride(shape: tuple[int, int]) -> int:
     return max(1, math.ceil(math.sqrt(shape[0] * shape[1] / FUSION_PIXELS)))
+
+
+def filtered_depth(depth_m: NDArray[np.float64], stride: int, params: Parameters
+                   ) -> NDArray[np.float64]:
+    """Every ``stride``-th pixel's depth, m, cleaned and smoothed on its surface; NaN: none.
+
+    A pixel is kept when it is in range and agrees with enough of its 8
+    neighbours (:func:`~manhattan_mesh.core.pipeline.preprocess.clean_depth`'s
+    test, a depth frame's own: flying pixels at depth edges and speckle
+    fail). Its depth is then the mean of the valid depths within
+    ``SMOOTH_RADIUS`` pixels that lie within ``SMOOTH_GATE`` sigmas of the
+    sensor's noise of its own: a plane's depth varies linearly across the
+    window, so the mean stays on it, and a surface behind an edge does not
+    enter. Only the strided pixels are computed: every window tap is a
+    contiguous slice of one of the frame's ``stride**2`` phases (float32,
+    summed as differences from the centre, so rounding stays far below the
+    noise).
+
+    Parameters
+    ----------
+    depth_m : (H, W) float64, m, camera frame z, NaN where invalid
+
+    Returns
+    -------
+    depth : (ceil(H / stride), ceil(W / stride)) float64, m
+    """
+    h, w = depth_m.shape
+    hs, ws = -(-h // stride), -(-w // stride)
+    pad = -(-SMOOTH_RADIUS // stride)  # strided pixels of padding
+    padded = np.zeros(((hs + 2 * pad + 1) * stride, (ws + 2 * pad + 1) * stride), np.float32)
+    inner = padded[pad * stride: pad * stride + h, pad * stride: pad * stride + w]
+    np.copyto(inner, depth_m, where=np.isfinite(depth_m), casting="same_kind")
+    phases = {(a, b): np.ascontiguousarray(padded[a::stride, b::stride])
+              for a in range(stride) for b in range(stride)}
+
+    def at(dv: int, du: int) -> NDArray[np.float32]:
+        a, b = dv % stride, du % stride
+        i, j = pad + (dv - a) // stride, pad + (du - b) // stride
+        return phases[a, b][i: i + hs, j: j + ws]
+
+    centre = at(0, 0)
+    consistent = np.float32(params.consistency_tolerance) * centre
+    gate = (SMOOTH_GATE * axial_noise(centre.astype(np.float64), params)).astype(np.float32)
+    agree = np.zeros(centre.shape, dtype=np.int8)
+    total = np.zeros(centre.shape, dtype=np.float32)
+    count = np.zeros(centre.shape, dtype=np.float32)
+    same = np.empty(centre.shape, dtype=bool)
+    for dv in range(-SMOOTH_RADIUS, SMOOTH_RADIUS + 1):
+        for du in range(-SMOOTH_RADIUS, SMOOTH_RADIUS + 1):
+            near = at(dv, du)
+            gap = near - centre
+            if max(abs(dv), abs(du)) == 1:
+                agree += (near > 0) & (np.abs(gap) <= consistent)
+            np.less_equal(np.abs(gap), gate, out=same)
+            same &= near > 0
+            total += gap * same
+            count += same
+    valid = ((centre >= params.depth_min) & (centre <= params.depth_max)
+             & (agree >= params.consistency_min_neighbours))
+    out = np.full(centre.shape, np.nan)
+    out[valid] = centre[valid] + total[valid] / count[valid]
+    return out
 
 
 @lru_cache(maxsize=8)
@@ -145,7 +215,10 @@ class VoxelMap:
     sight_sums : (S, 3) float64, map frame: the sum of the unit vectors from
         each of their samples to the camera that saw it (a surface was seen
         from the side it faces)
-    up_sum : (3,) float64, world frame: the sum of the cameras' up vectors
+    up_sum : (3,) float64, map frame: the sum of the cameras' up vectors
+    forward_sum : (3,) float64, map frame: the sum of their optical axes
+    forward_moments : (3, 3) float64, map frame: the sum of the optical axes'
+        outer products (with ``forward_sum``, how far round the cameras looked)
     frames : int
     """
 
@@ -159,6 +232,8 @@ class VoxelMap:
     sight_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     sight_sums: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     up_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    forward_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    forward_moments: NDArray[np.float64] = field(default_factory=lambda: np.zeros((3, 3)))
     frames: int = 0
     reg: _Moments = field(default_factory=lambda: _Moments(REGISTRATION_CELL))
     rotation_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros((3, 3)))
@@ -172,8 +247,8 @@ class VoxelMap:
         """
         given = np.asarray(world_from_camera, dtype=np.float64)
         stride = _stride(depth.shape)
-        d = depth.depth_m[::stride, ::stride]
-        valid = np.isfinite(d) & (d >= params.depth_min) & (d <= params.depth_max)
+        d = filtered_depth(depth.depth_m, stride, params)
+        valid = np.isfinite(d)
         rays = _rays(depth.intrinsics, depth.shape, stride)[valid]
         camera = rays * d[valid][:, None]
         pose = self.reg.register(camera, given, self.frames) if len(camera) else given
@@ -201,6 +276,9 @@ class VoxelMap:
             self._free_rays(rays, d[valid], r, t)
             self._add_sight(camera[order], r, unique, start)
         self.up_sum = self.up_sum + camera_up_world(pose)
+        forward = pose[:3, 2]
+        self.forward_sum = self.forward_sum + forward
+        self.forward_moments = self.forward_moments + np.outer(forward, forward)
         self.rotation_sum = self.rotation_sum + given[:3, :3] @ r.T
         self.given_shift_sum = self.given_shift_sum + given[:3, 3]
         self.map_shift_sum = self.map_shift_sum + t
@@ -302,16 +380,32 @@ class VoxelMap:
 
     def evidence(self, initial_frame: NDArray[np.float64] | None = None) -> ViewEvidence:
         world = self.world_from_map()
-        up = world[:3, :3] @ self.up_sum
-        norm = float(np.linalg.norm(up))
-        up = up / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+        norm = float(np.linalg.norm(self.up_sum))
+        up_map = self.up_sum / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
         map_from_world = np.asarray(np.linalg.inv(world), dtype=np.float64)
-        return ViewEvidence(up, self.free_keys, FREE_CELL, initial_frame, map_from_world,
-                            self.sight_keys, self.sight_sums)
+        return ViewEvidence(world[:3, :3] @ up_map, self.free_keys, FREE_CELL, initial_frame,
+                            map_from_world, self.sight_keys, self.sight_sums,
+                            self.coverage(up_map))
+
+    def coverage(self, up: NDArray[np.float64]) -> float:
+        """How far round the cameras looked, 0-1: one less the resultant length of their
+        optical axes across ``up`` (map frame, unit), against their root mean square
+        length (a turn or a walk round a room: about 1; frames looking one way: 0).
+        """
+        across = self.forward_sum - (self.forward_sum @ up) * up
+        square = self.frames - float(up @ self.forward_moments @ up)  # sum of |across_k|^2
+        if self.frames == 0 or square <= 1e-12:
+            return 1.0
+        resultant = float(np.linalg.norm(across)) / math.sqrt(self.frames * square)
+        return float(np.clip(1.0 - resultant, 0.0, 1.0))
 
     #: The arrays :meth:`arrays` gives, in order.
     ARRAYS = ("keys", "sums", "hits", "views", "passes", "free_keys", "sight_keys",
-              "sight_sums", "up_sum", "rotation_sum", "given_shift_sum", "map_shift_sum")
+              "sight_sums", "up_sum", "forward_sum", "forward_moments", "rotation_sum",
+              "given_shift_sum", "map_shift_sum")
+    #: Arrays a state saved before they were kept lacks: its sightlines and
+    #: headings are not known (walls judged as before, the views all round).
+    OPTIONAL = ("sight_keys", "sight_sums", "forward_sum", "forward_moments")
 
     def arrays(self) -> dict[str, NDArray[Any]]:
         out = {name: getattr(self, name) for name in self.ARRAYS}
@@ -322,8 +416,7 @@ class VoxelMap:
     def from_arrays(cls, cell: float, frames: int, arrays: dict[str, NDArray[Any]]) -> VoxelMap:
         voxels = cls(cell, frames=frames)
         for name in cls.ARRAYS:
-            if name.startswith("sight_") and name not in arrays:
-                # A state saved before the sightlines were kept: none known.
+            if name in cls.OPTIONAL and name not in arrays:
                 continue
             setattr(voxels, name, np.array(arrays[name]))
         voxels.reg = _Moments.from_arrays(REGISTRATION_CELL, {
@@ -596,6 +689,9 @@ def _map_reconstruction(voxels: VoxelMap, params: Parameters, source: str,
     return replace(rec, scene=scene), keys
 
 
+#: A pixel not in a map voxel is looked for this many voxels along its ray
+#: (nearest first), within three sigmas of the sensor's noise.
+LABEL_STEPS = (0, -1, 1, -2, 2, -3, 3)
 #: Voxels of the dense index of a map's labels at most (int32 each); a map
 #: larger than that is looked up by binary search.
 MAX_DENSE_LOOKUP = 32_000_000
@@ -620,29 +716,48 @@ class _VoxelLookup:
             self.dense = np.full(int(np.prod(self.dims)), -1, dtype=np.int32)
             self.dense[flat] = np.arange(len(keys), dtype=np.int32)
 
-    def pixels(self, depth: DepthFrame, pose: NDArray[np.float64], valid: NDArray[np.int64]
-               ) -> NDArray[np.int64]:
-        """The map point of each ``valid`` pixel (flat indices) of a posed frame."""
+    def pixels(self, depth: DepthFrame, pose: NDArray[np.float64], valid: NDArray[np.int64],
+               params: Parameters) -> NDArray[np.int64]:
+        """The map point of each ``valid`` pixel (flat indices) of a posed frame.
+
+        The map holds the frames' filtered depths (:func:`filtered_depth`): a
+        raw pixel whose voxel is not in the map is the nearest map voxel along
+        its ray, within three sigmas of the sensor's noise.
+        """
         out = np.full(len(valid), -1, dtype=np.int64)
         if len(self.keys) == 0 or len(valid) == 0:
             return out
         rays = _rays(depth.intrinsics, depth.shape, 1)
         d = depth.depth_m.reshape(-1)[valid]
-        x = rays[..., 0].reshape(-1)[valid] * d
-        y = rays[..., 1].reshape(-1)[valid] * d
+        rx, ry = rays[..., 0].reshape(-1)[valid], rays[..., 1].reshape(-1)[valid]
         r, t = pose[:3, :3], pose[:3, 3]
+        reach = 3.0 * axial_noise(d, params)
+        todo = np.arange(len(d))
+        for k in LABEL_STEPS:
+            if k:
+                todo = todo[out[todo] < 0]
+                todo = todo[abs(k) * self.cell <= reach[todo] + 0.5 * self.cell]
+            if len(todo) == 0:
+                break
+            dk = d[todo] + k * self.cell
+            out[todo] = self._find(rx[todo] * dk, ry[todo] * dk, dk, r, t)
+        return out
+
+    def _find(self, x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64],
+              r: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.int64]:
+        """The map point of each camera-frame point ``(x, y, z)`` of a frame at ``(r, t)``."""
+        out = np.full(len(z), -1, dtype=np.int64)
         if self.dense is None:
-            world = np.stack([x, y, d], axis=1) @ r.T + t
-            pixel_keys = voxel_keys(world, self.cell)
-            at, found = locate(self.keys, pixel_keys)
+            world = np.stack([x, y, z], axis=1) @ r.T + t
+            at, found = locate(self.keys, voxel_keys(world, self.cell))
             out[found] = at[found]
             return out
         # Column by column, in voxel units: (N, 3) temporaries cost more than the sums.
-        inside = np.ones(len(d), dtype=bool)
-        flat = np.zeros(len(d), dtype=np.int64)
+        inside = np.ones(len(z), dtype=bool)
+        flat = np.zeros(len(z), dtype=np.int64)
         for axis in range(3):
             a = r[axis] / self.cell
-            index = np.floor(a[0] * x + a[1] * y + a[2] * d + t[axis] / self.cell
+            index = np.floor(a[0] * x + a[1] * y + a[2] * z + t[axis] / self.cell
                              ).astype(np.int64) - self.lo[axis]
             inside &= (index >= 0) & (index < self.dims[axis])
             flat = flat * self.dims[axis] + index
@@ -659,7 +774,7 @@ def _frame_labels(depth: DepthFrame, pose: NDArray[np.float64], lookup: _VoxelLo
     out_element = np.full(h * w, -1, dtype=np.int32)
     d = depth.depth_m.reshape(-1)
     valid = np.flatnonzero((d >= params.depth_min) & (d <= params.depth_max))
-    at = lookup.pixels(depth, pose, valid)
+    at = lookup.pixels(depth, pose, valid, params)
     found = at >= 0
     out[valid[found]] = labels[at[found]]
     out_element[valid[found]] = element[at[found]]
@@ -729,6 +844,9 @@ def reconstruct_sequence(
 #: axis this close (m) and their spans overlap; an object when their boxes
 #: overlap by this share of the smaller one, or their centres are this close (m).
 SAME_WALL_OFFSET = 0.15
+#: Of the walls a grown wall overlaps, the one in its plane keeps its id: an
+#: overlap counts for less the farther the planes, halved at this distance (m).
+SAME_PLANE_OFFSET = 0.05
 SAME_OBJECT_SHARE = 0.3
 SAME_OBJECT_CENTRE = 0.3
 
@@ -763,7 +881,7 @@ def _wall_score(a: Wall, b: Wall) -> float:
     overlap = min(a.end, b.end) - max(a.start, b.start)
     if overlap <= 0:
         return 0.0
-    return overlap - abs(a.offset - b.offset)
+    return overlap / (1.0 + ((a.offset - b.offset) / SAME_PLANE_OFFSET) ** 2)
 
 
 def _object_score(a: Cuboid, b: Cuboid) -> float:

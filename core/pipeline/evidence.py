@@ -83,6 +83,10 @@ class ViewEvidence:
     sight_sums : (S, 3) float64, the free voxels' frame
         For each, the sum of the unit vectors from its samples to the cameras
         that saw them: the side its surfaces were seen from.
+    coverage : float, 0-1
+        How far round the cameras looked: one less the resultant length of
+        their headings (optical axes across up; 0: all one way, 1: all round
+        or not known).
     """
 
     cameras_up: NDArray[np.float64]
@@ -92,6 +96,7 @@ class ViewEvidence:
     map_from_input: NDArray[np.float64] | None = None
     sight_keys: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     sight_sums: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    coverage: float = 1.0
 
     def free_at(self, points_aligned: NDArray[np.float64],
                 aligned_from_input: NDArray[np.float64]) -> NDArray[np.bool_]:

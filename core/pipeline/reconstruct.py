@@ -230,6 +230,7 @@ def estimate_frame(
         kind=samples.kind, gravity=gravity, min_support=params.min_plane_area,
         normals=samples.normals_input, planar=samples.planar,
         cameras_up=None if evidence is None else evidence.cameras_up[None, :],
+        coverage=1.0 if evidence is None else evidence.coverage,
     )
     r = canonical_horizontal(with_up(r, up))
     # A map's frame refined from the last one moves little: one pass of the planes.

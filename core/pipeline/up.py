@@ -244,6 +244,7 @@ def up_cues(
     normals: NDArray[np.float64] | None = None,
     planar: NDArray[np.bool_] | None = None,
     cameras_up: NDArray[np.float64] | None = None,
+    coverage: float = 1.0,
 ) -> dict[str, NDArray[np.float64]]:
     """Every cue's rating of the six signed axes (see the module docstring).
 
@@ -261,6 +262,9 @@ def up_cues(
         samples (outliers seen through a window, noise) are no one's contents
     cameras_up : (V, 3) float64, input frame, optional: the up (-y) of each
         camera that saw the samples (a fused posed sequence), unit vectors
+    coverage : float, 0-1: how far round the room the samples' views looked
+        (a fused sequence's, ``ViewEvidence.coverage``); the contents' cues
+        (support, mass) describe a whole room and weigh by it
 
     Returns
     -------
@@ -303,7 +307,11 @@ def up_cues(
     content_w = max(float(c_w.sum()), 1e-12)
     # In a whole room, evidence from the contents is as strong as there are
     # contents (a depth frame's view holds little of them by nature).
-    content_trust = min(1.0, float(c_w.sum()) / CONTENT_FULL_AREA) if whole_room else 1.0
+    # A fused map of a few views looking one way is no whole room either: what
+    # touches its bounds is what those views cut (a cabinet against the only
+    # wall they saw, with little floor), as in a depth frame.
+    content_trust = (min(1.0, float(c_w.sum()) / CONTENT_FULL_AREA) * coverage if whole_room
+                     else 1.0)
 
     # touches[a, side]: each cluster comes within TOUCH_DISTANCE of that bound.
     touches = np.zeros((3, 2, len(c_w)), dtype=bool)
@@ -586,6 +594,7 @@ def decide_up(
     normals: NDArray[np.float64] | None = None,
     planar: NDArray[np.bool_] | None = None,
     cameras_up: NDArray[np.float64] | None = None,
+    coverage: float = 1.0,
 ) -> UpDecision:
     """Decide which signed axis is up, how sure that is, and what came second.
 
@@ -617,7 +626,7 @@ def decide_up(
     cues = up_cues(
         aligned_from_input, points, weights, planes, min_support=min_support,
         whole_room=kind != "depth", camera=kind == "depth", normals=normals, planar=planar,
-        cameras_up=cameras_up,
+        cameras_up=cameras_up, coverage=coverage,
     )
     scores, probability = combine(cues, kind)
     order = np.argsort(-probability, kind="stable")

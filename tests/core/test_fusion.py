@@ -19,9 +19,10 @@ from scipy.spatial.transform import Rotation
 from manhattan_mesh.core.camera import Intrinsics
 from manhattan_mesh.core.contract import scene_to_dict, validate_scene_dict
 from manhattan_mesh.core.errors import InvalidInput
-from manhattan_mesh.core.fusion import MapState, VoxelMap, reconstruct_sequence
+from manhattan_mesh.core.fusion import MapState, VoxelMap, filtered_depth, reconstruct_sequence
 from manhattan_mesh.core.inputs import DepthFrame
 from manhattan_mesh.core.params import Parameters
+from manhattan_mesh.core.pipeline.preprocess import axial_noise
 from manhattan_mesh.core.scene import LABEL_FLOOR, LABEL_WALL, Scene
 from manhattan_mesh.core.sequence import DepthSequence, PosedFrame, check_pose
 from manhattan_mesh.core.synthetic import (
@@ -149,6 +150,34 @@ def test_labels_come_back_to_every_frame_and_match_its_truth() -> None:
         structure = np.isin(truth.labels, (LABEL_FLOOR, LABEL_WALL))
         agree.append(float(np.mean(labels[structure] == truth.labels[structure])))
     assert np.median(agree) > 0.9, agree
+
+
+def test_a_frame_is_smoothed_on_its_surfaces_not_across_their_edges() -> None:
+    """Before fusion a frame's depth is averaged over its surface: a far plane's noise
+    falls several times, the depth of a nearer surface beside it does not leak in, a
+    flying pixel is dropped, and a stride samples the same filtered image."""
+    params = Parameters()
+    rng = np.random.default_rng(0)
+    _, u = np.mgrid[0:120, 0:160]
+    truth = 3.5 + 0.004 * (u - 80.0)  # a plane 3.5 m away, slanting
+    truth[:, 100:] -= 1.0  # and a nearer one beside it, from column 100
+    sigma = axial_noise(truth, params)
+    depth = truth + rng.normal(size=truth.shape) * sigma
+    depth[60, 50] = 2.0  # a flying pixel in front of the far plane
+    smooth = filtered_depth(depth, 1, params)
+    inner = np.s_[5:-5, 5:95]
+    raw_error = float(np.std((depth - truth)[inner]))
+    error = smooth[inner] - truth[inner]
+    assert np.isfinite(error).mean() > 0.99
+    assert np.nanstd(error) < raw_error / 3
+    assert abs(float(np.nanmean(error))) < 0.002
+    # Either side of the edge stays on its own surface, within its own noise.
+    edge = np.s_[5:-5, 96:104]
+    assert np.nanmax(np.abs(smooth[edge] - truth[edge]) / sigma[edge]) < 2.0
+    assert np.isnan(smooth[60, 50])
+    for stride in (2, 3):
+        strided = filtered_depth(depth, stride, params)
+        np.testing.assert_array_equal(strided, smooth[::stride, ::stride])
 
 
 def test_without_registration_the_same_errors_blur_the_walls() -> None:
@@ -316,3 +345,31 @@ def test_the_real_kitchen_sequence_gives_one_floor_two_cabinet_walls_and_the_tab
     assert len(in_objects) > 0.4 * top.sum()
     table_index = scene.elements.index(tables[0])
     assert np.mean(in_objects == table_index) > 0.95
+
+
+def test_how_far_round_the_cameras_looked() -> None:
+    """A turn looks all round the room; a few frames looking one way do not."""
+    sequence, _, _, _ = _turn(3)
+    params = Parameters()
+    turn, glance = VoxelMap(params.cell_size / 2), VoxelMap(params.cell_size / 2)
+    for k, frame in enumerate(sequence):
+        turn.add(frame.depth, frame.world_from_camera, params)
+        if k < 3:  # 30 degrees of the turn
+            glance.add(frame.depth, frame.world_from_camera, params)
+    assert turn.evidence().coverage > 0.9
+    assert glance.evidence().coverage < 0.1
+    # A state saved before the headings were kept counts as all round.
+    arrays = {k: v for k, v in glance.arrays().items() if not k.startswith("forward_")}
+    assert VoxelMap.from_arrays(glance.cell, glance.frames, arrays).evidence().coverage == 1.0
+
+
+def test_a_map_of_a_few_real_frames_looking_one_way_stands_up_as_its_cameras() -> None:
+    """The first frames of the kitchen see a cabinet against one wall and little floor:
+    what touches the bounds of so partial a view says nothing of up, the cameras do."""
+    frames = list(_kitchen())[:4]
+    state = MapState.create(KITCHEN_K)
+    for frame in frames:
+        update = state.append(frame.depth, frame.world_from_camera, frame.name, update=True)
+        assert update.reconstruction is not None
+        up = np.asarray(update.reconstruction.scene.frame.aligned_from_input)[2]
+        assert up @ np.array([0.0, -1.0, 0.0]) > 0.8, (frame.name, up)

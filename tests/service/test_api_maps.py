@@ -193,8 +193,13 @@ def test_element_ids_stay_across_appends(api: Api, kitchen_frames: list[PosedUpl
         answer = api.append(opened["id"], frame)
         assert answer.status_code == 200, answer.text
         summary = answer.json()["summary"]
-        walls.append(set(summary["wall_ids"]) if summary else set())
         scene = api.get(f"/v1/maps/{opened['id']}").json()["scene"]
+        assert set(summary["wall_ids"] if summary else ()) == {
+            w["id"] for w in (scene or {"walls": []})["walls"]}
+        # The walls something was seen of: a wall that only closes the footprint
+        # may go when a later frame sees the floor run on past it.
+        walls.append({w["id"] for w in (scene or {"walls": []})["walls"]
+                      if w["observed_fraction"] > 0})
         for element_id, (kind, lo, hi) in _elements(scene or {"walls": [], "objects": []}
                                                     ).items():
             if element_id in seen:  # an id seen before names the same element still:
