@@ -689,9 +689,9 @@ def _map_reconstruction(voxels: VoxelMap, params: Parameters, source: str,
     return replace(rec, scene=scene), keys
 
 
-#: A pixel not in a map voxel is looked for this many voxels along its ray
+#: A pixel not in a map voxel is looked for these many voxels along its ray
 #: (nearest first), within three sigmas of the sensor's noise.
-LABEL_STEPS = (0, -1, 1, -2, 2, -3, 3)
+LABEL_STEPS = (-1, 1, -2, 2, -3, 3)
 #: Voxels of the dense index of a map's labels at most (int32 each); a map
 #: larger than that is looked up by binary search.
 MAX_DENSE_LOOKUP = 32_000_000
@@ -724,19 +724,18 @@ class _VoxelLookup:
         raw pixel whose voxel is not in the map is the nearest map voxel along
         its ray, within three sigmas of the sensor's noise.
         """
-        out = np.full(len(valid), -1, dtype=np.int64)
         if len(self.keys) == 0 or len(valid) == 0:
-            return out
+            return np.full(len(valid), -1, dtype=np.int64)
         rays = _rays(depth.intrinsics, depth.shape, 1)
         d = depth.depth_m.reshape(-1)[valid]
         rx, ry = rays[..., 0].reshape(-1)[valid], rays[..., 1].reshape(-1)[valid]
         r, t = pose[:3, :3], pose[:3, 3]
-        reach = 3.0 * axial_noise(d, params)
-        todo = np.arange(len(d))
+        out = self._find(rx * d, ry * d, d, r, t)
+        todo = np.flatnonzero(out < 0)
+        reach = 3.0 * axial_noise(d[todo], params) + 0.5 * self.cell
         for k in LABEL_STEPS:
-            if k:
-                todo = todo[out[todo] < 0]
-                todo = todo[abs(k) * self.cell <= reach[todo] + 0.5 * self.cell]
+            near = (out[todo] < 0) & (abs(k) * self.cell <= reach)
+            todo, reach = todo[near], reach[near]
             if len(todo) == 0:
                 break
             dk = d[todo] + k * self.cell
