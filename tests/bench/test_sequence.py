@@ -183,3 +183,16 @@ def test_walls_hidden_behind_furniture_are_found_from_where_the_cameras_stood(
     metrics = evaluate_sequence(reconstruct_sequence(sequence), truth)
     assert metrics["wall_recall"] == 1.0
     assert metrics["fp_iou"] >= 0.78
+
+
+@pytest.mark.parametrize(("path", "index"), [("turn", 16), ("turn", 2)])
+def test_far_walls_of_a_turn_are_planes_of_the_map(path: str, index: int) -> None:
+    # A turn's far walls (3-4 m away, 2 cm of depth noise) were slabs 15 cm
+    # thick in the map before each frame was filtered on its surfaces: too
+    # rough to be planes, so never walls (recall 0.67 and 0.8, footprint IoU
+    # 0.68 and 0.97).
+    sequence, truth, _ = make_case(0, path, index, 24)
+    metrics = evaluate_sequence(reconstruct_sequence(sequence), truth)
+    assert metrics["wall_recall"] == 1.0
+    assert metrics["fp_iou"] >= 0.95
+
