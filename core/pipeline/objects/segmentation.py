@@ -17,6 +17,7 @@ import logging
 from collections.abc import Iterator
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.sparse import coo_matrix
@@ -741,16 +742,23 @@ def _split_gaps(mask: NDArray[np.bool_], voxel: float) -> list[NDArray[np.bool_]
     for axis in (0, 1):
         count = columns.sum(axis=1 - axis)
         n = len(count)
-        for i in range(window, n - window + 1):
-            sides = min(np.median(count[i - window : i]), np.median(count[i : i + window]))
-            if sides > 0 and min(count[i - 1], count[i]) < DENSITY_GAP * sides:
-                first = np.zeros_like(mask)
-                second = np.zeros_like(mask)
-                if axis == 0:
-                    first[:i], second[i:] = mask[:i], mask[i:]
-                else:
-                    first[:, :i], second[:, i:] = mask[:, :i], mask[:, i:]
-                return [*_split_gaps(first, voxel), *_split_gaps(second, voxel)]
+        if n < 2 * window:
+            continue
+        # For each cut i (window..n - window): the medians of the window before
+        # it and of the one after it; the first cut in a gap splits.
+        medians = np.median(sliding_window_view(count, window), axis=1)
+        cut = np.arange(window, n - window + 1)
+        sides = np.minimum(medians[cut - window], medians[cut])
+        gap = (sides > 0) & (np.minimum(count[cut - 1], count[cut]) < DENSITY_GAP * sides)
+        if gap.any():
+            i = int(cut[np.argmax(gap)])
+            first = np.zeros_like(mask)
+            second = np.zeros_like(mask)
+            if axis == 0:
+                first[:i], second[i:] = mask[:i], mask[i:]
+            else:
+                first[:, :i], second[:, i:] = mask[:, :i], mask[:, i:]
+            return [*_split_gaps(first, voxel), *_split_gaps(second, voxel)]
     return [mask]
 
 
