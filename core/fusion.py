@@ -47,7 +47,7 @@ from manhattan_mesh.core.pipeline.evidence import (
     voxel_centres,
     voxel_keys,
 )
-from manhattan_mesh.core.pipeline.preprocess import axial_noise
+from manhattan_mesh.core.pipeline.preprocess import axial_noise, consistent_with_neighbours
 from manhattan_mesh.core.pipeline.reconstruct import reconstruct
 from manhattan_mesh.core.scene import (
     LABEL_UNUSED,
@@ -113,9 +113,9 @@ def filtered_depth(depth_m: NDArray[np.float64], stride: int, params: Parameters
     """Every ``stride``-th pixel's depth, m, cleaned and smoothed on its surface; NaN: none.
 
     A pixel is kept when it is in range and agrees with enough of its 8
-    neighbours (:func:`~manhattan_mesh.core.pipeline.preprocess.clean_depth`'s
-    test, a depth frame's own: flying pixels at depth edges and speckle
-    fail). Its depth is then the mean of the valid depths within
+    neighbours (``preprocess.consistent_with_neighbours``, the test of a
+    depth frame's own ``clean_depth``: flying pixels at depth edges and
+    speckle fail). Its depth is then the mean of the valid depths within
     ``SMOOTH_RADIUS`` pixels that lie within ``SMOOTH_GATE`` sigmas of the
     sensor's noise of its own: a plane's depth varies linearly across the
     window, so the mean stays on it, and a surface behind an edge does not
@@ -147,9 +147,7 @@ def filtered_depth(depth_m: NDArray[np.float64], stride: int, params: Parameters
         return phases[a, b][i: i + hs, j: j + ws]
 
     centre = at(0, 0)
-    consistent = np.float32(params.consistency_tolerance) * centre
     gate = (SMOOTH_GATE * axial_noise(centre.astype(np.float64), params)).astype(np.float32)
-    agree = np.zeros(centre.shape, dtype=np.int8)
     total = np.zeros(centre.shape, dtype=np.float32)
     count = np.zeros(centre.shape, dtype=np.float32)
     same = np.empty(centre.shape, dtype=bool)
@@ -157,14 +155,12 @@ def filtered_depth(depth_m: NDArray[np.float64], stride: int, params: Parameters
         for du in range(-SMOOTH_RADIUS, SMOOTH_RADIUS + 1):
             near = at(dv, du)
             gap = near - centre
-            if max(abs(dv), abs(du)) == 1:
-                agree += (near > 0) & (np.abs(gap) <= consistent)
             np.less_equal(np.abs(gap), gate, out=same)
             same &= near > 0
             total += gap * same
             count += same
     valid = ((centre >= params.depth_min) & (centre <= params.depth_max)
-             & (agree >= params.consistency_min_neighbours))
+             & consistent_with_neighbours(at, centre, params))
     out = np.full(centre.shape, np.nan)
     out[valid] = centre[valid] + total[valid] / count[valid]
     return out
@@ -247,10 +243,11 @@ class VoxelMap:
         """
         given = np.asarray(world_from_camera, dtype=np.float64)
         stride = _stride(depth.shape)
-        d = filtered_depth(depth.depth_m, stride, params)
-        valid = np.isfinite(d)
+        filtered = filtered_depth(depth.depth_m, stride, params)
+        valid = np.isfinite(filtered)
         rays = _rays(depth.intrinsics, depth.shape, stride)[valid]
-        camera = rays * d[valid][:, None]
+        d = filtered[valid]
+        camera = rays * d[:, None]
         pose = self.reg.register(camera, given, self.frames) if len(camera) else given
         r, t = pose[:3, :3], pose[:3, 3]
         self._see_through(depth, r, t, params)
@@ -273,7 +270,7 @@ class VoxelMap:
             self.sums[new_at] += sums
             self.hits[new_at] += counts
             self.views[new_at] += 1
-            self._free_rays(rays, d[valid], r, t)
+            self._free_rays(rays, d, r, t)
             self._add_sight(camera[order], r, unique, start)
         self.up_sum = self.up_sum + camera_up_world(pose)
         forward = pose[:3, 2]

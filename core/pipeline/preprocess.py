@@ -7,6 +7,7 @@ k-nearest-neighbour PCA normals.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -124,12 +125,30 @@ def clean_depth(depth_m: NDArray[np.float64], params: Parameters) -> NDArray[np.
     z = np.where(finite, depth_m, 0.0)
     padded = np.pad(z, 1, mode="constant", constant_values=0.0)
     height, width = z.shape
+
+    def at(dv: int, du: int) -> NDArray[np.float64]:
+        window: NDArray[np.float64] = padded[1 + dv : 1 + dv + height, 1 + du : 1 + du + width]
+        return window
+
+    return in_range & consistent_with_neighbours(at, z, params)
+
+
+def consistent_with_neighbours(
+    at: Callable[[int, int], NDArray[Any]], z: NDArray[Any], params: Parameters
+) -> NDArray[np.bool_]:
+    """Whether each pixel's depth agrees with at least ``consistency_min_neighbours``
+    of its 8 neighbours (within ``consistency_tolerance`` of its own, relative).
+
+    ``at(dv, du)``: the depths of the neighbours at that offset, shaped as
+    ``z`` (0 where none); ``z``: the pixels' own depths, m.
+    """
     agree = np.zeros(z.shape, dtype=np.int16)
     tolerance = params.consistency_tolerance * z
     for dv, du in _NEIGHBOURS_8:
-        nb = padded[1 + dv : 1 + dv + height, 1 + du : 1 + du + width]
+        nb = at(dv, du)
         agree += (nb > 0) & (np.abs(nb - z) <= tolerance)
-    return in_range & (agree >= params.consistency_min_neighbours)
+    out: NDArray[np.bool_] = agree >= params.consistency_min_neighbours
+    return out
 
 
 def auto_step(width: int) -> int:
